@@ -1,0 +1,40 @@
+# narutojax: the two commands are `make demo` and `make test`.
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+SCENE ?= office0
+TRIALS ?= 1
+STEPS ?=
+OUT ?= runs
+
+.PHONY: install test lint bench clean demo replica mp3d
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
+	@touch $(STAMP)
+
+install: $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -q tests
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check narutojax tests experiments
+
+bench: $(STAMP)
+	$(VENV)/bin/narutojax bench --json
+
+demo: $(STAMP)
+	$(VENV)/bin/narutojax demo --out $(OUT)/demo
+
+replica: $(STAMP)
+	$(VENV)/bin/narutojax run replica:$(SCENE) --preset replica --trials $(TRIALS) $(if $(STEPS),--steps $(STEPS)) --out $(OUT)/replica_$(SCENE)
+
+mp3d: $(STAMP)
+	$(VENV)/bin/narutojax run mp3d:$(SCENE) --preset mp3d --trials $(TRIALS) $(if $(STEPS),--steps $(STEPS)) --out $(OUT)/mp3d_$(SCENE)
+
+clean:
+	rm -rf $(VENV) build dist *.egg-info .pytest_cache .ruff_cache

@@ -1,0 +1,314 @@
+"""Configuration: frozen dataclasses, one field one comment, presets, JSON and ``--set`` overrides.
+
+Every value defaults to SPEC (``../shared/SPEC.md``). Configs are hashable, so a whole config can
+be a static argument of a jitted function. Components take the sub-config they need as an argument;
+nothing reads a global config.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    width: int = 1200  # full-resolution image width in pixels (Replica camera)
+    height: int = 680  # full-resolution image height in pixels
+    fx: float = 600.0  # focal length along x in pixels, at full resolution
+    fy: float = 600.0  # focal length along y in pixels, at full resolution
+    cx: float = 599.5  # principal point x in pixels, at full resolution
+    cy: float = 339.5  # principal point y in pixels, at full resolution
+    downsample: int = 1  # integer factor dividing width, height and intrinsics (CPU runs)
+    far: float = 5.0  # far plane of ray sampling in metres
+    max_depth: float = 10.0  # the sensor reads nothing beyond this range (depth 0)
+    depth_noise_std: float = 0.0  # std of additive Gaussian depth noise in metres (0: none)
+    shading: bool = False  # multiply colour by a simple headlight Lambert term
+
+    @property
+    def image_width(self) -> int:
+        """Width after downsampling."""
+        return self.width // self.downsample
+
+    @property
+    def image_height(self) -> int:
+        """Height after downsampling."""
+        return self.height // self.downsample
+
+    @property
+    def intrinsics(self) -> tuple[float, float, float, float]:
+        """(fx, fy, cx, cy) after downsampling (pixel centres keep their meaning)."""
+        s = float(self.downsample)
+        return (self.fx / s, self.fy / s, (self.cx + 0.5) / s - 0.5, (self.cy + 0.5) / s - 0.5)
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    spec: str = "procedural:office"  # procedural:<preset>[:<seed>], replica:<scene>, mp3d:<scene> or a mesh path
+    data_root: str = ""  # dataset root; empty: $NARUTOJAX_DATA, else ./data
+    unit_scale: float = 1.0  # multiply loaded vertex coordinates by this (e.g. 0.001 for mm)
+    up_axis: str = "z"  # up axis of a loaded mesh file: x, y or z (rotated to z up)
+    bound_margin: float = 0.1  # margin in metres added to a mesh box when no preset bound exists
+    bound: tuple = ()  # explicit ((xmin,xmax),(ymin,ymax),(zmin,zmax)); empty: preset or mesh box
+
+
+@dataclass(frozen=True)
+class MappingConfig:
+    n_levels: int = 16  # hash grid levels
+    features_per_level: int = 2  # features stored per level entry
+    log2_table_size: int = 16  # log2 of entries per hashed level
+    base_resolution: int = 16  # coarsest grid resolution
+    finest_voxel: float = 0.02  # finest resolution = int(max_extent / finest_voxel)
+    hash_init_scale: float = 1e-4  # grid parameters start uniform in +- this
+    oneblob_bins: int = 16  # OneBlob bins per coordinate
+    geo_hidden: int = 32  # hidden width of the geometry MLP
+    geo_feat_dim: int = 15  # geometry features passed to the colour MLP (besides the SDF)
+    color_hidden: int = 32  # hidden width of the colour MLP
+    truncation: float = 0.1  # SDF truncation in metres; network SDF is in these units
+    n_stratified: int = 32  # stratified samples per ray in [0, far]
+    n_importance: int = 11  # samples per ray in [D - tr, D + tr] (or extra stratified if no depth)
+    sharpness: float = 10.0  # w = sigmoid(k s) sigmoid(-k s) with k this value
+    w_rgb: float = 5.0  # colour loss weight
+    w_rgb_no_depth: float = 0.05  # colour loss weight on rays without valid depth
+    w_depth: float = 0.1  # depth loss weight
+    w_sdf: float = 1000.0  # SDF (band) loss weight
+    w_free: float = 10.0  # free-space loss weight
+    w_smooth: float = 1e-6  # feature smoothness loss weight
+    w_uncertainty: float = 0.005  # Kendall uncertainty loss weight
+    smooth_lattice: int = 32  # points per side of the random smoothness lattice
+    smooth_spacing: float = 0.1  # lattice spacing in metres
+    lr: float = 0.01  # Adam learning rate (grid and decoders)
+    beta1: float = 0.9  # Adam beta1
+    beta2: float = 0.99  # Adam beta2
+    eps: float = 1e-15  # Adam epsilon
+    decoder_weight_decay: float = 1e-6  # weight decay on the decoders
+    first_frame_iters: int = 200  # iterations on the first frame
+    keyframe_every: int = 5  # a keyframe every this many steps
+    keyframe_pixel_ratio: float = 0.05  # share of a keyframe's pixels stored
+    map_every: int = 5  # a map update every this many steps
+    map_iters: int = 10  # iterations per map update
+    n_rays: int = 2048  # rays per iteration from the keyframe database
+    min_current_rays: int = 100  # at least this many current-frame rays per iteration
+    keyframe_capacity: int = 0  # keyframes kept; 0: steps // keyframe_every + 1
+    uncertainty: str = "grid"  # uncertainty representation: grid (paper) or net (ablation)
+    uncertainty_voxel: float = 0.1  # uncertainty grid voxel size in metres
+    uncertainty_init: float = 3.0  # raw initial uncertainty (sigma^2 = softplus(u) + min)
+    uncertainty_min: float = 0.01  # floor added to softplus(u)
+    uncertainty_lr: float = 0.1  # Adam learning rate of the uncertainty grid
+    uncertainty_every: int = 5  # the uncertainty optimiser steps every this many iterations
+    active_rays: bool = True  # active ray sampling (paper section 3.4)
+    active_oversample: int = 4  # candidate rays drawn per kept ray
+    n_active: int = 500  # most uncertain rays kept
+    mesh_voxel: float = 0.02  # marching-cubes lattice spacing in metres (final mesh)
+    mesh_sdf_clip: float = 3.0  # cells with |s| >= this (truncation units) are left empty
+
+
+@dataclass(frozen=True)
+class PlanningConfig:
+    voxel: float = 0.1  # SDF / uncertainty volume voxel size in metres
+    surface_band: float = 0.05  # uncertainty counts where 0 <= SDF < this (metres)
+    goal_xy_step: float = 0.2  # goal spacing in x and y (metres)
+    goal_z_offsets: tuple = (1.0, 2.0, 3.0)  # goal layers, metres above the bound's floor
+    top_k: int = 300  # most uncertain reachable targets
+    min_goal_dist: float = 0.5  # a goal-target pair counts beyond this distance
+    max_goal_dist: float = 2.0  # and below this distance
+    goal_free_sdf: float = 0.08  # a goal is free when SDF >= this at it and its 6 neighbours
+    visibility_samples: int = 30  # SDF samples along a goal-target segment
+    n_lookat: int = 10  # look-at points per goal
+    rrt_step: float = 0.1  # E-RRT step length
+    rrt_extend_steps: int = 10  # fast-tree: steps per extension
+    rrt_max_nodes: int = 4096  # node capacity
+    rrt_max_iters: int = 2000  # iterations before giving up
+    rrt_direct_line: bool = True  # try the straight line to the goal each iteration
+    rrt_fast_tree: bool = True  # extend up to rrt_extend_steps per sample
+    collision_step: float = 0.02  # segment collision check spacing
+    agent_radius: float = 0.05  # agent sphere radius; collision where SDF <= this
+    max_translation: float = 0.1  # per-step translation limit (metres)
+    max_rotation_deg: float = 10.0  # per-step rotation limit (degrees)
+    plan_retries: int = 1  # retries before a goal is marked unreachable
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    steps: int = 2000  # active steps
+    seed: int = 0  # PRNG seed (start pose, sampling)
+    trials: int = 1  # trials per scene (the paper: 5)
+    chunk: int = 50  # steps per lax.scan chunk between host I/O
+    checkpoint_every: int = 500  # orbax checkpoint every this many steps (0: only at the end)
+    snapshot_every: int = 0  # mesh snapshot (5 cm) every this many steps (0: never)
+    ablation: str = ""  # "", no-active-rays or uncertainty-net
+    eval_points: int = 200_000  # points sampled per mesh for the metrics
+
+
+@dataclass(frozen=True)
+class Config:
+    name: str = "replica"  # preset name
+    camera: CameraConfig = field(default_factory=CameraConfig)  # the RGB-D camera
+    scene: SceneConfig = field(default_factory=SceneConfig)  # which scene and how to load it
+    mapping: MappingConfig = field(default_factory=MappingConfig)  # the neural map
+    planning: PlanningConfig = field(default_factory=PlanningConfig)  # goals, E-RRT, motion
+    loop: LoopConfig = field(default_factory=LoopConfig)  # the active loop
+
+
+# ----------------------------------------------------------------------------- presets
+
+
+def replica(scene: str = "office0") -> Config:
+    """The paper's Replica protocol: 2000 steps, 1200 x 680 camera."""
+    return Config(name="replica", scene=SceneConfig(spec=f"replica:{scene}"), loop=LoopConfig(steps=2000))
+
+
+def mp3d(scene: str) -> Config:
+    """The paper's Matterport3D protocol: 5000 steps."""
+    return Config(name="mp3d", scene=SceneConfig(spec=f"mp3d:{scene}"), loop=LoopConfig(steps=5000))
+
+
+def demo() -> Config:
+    """A CPU-sized run of the full method on a built-in procedural scene."""
+    return Config(
+        name="demo",
+        camera=CameraConfig(downsample=4),
+        scene=SceneConfig(spec="procedural:room"),
+        mapping=MappingConfig(first_frame_iters=100, mesh_voxel=0.03),
+        loop=LoopConfig(steps=400, chunk=25, checkpoint_every=200),
+    )
+
+
+def debug() -> Config:
+    """The smallest config that exercises every part; for tests and notebooks."""
+    return Config(
+        name="debug",
+        camera=CameraConfig(downsample=10),
+        scene=SceneConfig(spec="procedural:room:1"),
+        mapping=MappingConfig(
+            log2_table_size=12,
+            n_rays=256,
+            min_current_rays=32,
+            first_frame_iters=20,
+            map_iters=4,
+            n_active=64,
+            mesh_voxel=0.05,
+            smooth_lattice=8,
+        ),
+        planning=PlanningConfig(top_k=64, rrt_max_nodes=1024, rrt_max_iters=400),
+        loop=LoopConfig(steps=20, chunk=10, checkpoint_every=10, eval_points=20_000),
+    )
+
+
+PRESETS = {"replica": replica, "mp3d": mp3d, "demo": demo, "debug": debug}
+
+
+# ----------------------------------------------------------------------------- (de)serialisation
+
+
+def to_dict(config) -> dict:
+    """A JSON-ready nested dict of a config dataclass."""
+    return dataclasses.asdict(config)
+
+
+def _coerce(value, annotation, where: str):
+    """Convert a JSON / command-line value to the field's type, or raise naming the field."""
+    origin = typing.get_origin(annotation)
+    try:
+        if annotation is bool:
+            if isinstance(value, str):
+                low = value.strip().lower()
+                if low in ("1", "true", "yes", "on"):
+                    return True
+                if low in ("0", "false", "no", "off"):
+                    return False
+                raise ValueError(value)
+            return bool(value)
+        if annotation is int:
+            if isinstance(value, float) and not value.is_integer():
+                raise ValueError(value)
+            return int(value)
+        if annotation is float:
+            out = float(value)
+            if not math.isfinite(out):
+                raise ValueError(value)
+            return out
+        if annotation is str:
+            return str(value)
+        if annotation is tuple or origin is tuple:
+            if isinstance(value, str):
+                value = json.loads(value) if value.strip() else []
+            return _to_tuple(value)
+    except (TypeError, ValueError, json.JSONDecodeError) as err:
+        raise ValueError(f"config field {where}: cannot use {value!r} as {getattr(annotation, '__name__', annotation)}") from err
+    return value
+
+
+def _to_tuple(value):
+    if isinstance(value, (list, tuple)):
+        return tuple(_to_tuple(v) for v in value)
+    return value
+
+
+def from_dict(data: dict, cls=Config, where: str = ""):
+    """Build a config dataclass from a (possibly partial) nested dict; unknown keys are errors."""
+    hints = typing.get_type_hints(cls)
+    known = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs = {}
+    for key, value in data.items():
+        path = f"{where}{key}"
+        if key not in known:
+            raise ValueError(f"unknown config field {path!r}; known: {', '.join(sorted(known))}")
+        hint = hints[key]
+        if dataclasses.is_dataclass(hint):
+            if not isinstance(value, dict):
+                raise ValueError(f"config field {path} must be a mapping, got {value!r}")
+            kwargs[key] = from_dict(value, hint, path + ".")
+        else:
+            kwargs[key] = _coerce(value, hint, path)
+    return cls(**kwargs)
+
+
+def save(config: Config, path: str | Path) -> None:
+    """Write a config as JSON."""
+    Path(path).write_text(json.dumps(to_dict(config), indent=2) + "\n")
+
+
+def load(path: str | Path) -> Config:
+    """Read a config written by ``save``; a clear error names the file on bad content."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"config file {path} does not exist")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"config file {path} is not valid JSON: {err}") from err
+    try:
+        return from_dict(data)
+    except ValueError as err:
+        raise ValueError(f"config file {path}: {err}") from err
+
+
+def override(config, assignments: typing.Iterable[str]):
+    """Apply ``section.field=value`` strings, e.g. ``camera.downsample=4``; returns a new config."""
+    for assignment in assignments:
+        if "=" not in assignment:
+            raise ValueError(f"override {assignment!r} must look like section.field=value")
+        key, raw = assignment.split("=", 1)
+        config = _set_path(config, key.strip().split("."), raw, key.strip())
+    return config
+
+
+def _set_path(obj, parts: list[str], raw: str, full: str):
+    name = parts[0]
+    known = {f.name for f in dataclasses.fields(obj)}
+    if name not in known:
+        raise ValueError(f"unknown config field {full!r}; {type(obj).__name__} has: {', '.join(sorted(known))}")
+    current = getattr(obj, name)
+    if len(parts) == 1:
+        if dataclasses.is_dataclass(current):
+            raise ValueError(f"config field {full!r} is a section; set one of its fields")
+        hint = typing.get_type_hints(type(obj))[name]
+        return dataclasses.replace(obj, **{name: _coerce(raw, hint, full)})
+    if not dataclasses.is_dataclass(current):
+        raise ValueError(f"config field {'.'.join(full.split('.')[:1])!r} has no sub-fields")
+    return dataclasses.replace(obj, **{name: _set_path(current, parts[1:], raw, full)})
