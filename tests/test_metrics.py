@@ -1,0 +1,155 @@
+"""Accuracy / Completion / Completion ratio / MAD against hand-computed values and brute force."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import trimesh
+
+from narutojax.eval.metrics import evaluate_meshes, mad, point_metrics, sample_surface
+
+
+def plane(size=2.0, n=4, z=0.0):
+    """A square in the plane z = const, split into 2 n^2 triangles."""
+    xs = np.linspace(-size / 2, size / 2, n + 1)
+    gx, gy = np.meshgrid(xs, xs, indexing="ij")
+    vertices = np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, z)], axis=1)
+    faces = []
+    for i in range(n):
+        for j in range(n):
+            a, b, c, d = i * (n + 1) + j, (i + 1) * (n + 1) + j, (i + 1) * (n + 1) + j + 1, i * (n + 1) + j + 1
+            faces += [[a, b, c], [a, c, d]]
+    return trimesh.Trimesh(vertices, np.array(faces), process=False)
+
+
+def sphere(radius=1.0):
+    return trimesh.creation.icosphere(subdivisions=4, radius=radius)
+
+
+def shifted(mesh, offset):
+    return trimesh.Trimesh(mesh.vertices + np.asarray(offset)[None, :], mesh.faces, process=False)
+
+
+def test_point_metrics_hand_computed():
+    recon = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    gt = np.array([[0.0, 0.0, 0.02], [1.0, 0.0, 0.1], [5.0, 0.0, 0.0]])
+    out = point_metrics(recon, gt, threshold=0.05)
+    assert out["accuracy_cm"] == pytest.approx((2.0 + 10.0) / 2)
+    assert out["completion_cm"] == pytest.approx((2.0 + 10.0 + 400.0) / 3)
+    assert out["completion_ratio"] == pytest.approx(100.0 / 3)
+    swapped = out["reference_swapped"]
+    assert swapped["acc_cm"] == pytest.approx(out["completion_cm"])
+    assert swapped["comp_cm"] == pytest.approx(out["accuracy_cm"])
+    assert swapped["comp_ratio"] == pytest.approx(50.0)
+
+
+def test_point_metrics_match_brute_force():
+    rng = np.random.default_rng(3)
+    recon = rng.uniform(0, 0.3, (40, 3))
+    gt = rng.uniform(0, 0.3, (55, 3))
+    pair = np.linalg.norm(recon[:, None, :] - gt[None, :, :], axis=-1)
+    out = point_metrics(recon, gt, threshold=0.05)
+    assert out["accuracy_cm"] == pytest.approx(pair.min(axis=1).mean() * 100)
+    assert out["completion_cm"] == pytest.approx(pair.min(axis=0).mean() * 100)
+    assert out["completion_ratio"] == pytest.approx(np.mean(pair.min(axis=0) < 0.05) * 100)
+    assert out["reference_swapped"]["comp_ratio"] == pytest.approx(np.mean(pair.min(axis=1) < 0.05) * 100)
+
+
+def test_sampling_is_seeded_uniform_by_area_and_on_the_mesh():
+    vertices = np.array([[0, 0, 0], [1, 0, 0], [0, 2, 0], [3, 0, 1], [4, 0, 1], [3, 3, 1], [9, 9, 9]], float)
+    faces = np.array([[0, 1, 2], [3, 4, 5], [6, 6, 6]])  # areas 1, 1.5 and a degenerate face
+    mesh = (vertices, faces)
+    a = sample_surface(mesh, 20_000, seed=5)
+    np.testing.assert_array_equal(a, sample_surface(mesh, 20_000, seed=5))
+    assert not np.allclose(a[:100], sample_surface(mesh, 20_000, seed=6)[:100])
+    first = np.abs(a[:, 2]) < 1e-12
+    second = np.abs(a[:, 2] - 1.0) < 1e-12
+    assert np.all(first | second)  # never on the degenerate face
+    assert first.mean() == pytest.approx(1.0 / 2.5, abs=0.015)
+    # inside the triangles, uniformly (the mean is the centroid)
+    p = a[first]
+    assert np.all(p[:, 0] >= 0) and np.all(p[:, 1] >= 0) and np.all(p[:, 0] + p[:, 1] / 2 <= 1 + 1e-12)
+    np.testing.assert_allclose(p[:, :2].mean(axis=0), [1 / 3, 2 / 3], atol=0.01)
+    np.testing.assert_allclose(a[second].mean(axis=0), [10 / 3, 1.0, 1.0], atol=0.02)
+
+
+def test_identical_meshes_give_zero_and_full_completion():
+    gt = sphere()
+    out = evaluate_meshes(gt, gt, n_points=200_000, seed=0)
+    assert out["accuracy_cm"] == 0.0 and out["completion_cm"] == 0.0
+    assert out["completion_ratio"] == 100.0
+    assert out["n_points"] == 200_000 and not out["recon_empty"]
+
+
+def test_three_centimetre_offset():
+    gt = plane()
+    out = evaluate_meshes(shifted(gt, [0, 0, 0.03]), gt, n_points=50_000, seed=1)
+    assert out["accuracy_cm"] == pytest.approx(3.0, abs=0.2)
+    assert out["completion_cm"] == pytest.approx(3.0, abs=0.2)
+    assert out["completion_ratio"] == 100.0
+    # a sphere 3 cm larger, with a different seed than any identical sampling could hide behind
+    big = trimesh.creation.icosphere(subdivisions=5, radius=1.03)
+    out = evaluate_meshes(big, sphere(), n_points=100_000, seed=2)
+    assert out["accuracy_cm"] == pytest.approx(3.0, abs=0.2)
+    assert out["completion_cm"] == pytest.approx(3.0, abs=0.2)
+    assert out["completion_ratio"] == 100.0
+
+
+def test_ten_centimetre_offset_gives_no_completion():
+    gt = plane()
+    out = evaluate_meshes(shifted(gt, [0, 0, 0.10]), gt, n_points=50_000, seed=0)
+    assert out["completion_ratio"] < 1.0
+    assert out["accuracy_cm"] == pytest.approx(10.0, abs=0.2)
+
+
+def test_half_reconstruction():
+    gt = sphere()
+    keep = gt.triangles_center[:, 0] > 0
+    half = trimesh.Trimesh(gt.vertices, gt.faces[keep], process=False)
+    out = evaluate_meshes(half, gt, n_points=100_000, seed=0)
+    assert out["completion_ratio"] == pytest.approx(50.0, abs=3.0)
+    assert out["accuracy_cm"] < 1.0
+    assert out["completion_cm"] > 20.0
+    # the reference's swapped figures: its "Comp ratio" is the reconstruction's precision
+    assert out["reference_swapped"]["comp_ratio"] > 99.0
+    assert out["reference_swapped"]["acc_cm"] == out["completion_cm"]
+
+
+def test_empty_reconstruction_is_a_result_not_a_crash():
+    empty = trimesh.Trimesh(np.zeros((0, 3)), np.zeros((0, 3), int), process=False)
+    out = evaluate_meshes(empty, sphere(), n_points=1000)
+    assert out["recon_empty"]
+    assert out["accuracy_cm"] == float("inf") and out["completion_cm"] == float("inf")
+    assert out["completion_ratio"] == 0.0 and out["reference_swapped"]["comp_ratio"] == 0.0
+    with pytest.raises(ValueError, match="ground-truth"):
+        evaluate_meshes(sphere(), empty, n_points=1000)
+
+
+def box_sdf(points, half):
+    q = np.abs(points) - half[None, :]
+    return np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
+
+
+def test_mad_of_exact_sdf_is_zero():
+    half = np.array([1.0, 0.6, 0.4])
+    box = trimesh.creation.box(extents=2 * half)
+    assert mad(lambda p: box_sdf(p, half), box, n_points=200_000, seed=0) < 1e-4
+    ball = sphere()
+    exact = lambda p: np.linalg.norm(p, axis=1) - 1.0
+    assert mad(exact, ball, n_points=50_000) < 0.1  # the icosphere's faces lie within 1 mm inside
+    assert mad(lambda p: np.linalg.norm(p, axis=1) - 1.05, ball, n_points=50_000) == pytest.approx(5.0, abs=0.15)
+
+
+def test_mad_jitted_fixed_chunks():
+    traces = []
+
+    @jax.jit
+    def sdf(p):
+        traces.append(p.shape)
+        return jnp.linalg.norm(p, axis=1) - 0.9
+
+    ball = sphere()
+    value = mad(sdf, ball, n_points=10_000, seed=3, chunk=4096)
+    assert traces == [(4096, 3)]
+    points = sample_surface(ball, 10_000, seed=3)
+    assert value == pytest.approx(np.abs(np.linalg.norm(points, axis=1) - 0.9).mean() * 100, rel=1e-5)
