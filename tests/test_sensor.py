@@ -1,0 +1,127 @@
+"""The MuJoCo RGB-D sensor against a plain numpy ray-triangle reference."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from narutojax import geometry, scenes
+from narutojax.config import CameraConfig
+from narutojax.sim import Sensor
+from tests.raytri import reference_depth
+
+
+def room_with_table(path, colors="vertex"):
+    """A closed 4 x 3 x 2.5 m room (inward faces) with a box table, written as a PLY file."""
+    room = trimesh.creation.box((4.0, 3.0, 2.5)).subdivide().subdivide()
+    room.invert()
+    table = trimesh.creation.box((1.0, 0.6, 0.7))
+    table.apply_translation((0.5, 0.2, -0.9))
+    mesh = trimesh.util.concatenate([room, table])
+    rng = np.random.default_rng(3)
+    if colors == "vertex":
+        mesh.visual.vertex_colors = (rng.random((len(mesh.vertices), 4)) * 255).astype(np.uint8)
+    mesh.export(path)
+    return path
+
+
+def random_rays(rng, n, lo, hi):
+    origins = rng.uniform(lo, hi, (n, 3))
+    dirs = rng.normal(size=(n, 3))
+    return origins, dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
+
+
+def test_depth_matches_reference_on_loaded_mesh(tmp_path):
+    scene = scenes.load(str(room_with_table(tmp_path / "room.ply")))
+    sensor = Sensor(scene, CameraConfig(downsample=8))
+    rng = np.random.default_rng(0)
+    origins, dirs = random_rays(rng, 1000, (-1.8, -1.3, -1.0), (-0.2, 1.3, 1.0))
+    hits = sensor.cast(origins, dirs)
+    t_ref, face_ref = reference_depth(origins, dirs, scene.triangles())
+    assert np.all(t_ref > 0)  # closed room: every ray hits
+    close = np.abs(hits.depth - t_ref) <= 1e-4
+    assert close.mean() >= 0.999
+    assert np.mean(hits.face_id == face_ref) >= 0.99  # faces may differ only on shared edges
+
+
+@pytest.mark.parametrize("preset", ["room", "office", "apartment"])
+def test_depth_matches_reference_on_procedural_presets(preset):
+    from narutojax.scenes.procedural import make_procedural_with_layout, sample_free_points
+
+    scene, layout = make_procedural_with_layout(preset, 0)
+    sensor = Sensor(scene, CameraConfig(downsample=8))
+    rng = np.random.default_rng(1)
+    starts = sample_free_points(layout, 20, seed=2)
+    origins = starts[rng.integers(0, 20, 1000)]
+    dirs = rng.normal(size=(1000, 3))
+    hits = sensor.cast(origins, dirs)
+    t_ref, _ = reference_depth(origins, dirs, scene.triangles(), chunk=4)
+    assert np.mean(np.abs(hits.depth - t_ref) <= 1e-4) >= 0.999
+
+
+def test_colour_is_barycentric_vertex_colour(tmp_path):
+    scene = scenes.load(str(room_with_table(tmp_path / "room.ply")))
+    assert scene.color_source == "vertex"
+    sensor = Sensor(scene, CameraConfig(downsample=8))
+    rng = np.random.default_rng(5)
+    origins, dirs = random_rays(rng, 400, (-1.5, -1.0, -0.5), (-0.5, 1.0, 0.8))
+    hits = sensor.cast(origins, dirs)
+    t_ref, face_ref = reference_depth(origins, dirs, scene.triangles())
+    point = origins + dirs * t_ref[:, None]
+    tri = scene.triangles()[face_ref].astype(np.float64)
+    # barycentric weights of the reference hit by solving the 2x2 normal equations by hand
+    e1, e2, rel = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0], point - tri[:, 0]
+    g = np.stack([np.stack([(e1 * e1).sum(1), (e1 * e2).sum(1)], 1), np.stack([(e1 * e2).sum(1), (e2 * e2).sum(1)], 1)], 1)
+    uv = np.linalg.solve(g, np.stack([(rel * e1).sum(1), (rel * e2).sum(1)], 1)[..., None])[..., 0]
+    bary = np.stack([1 - uv[:, 0] - uv[:, 1], uv[:, 0], uv[:, 1]], 1)
+    expected = np.einsum("nk,nkc->nc", bary, scene.vertex_colors[scene.faces[face_ref]])
+    assert np.max(np.abs(hits.rgb - expected)) <= 1.0 / 255.0
+
+
+def test_render_gives_z_depth_and_image_shapes(tmp_path):
+    scene = scenes.load(str(room_with_table(tmp_path / "room.ply")))
+    camera = CameraConfig(downsample=10)
+    sensor = Sensor(scene, camera)
+    # camera at x = -1 looking along -x at the wall x = -2: z-depth is 1 m for every pixel on it
+    c2w = np.asarray(geometry.look_at([-1.0, 0.0, 0.0], [-2.0, 0.0, 0.0]))
+    rgb, depth = sensor.render(c2w)
+    assert rgb.shape == (68, 120, 3) and depth.shape == (68, 120)
+    assert rgb.min() >= 0.0 and rgb.max() <= 1.0
+    centre = depth[20:48, 40:80]
+    np.testing.assert_allclose(centre, 1.0, atol=1e-5)
+    sub_rgb, sub_depth = sensor.render_pixels(c2w, np.array([0, 121, 68 * 120 - 1]))
+    np.testing.assert_allclose(sub_depth, depth.ravel()[[0, 121, 68 * 120 - 1]])
+
+
+def test_depth_noise_is_seeded_and_range_limited(tmp_path):
+    scene = scenes.load(str(room_with_table(tmp_path / "room.ply")))
+    noisy = Sensor(scene, CameraConfig(downsample=10, depth_noise_std=0.01))
+    c2w = np.asarray(geometry.look_at([-1.0, 0.0, 0.0], [-2.0, 0.0, 0.0]))
+    _, d1 = noisy.render(c2w, noise_seed=4)
+    _, d2 = noisy.render(c2w, noise_seed=4)
+    np.testing.assert_array_equal(d1, d2)
+    assert 0.005 < np.std(d1[20:48, 40:80] - 1.0) < 0.02
+    short = Sensor(scene, CameraConfig(downsample=10, max_depth=1.5))
+    _, d = short.render(np.asarray(geometry.look_at([-1.0, 0.0, 0.0], [2.0, 0.0, 0.0])))
+    assert np.all(d[30:38, 55:65] == 0.0)  # the far wall (3 m) is out of range
+
+
+def test_segment_free_against_walls_and_table(tmp_path):
+    scene = scenes.load(str(room_with_table(tmp_path / "room.ply")))
+    sensor = Sensor(scene, CameraConfig(downsample=10))
+    assert sensor.segment_free([-1.0, 0.0, 0.0], [-1.9, 0.0, 0.0], 0.05)  # stops 10 cm before the wall
+    assert not sensor.segment_free([-1.0, 0.0, 0.0], [-1.97, 0.0, 0.0], 0.05)  # sphere would enter it
+    # over the table top (z = -0.55) at 10 cm clearance and then through it
+    assert sensor.segment_free([0.2, 0.2, -0.45], [0.8, 0.2, -0.45], 0.05)
+    assert not sensor.segment_free([-0.5, 0.2, -0.9], [1.5, 0.2, -0.9], 0.05)
+
+
+def test_equirect_depth_closed_and_open(tmp_path):
+    room = trimesh.creation.box((4.0, 3.0, 2.5))
+    room.invert()
+    closed = scenes.make_scene(room.vertices, room.faces, "closed")
+    pano = Sensor(closed, CameraConfig(downsample=10)).equirect_depth([0.0, 0.0, 0.0], 64, 32)
+    assert pano.shape == (32, 64) and np.all(pano > 0)
+    up = room.triangles_center[:, 2] > 1.2  # the ceiling quad
+    opened = scenes.make_scene(room.vertices, room.faces[~up], "open")
+    pano = Sensor(opened, CameraConfig(downsample=10)).equirect_depth([0.0, 0.0, 0.0], 64, 32)
+    assert np.all(pano[0] == 0) and np.all(pano[-1] > 0)
