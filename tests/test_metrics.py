@@ -153,3 +153,39 @@ def test_mad_jitted_fixed_chunks():
     assert traces == [(4096, 3)]
     points = sample_surface(ball, 10_000, seed=3)
     assert value == pytest.approx(np.abs(np.linalg.norm(points, axis=1) - 0.9).mean() * 100, rel=1e-5)
+
+
+# ----------------------------------------------------------------------------- reports
+
+
+def test_markdown_table_and_row():
+    from narutojax.eval.report import markdown_row, markdown_table
+
+    a = point_metrics(np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]), np.array([[0.0, 0.0, 0.02], [1.0, 0.0, 0.1], [5.0, 0.0, 0.0]]))
+    b = dict(a, accuracy_cm=2.0, completion_cm=float("inf"))
+    assert markdown_row("x", a).startswith("| x | 6.00 | 137.33 | 33.33 | 137.33 | 6.00 | 50.00 |")
+    table = markdown_table({"office0": a, "room0": b}, gt_label="GT culled by virtual cameras", mean_row=True)
+    lines = table.splitlines()
+    assert lines[0] == "Ground truth: GT culled by virtual cameras."
+    assert lines[2].startswith("| run | Acc (cm) | Comp (cm) | Comp ratio (%) | ref. Acc (cm)")
+    assert lines[4].startswith("| office0 | 6.00 | 137.33 |")
+    assert lines[5].startswith("| room0 | 2.00 | inf |")
+    assert lines[6].startswith("| mean | 4.00 | inf | 33.33 |")
+    plain = markdown_table([("a", dict(a, mad_cm=1.44))], reference=False)
+    assert plain.splitlines()[0] == "| run | Acc (cm) | Comp (cm) | Comp ratio (%) | MAD (cm) |"
+    assert plain.splitlines()[2] == "| a | 6.00 | 137.33 | 33.33 | 1.44 |"
+
+
+def test_metrics_json_roundtrip(tmp_path):
+    from narutojax.eval.report import mean_metrics, read_metrics_json, write_metrics_json
+
+    empty = trimesh.Trimesh(np.zeros((0, 3)), np.zeros((0, 3), int), process=False)
+    out = evaluate_meshes(empty, sphere(), n_points=100)
+    path = write_metrics_json({"trial0": out, "n": np.int64(3), "x": np.float32(0.5)}, tmp_path / "sub" / "m.json")
+    back = read_metrics_json(path)
+    assert back["trial0"]["accuracy_cm"] is None and back["trial0"]["recon_empty"] is True
+    assert back["trial0"]["completion_ratio"] == 0.0 and back["n"] == 3 and back["x"] == 0.5
+    mean = mean_metrics([{"a": 1.0, "r": {"b": 2.0}, "flag": True}, {"a": 3.0, "r": {"b": 4.0}}])
+    assert mean == {"a": 2.0, "r": {"b": 3.0}}
+    with pytest.raises(FileNotFoundError, match="metrics file"):
+        read_metrics_json(tmp_path / "missing.json")
