@@ -151,7 +151,8 @@ class Sensor:
 
     def distance_to_surface(self, points: np.ndarray, radius: float) -> np.ndarray:
         """Exact distance to the mesh for points within ``radius`` of it, else inf. (N, 3) -> (N,)."""
-        return self.locator.min_distance(np.asarray(points, np.float64).reshape(-1, 3), radius)
+        points = np.asarray(points, np.float64).reshape(-1, 3)
+        return np.array([self.locator.min_distance(p[None], radius)[0] for p in points])
 
     def segment_free(self, p0, p1, radius: float = 0.05, spacing: float = 0.01) -> bool:
         """Whether a sphere of ``radius`` moves from p0 to p1 without entering the mesh.

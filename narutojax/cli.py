@@ -1,0 +1,126 @@
+"""Command line: ``narutojax run|demo|map|eval|scene|bench``.
+
+Every command prints one clear line and exits non-zero on bad input (a missing dataset, a bad
+``--set``), never a deep traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def _add_common(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--data-root", default="", help="dataset root (default: $NARUTOJAX_DATA or ./data)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="config override, e.g. camera.downsample=4 (repeatable)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="narutojax", description="NARUTO neural active reconstruction in JAX")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    scene = sub.add_parser("scene", help="write a scene's mesh, a top-down preview and one RGB-D pair")
+    scene.add_argument("spec", help="procedural:<preset>[:<seed>], replica:<scene>, mp3d:<scene> or a mesh path")
+    scene.add_argument("--out", required=True, help="output folder")
+    _add_common(scene)
+
+    bench = sub.add_parser("bench", help="print named speed figures")
+    bench.add_argument("--json", action="store_true", help="print one JSON object")
+    bench.add_argument("--only", default="", help="comma list of groups: render, map, plan (default: all)")
+
+    from narutojax import commands
+
+    commands.register(sub, _add_common)
+    return parser
+
+
+def _config_for(args, preset: str = "demo", spec: str | None = None):
+    from narutojax import config as C
+
+    cfg = C.PRESETS[preset]() if preset not in ("replica", "mp3d") else C.PRESETS[preset](spec.split(":", 1)[-1] if spec else "office0")
+    cfg = C.override(cfg, args.overrides)
+    import dataclasses
+
+    scene_cfg = cfg.scene
+    if spec:
+        scene_cfg = dataclasses.replace(scene_cfg, spec=spec)
+    if getattr(args, "data_root", ""):
+        scene_cfg = dataclasses.replace(scene_cfg, data_root=args.data_root)
+    return dataclasses.replace(cfg, scene=scene_cfg)
+
+
+def cmd_scene(args) -> int:
+    import numpy as np
+
+    from narutojax import geometry, scenes
+    from narutojax.sim import Sensor
+    from narutojax.sim.free_space import sample_free_points
+    from narutojax.viz.preview import floor_plan, save_floor_plan, save_rgbd
+
+    cfg = _config_for(args, "demo", args.spec)
+    scene = scenes.load(cfg.scene.spec, cfg.scene)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_scene_mesh(scene, out / "mesh.ply")
+    sensor = Sensor(scene, cfg.camera)
+    image, extent = floor_plan(sensor)
+    save_floor_plan(out / "preview.png", image, extent, title=scene.name)
+    start = sample_free_points(sensor, 1, seed=0)[0]
+    centre = np.asarray(scene.bound, np.float64).mean(axis=1)
+    target = np.array([centre[0], centre[1], start[2]]) if np.linalg.norm(centre[:2] - start[:2]) > 0.5 else start + np.array([1.0, 0.0, 0.0])
+    rgb, depth = sensor.render(np.asarray(geometry.look_at(start, target)))
+    save_rgbd(out / "rgbd.png", rgb, depth, title=f"{scene.name} from {np.round(start, 2).tolist()}")
+    print(f"{scene.name}: {len(scene.vertices)} vertices, {scene.n_faces} faces, colour {scene.color_source}, bound {scene.bound.tolist()} -> {out}")
+    return 0
+
+
+def write_scene_mesh(scene, path) -> None:
+    """Write a Scene as a PLY with vertex colours (face / texture colours sampled per vertex)."""
+    import numpy as np
+    import trimesh
+
+    mesh = trimesh.Trimesh(scene.vertices, scene.faces, process=False)
+    if scene.color_source == "vertex":
+        mesh.visual.vertex_colors = (np.clip(scene.vertex_colors, 0, 1) * 255).astype(np.uint8)
+    elif scene.color_source == "face":
+        mesh.visual.face_colors = (np.clip(scene.face_colors, 0, 1) * 255).astype(np.uint8)
+    mesh.export(path)
+
+
+def cmd_bench(args) -> int:
+    from narutojax import bench
+
+    groups = [g for g in args.only.split(",") if g] or list(bench.GROUPS)
+    unknown = [g for g in groups if g not in bench.GROUPS]
+    if unknown:
+        raise ValueError(f"--only: unknown group(s) {', '.join(unknown)}; known: {', '.join(bench.GROUPS)}")
+    figures = bench.run(groups)
+    if args.json:
+        print(json.dumps(figures, indent=2, sort_keys=True))
+    else:
+        for key, value in sorted(figures.items()):
+            print(f"{key:28s} {value}")
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    from narutojax import commands
+    from narutojax.scenes import SceneError
+
+    handlers = {"scene": cmd_scene, "bench": cmd_bench, **commands.HANDLERS}
+    try:
+        return int(handlers[args.command](args) or 0)
+    except (SceneError, ValueError, FileNotFoundError) as err:
+        print(f"narutojax {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"narutojax {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
