@@ -1,0 +1,383 @@
+"""Seeded procedural indoor scenes: closed rooms, furniture, patterned vertex colours.
+
+``make_procedural(preset, seed)`` builds a ``Scene`` named ``procedural:<preset>:<seed>``:
+
+- ``room``: one Replica-room-like living room, about 7 x 4 x 3 m;
+- ``office``: about 7 x 6 x 3 m, desks with monitors and office chairs, a meeting table, shelves,
+  a sofa, cabinets, plants;
+- ``apartment``: about 12 x 8.5 x 2.8 m (~100 m^2, MP3D-like), a living room, a kitchen with
+  dining table and two bedrooms, joined by doorways (>= 0.9 m wide, >= 2.1 m high).
+
+Geometry is a union of axis-aligned boxes (``floorplan``, ``furniture``) meshed by ``boxmesh``:
+only the surfaces a free point can see are emitted (the inside of the shell, both sides of the
+interior walls and their door reveals, no object bottoms on the floor, no hidden or coplanar
+faces), as quads of 5-10 cm carrying patterned per-vertex colours (``palette``). Thin parts
+(table and chair legs, lamp poles, plant stems, monitor necks) are 2-5 cm wide. Everything is
+float64 from ``np.random.default_rng(seed)``, cast to float32 at the end: the same (preset,
+seed) gives the same bytes everywhere. ``sample_free_points`` draws start positions clear of
+all geometry from the layout.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from narutojax.scenes import furniture as fu
+from narutojax.scenes.base import Scene, SceneError, make_scene
+from narutojax.scenes.boxmesh import paint_quads, visible_quads
+from narutojax.scenes.floorplan import (
+    DOOR_ZONE,
+    BoxList,
+    Room,
+    add_ceiling_lights,
+    add_shell,
+    centred,
+    place,
+    rotate_parts,
+    shift_parts,
+)
+
+PRESETS = ("room", "office", "apartment")
+INNER_WALL = 0.1  # interior wall thickness of the apartment, metres
+DOOR_HEIGHT = 2.1  # minimum door opening height, metres
+DOOR_WIDTH = 0.9  # minimum door opening width, metres
+
+
+@dataclass(frozen=True, eq=False)
+class ProceduralLayout:
+    """What a procedural scene is made of, for free-space queries and tests.
+
+    interior: (2, 3) [lo, hi] of the building's inside; rooms: (R, 2, 3) room interiors (floor to
+    ceiling); doors: (D, 2, 3) door openings through interior walls; box_lo, box_hi: (B, 3) every
+    solid box (slabs, walls, furniture parts; free space = interior minus their union);
+    box_kind / box_role: (B,) labels; box_object: (B,) furniture index or -1; objects: kind per
+    furniture index; box_material: (B,) rows (pattern, color_a, color_b, scale, grain, cell).
+    """
+
+    preset: str
+    seed: int
+    interior: np.ndarray
+    rooms: np.ndarray
+    room_names: tuple
+    doors: np.ndarray
+    box_lo: np.ndarray
+    box_hi: np.ndarray
+    box_kind: tuple
+    box_role: tuple
+    box_object: np.ndarray
+    objects: tuple
+    box_material: tuple
+
+
+# --- furniture groups (local frame: back at +y) ---------------------------------------------
+
+
+def _lounge(rng):
+    seats = int(rng.integers(2, 4))
+    parts = fu.sofa(rng, round(seats * 0.62 + 0.4, 3), seats)
+    front = min(p[0][1] for p in parts)
+    w, d = round(rng.uniform(0.9, 1.2), 3), round(rng.uniform(0.5, 0.65), 3)
+    table = fu.table(rng, w, d, round(rng.uniform(0.4, 0.46), 3), leg=round(rng.uniform(0.035, 0.05), 3))
+    return parts + shift_parts(table, 0.0, front - 0.42 - d / 2)
+
+
+def _dining(rng, long_side=2):
+    w = round(rng.uniform(1.2, 1.6) if long_side == 2 else rng.uniform(1.8, 2.2), 3)
+    d = round(rng.uniform(0.8, 0.95), 3)
+    parts = fu.table(rng, w, d, round(rng.uniform(0.73, 0.77), 3))
+    chair = fu.chair(rng)
+    cd = max(p[1][1] for p in chair) - min(p[0][1] for p in chair)
+    for sign in (-1, 1):
+        for k in range(long_side):
+            x = (k + 0.5) * w / long_side - w / 2
+            rotated = rotate_parts(chair, 2 if sign < 0 else 0)
+            parts += shift_parts(rotated, x, sign * (d / 2 + 0.1 + cd / 2))
+    if rng.uniform() < 0.5:
+        parts += shift_parts(rotate_parts(chair, 1), -(w / 2 + 0.1 + cd / 2), 0.0)
+    return centred(parts)
+
+
+def _meeting(rng):
+    return _dining(rng, long_side=3)
+
+
+def _desk_set(rng):
+    w, d = round(rng.uniform(1.2, 1.6), 3), round(rng.uniform(0.65, 0.8), 3)
+    parts = fu.desk(rng, w, d)
+    return centred(parts + shift_parts(rotate_parts(fu.office_chair(rng), 2), round(rng.uniform(-0.2, 0.2), 3), -d / 2 - 0.38))
+
+
+def _bed_set(rng):
+    parts = fu.bed(rng)
+    x0, x1 = min(p[0][0] for p in parts), max(p[1][0] for p in parts)
+    back = max(p[1][1] for p in parts)
+    for side in (-1, 1) if rng.uniform() < 0.7 else (1,):
+        w, d, h = round(rng.uniform(0.4, 0.5), 3), 0.4, round(rng.uniform(0.48, 0.56), 3)
+        stand = fu.cabinet(rng, w, d, h, 1) + fu.table_lamp(rng, 0.0, 0.0, h)
+        x = x1 + 0.08 + w / 2 if side > 0 else x0 - 0.08 - w / 2
+        parts += shift_parts(stand, x, back - d / 2)
+    return centred(parts)
+
+
+_ITEMS = {
+    "lounge": _lounge,
+    "dining": _dining,
+    "meeting": _meeting,
+    "desk": _desk_set,
+    "bed": _bed_set,
+    "sofa": lambda rng: fu.sofa(rng, round(rng.uniform(1.6, 2.2), 3), 3),
+    "armchair": lambda rng: fu.sofa(rng, round(rng.uniform(0.85, 1.0), 3), 1),
+    "tv": lambda rng: fu.tv_stand(rng, round(rng.uniform(1.4, 1.9), 3)),
+    "shelf": lambda rng: fu.shelf(rng, round(rng.uniform(0.7, 1.2), 3), round(rng.uniform(1.5, 2.1), 3)),
+    "cabinet": lambda rng: fu.cabinet(
+        rng, round(rng.uniform(0.8, 1.4), 3), round(rng.uniform(0.4, 0.5), 3), round(rng.uniform(0.7, 1.0), 3), 2
+    ),
+    "wardrobe": lambda rng: fu.cabinet(rng, round(rng.uniform(1.0, 1.6), 3), 0.6, round(rng.uniform(1.9, 2.1), 3), 3),
+    "counter": lambda rng: fu.counter(rng, round(rng.uniform(1.8, 2.6), 3)),
+    "floor_lamp": fu.floor_lamp,
+    "plant": fu.plant,
+    "boxes": fu.box_stack,
+}
+
+# (item, placement mode, corridor gap in metres, probability), in placement order
+_LIVING = (
+    ("lounge", "wall", 0.8, 1.0),
+    ("tv", "wall", 0.8, 0.8),
+    ("shelf", "wall", 0.6, 1.0),
+    ("armchair", "wall", 0.6, 0.6),
+    ("shelf", "wall", 0.6, 0.5),
+    ("cabinet", "wall", 0.6, 0.5),
+    ("floor_lamp", "wall", 0.3, 1.0),
+    ("plant", "wall", 0.3, 1.0),
+    ("plant", "wall", 0.3, 0.6),
+    ("boxes", "wall", 0.3, 0.8),
+    ("boxes", "wall", 0.3, 0.5),
+)
+_ROOM = _LIVING[:1] + (("dining", "free", 0.8, 0.8),) + _LIVING[1:]
+_OFFICE = (
+    ("meeting", "free", 0.8, 0.9),
+    ("desk", "wall", 0.7, 1.0),
+    ("desk", "wall", 0.7, 1.0),
+    ("desk", "wall", 0.7, 1.0),
+    ("desk", "wall", 0.7, 0.9),
+    ("desk", "wall", 0.7, 0.6),
+    ("sofa", "wall", 0.8, 0.9),
+    ("shelf", "wall", 0.6, 1.0),
+    ("shelf", "wall", 0.6, 0.8),
+    ("cabinet", "wall", 0.6, 0.8),
+    ("shelf", "wall", 0.6, 0.5),
+    ("floor_lamp", "wall", 0.3, 1.0),
+    ("plant", "wall", 0.3, 1.0),
+    ("plant", "wall", 0.3, 0.8),
+    ("plant", "wall", 0.3, 0.5),
+    ("boxes", "wall", 0.3, 0.8),
+    ("boxes", "wall", 0.3, 0.6),
+)
+_KITCHEN = (
+    ("counter", "wall", 0.8, 1.0),
+    ("dining", "free", 0.8, 1.0),
+    ("shelf", "wall", 0.6, 0.6),
+    ("cabinet", "wall", 0.6, 0.5),
+    ("plant", "wall", 0.3, 0.8),
+    ("boxes", "wall", 0.3, 0.6),
+)
+_BEDROOM = (
+    ("bed", "wall", 0.8, 1.0),
+    ("wardrobe", "wall", 0.7, 0.9),
+    ("desk", "wall", 0.7, 0.6),
+    ("shelf", "wall", 0.6, 0.5),
+    ("plant", "wall", 0.3, 0.7),
+    ("floor_lamp", "wall", 0.3, 0.5),
+    ("boxes", "wall", 0.3, 0.7),
+)
+
+
+def _u(rng, a, b):
+    return round(float(rng.uniform(a, b)), 3)
+
+
+def _apartment_plan(rng):
+    """Four rooms: living (-x, -y), kitchen (-x, +y), bedrooms (+x, +y) and (+x, -y), with doorways."""
+    width, depth, height = _u(rng, 11.7, 12.3), _u(rng, 8.2, 8.8), _u(rng, 2.75, 2.85)
+    a, b, c, h = _u(rng, 6.6, 7.4), _u(rng, 3.3, 3.9), _u(rng, 5.4, 5.9), INNER_WALL / 2
+    rooms = [(0.0, 0.0, a - h, c - h), (0.0, c + h, a - h, depth), (a + h, b + h, width, depth), (a + h, 0.0, width, b - h)]
+    names = ("living", "kitchen", "bedroom", "bedroom")
+
+    def door_x(y0, y1, w):  # a door through the wall x = a, within y in [y0, y1]
+        s = _u(rng, y0 + 0.25, y1 - 0.25 - w)
+        return ([a - h, s, 0.0], [a + h, round(s + w, 3), _u(rng, DOOR_HEIGHT, 2.2)])
+
+    doors = [door_x(0.0, b - h, _u(rng, DOOR_WIDTH, 1.0))]
+    if rng.uniform() < 0.5:
+        doors.append(door_x(b + h, c - h, _u(rng, DOOR_WIDTH, 1.0)))
+    else:
+        doors.append(door_x(c + h, depth, _u(rng, DOOR_WIDTH, 1.0)))
+    w = _u(rng, 1.2, 1.8)
+    s = _u(rng, 0.4, a - h - 0.4 - w)
+    doors.append(([s, c - h, 0.0], [round(s + w, 3), c + h, _u(rng, DOOR_HEIGHT, 2.3)]))
+    floors = (str(rng.choice(["floor_wood", "carpet"])), "floor_tile", "carpet", str(rng.choice(["floor_wood", "carpet"])))
+    return (width, depth, height), rooms, names, floors, doors, (_LIVING, _KITCHEN, _BEDROOM, _BEDROOM)
+
+
+def _door_zones(rect, doors):
+    """Rectangles inside room ``rect`` in front of each doorway that opens into it."""
+    zones = []
+    for lo, hi in doors:
+        n = 0 if hi[0] - lo[0] < hi[1] - lo[1] else 1  # the wall's normal axis
+        s = 1 - n
+        if not (lo[s] < rect[s + 2] and hi[s] > rect[s]):
+            continue
+        zone = np.zeros(4)
+        zone[s], zone[s + 2] = lo[s] - 0.2, hi[s] + 0.2
+        if abs(rect[n] - hi[n]) < 1e-6:
+            zone[n], zone[n + 2] = hi[n], hi[n] + DOOR_ZONE
+        elif abs(rect[n + 2] - lo[n]) < 1e-6:
+            zone[n], zone[n + 2] = lo[n] - DOOR_ZONE, lo[n]
+        else:
+            continue
+        zones.append(zone)
+    return zones
+
+
+def check_preset(preset: str) -> str:
+    """Return ``preset`` if it is a known preset, else raise SceneError naming it and the known ones."""
+    if preset not in PRESETS:
+        raise SceneError(f"unknown procedural preset {preset!r}; known presets: {', '.join(PRESETS)}")
+    return preset
+
+
+def procedural_layout(preset: str, seed: int = 0) -> ProceduralLayout:
+    """The box layout of a procedural scene (cheap: no mesh). Raises SceneError for unknown presets."""
+    check_preset(preset)
+    seed = int(seed)
+    rng = np.random.default_rng([seed, PRESETS.index(preset)])
+    if preset == "apartment":
+        size, rooms, names, floors, doors, programs = _apartment_plan(rng)
+    else:
+        size = (
+            (_u(rng, 6.7, 7.3), _u(rng, 3.8, 4.2), _u(rng, 2.9, 3.1))
+            if preset == "room"
+            else (_u(rng, 6.7, 7.3), _u(rng, 5.7, 6.3), _u(rng, 2.9, 3.1))
+        )
+        rooms, names, doors = [(0.0, 0.0, size[0], size[1])], (preset,), []
+        floors = (str(rng.choice(["floor_wood", "carpet"] if preset == "room" else ["floor_tile", "carpet"])),)
+        programs = (_ROOM if preset == "room" else _OFFICE,)
+    boxes = BoxList()
+    add_shell(rng, boxes, size, rooms, floors, doors, INNER_WALL)
+    for rect in rooms:
+        add_ceiling_lights(rng, boxes, rect, size[2])
+    for rect, program in zip(rooms, programs):
+        room = Room(rect, size[2], _door_zones(rect, doors))
+        for name, mode, gap, prob in program:
+            if rng.uniform() >= prob:
+                continue
+            parts = centred(_ITEMS[name](rng))
+            world = place(rng, room, parts, mode, gap)
+            if world is not None:
+                boxes.add_object(rng, name, world)
+        for _ in range(int(rng.integers(1, 4))):
+            w, h = _u(rng, 0.5, 1.2), _u(rng, 0.4, 0.8)
+            z = _u(rng, 1.2, min(1.7, size[2] - 0.2 - h))
+            world = place(rng, room, fu.painting(rng, w, h), "hang", 0.0, z=z)
+            if world is not None:
+                boxes.add_object(rng, "painting", world)
+    lo, hi = np.array(boxes.lo), np.array(boxes.hi)
+    rooms3 = np.array([[[r[0], r[1], 0.0], [r[2], r[3], size[2]]] for r in rooms])
+    doors3 = np.array([[d[0], d[1]] for d in doors], np.float64).reshape(-1, 2, 3)
+    if preset == "apartment":  # mirror the plan by the seed
+        for axis in (0, 1):
+            if rng.uniform() < 0.5:
+                ext = size[axis]
+                lo[:, axis], hi[:, axis] = ext - hi[:, axis], ext - lo[:, axis]
+                for arr in (rooms3, doors3):
+                    arr[:, 0, axis], arr[:, 1, axis] = ext - arr[:, 1, axis], ext - arr[:, 0, axis].copy()
+    return ProceduralLayout(
+        preset=preset,
+        seed=seed,
+        interior=np.array([[0.0, 0.0, 0.0], list(size)]),
+        rooms=np.round(rooms3, 4),
+        room_names=tuple(names),
+        doors=np.round(doors3, 4),
+        box_lo=np.round(lo, 4),
+        box_hi=np.round(hi, 4),
+        box_kind=tuple(boxes.kind),
+        box_role=tuple(boxes.role),
+        box_object=np.array(boxes.obj, np.int64),
+        objects=tuple(boxes.objects),
+        box_material=tuple(boxes.mat),
+    )
+
+
+def mesh_layout(layout: ProceduralLayout) -> Scene:
+    """Mesh a layout: visible box faces as 2 triangles per grid cell, with patterned vertex colours."""
+    mats = layout.box_material
+    pattern = np.array([m[0] for m in mats], np.int64)
+    color_a, color_b = np.array([m[1] for m in mats]), np.array([m[2] for m in mats])
+    scale, grain, cell = (np.array([m[k] for m in mats], np.float64) for k in (3, 4, 5))
+    corners, owner = visible_quads(layout.box_lo, layout.box_hi, cell, layout.interior[0], layout.interior[1])
+    colors = paint_quads(corners, owner, pattern, color_a, color_b, scale, grain, layout.seed)
+    quad = np.arange(4 * len(corners), dtype=np.int64).reshape(-1, 4)
+    faces = quad[:, [0, 1, 2, 0, 2, 3]].reshape(-1, 3)
+    name = f"procedural:{layout.preset}:{layout.seed}"
+    return make_scene(corners.reshape(-1, 3), faces, name, vertex_colors=colors.reshape(-1, 3))
+
+
+def make_procedural_with_layout(preset: str, seed: int = 0) -> tuple[Scene, ProceduralLayout]:
+    """The scene ``procedural:<preset>:<seed>`` and its layout (room boxes, solid boxes)."""
+    layout = procedural_layout(preset, seed)
+    return mesh_layout(layout), layout
+
+
+def make_procedural(preset: str, seed: int = 0) -> Scene:
+    """A seeded procedural indoor scene (presets: room, office, apartment); bound = mesh box + 0.1 m."""
+    return make_procedural_with_layout(preset, seed)[0]
+
+
+def _layout_of(source) -> ProceduralLayout:
+    if isinstance(source, ProceduralLayout):
+        return source
+    name = source.name if isinstance(source, Scene) else str(source)
+    match = re.fullmatch(r"procedural:([a-z]+)(?::(-?\d+))?", name)
+    if match is None:
+        raise SceneError(f"sample_free_points needs a ProceduralLayout or a procedural scene, got {name!r}")
+    return procedural_layout(match.group(1), int(match.group(2) or 0))
+
+
+def clearance_to_boxes(layout: ProceduralLayout, points: np.ndarray) -> np.ndarray:
+    """Distance from each point to the nearest solid box (0 inside one). points: (N, 3) -> (N,) float64."""
+    points = np.asarray(points, np.float64)
+    out = np.empty(len(points))
+    for start in range(0, len(points), 256):
+        p = points[start : start + 256, None, :]
+        gap = np.maximum(np.maximum(layout.box_lo[None] - p, p - layout.box_hi[None]), 0.0)
+        out[start : start + 256] = np.sqrt((gap * gap).sum(axis=2)).min(axis=1)
+    return out
+
+
+def sample_free_points(source, n: int, seed: int = 0, clearance: float = 0.3) -> np.ndarray:
+    """Uniform random points inside the building at least ``clearance`` metres from all geometry.
+
+    source: a ProceduralLayout, a procedural Scene, or a spec string "procedural:<preset>[:<seed>]";
+    n: number of points; seed: sampling seed. Returns (n, 3) float32. Raises SceneError when free
+    space that clear cannot be found.
+    """
+    layout = _layout_of(source)
+    if n < 0 or clearance < 0:
+        raise SceneError(f"sample_free_points: n ({n}) and clearance ({clearance}) must be >= 0")
+    rng = np.random.default_rng([int(seed), 7])
+    found, total = [], 0
+    for _ in range(200):
+        if total >= n:
+            break
+        cand = rng.uniform(layout.interior[0], layout.interior[1], size=(max(4 * (n - total), 64), 3))
+        ok = cand[clearance_to_boxes(layout, cand) >= clearance]
+        found.append(ok)
+        total += len(ok)
+    if total < n:
+        raise SceneError(
+            f"procedural:{layout.preset}:{layout.seed}: found only {total} of {n} points {clearance} m from all geometry"
+        )
+    return np.concatenate(found)[:n].astype(np.float32)
