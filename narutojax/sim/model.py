@@ -29,11 +29,12 @@ def split_faces(vertices: np.ndarray, faces: np.ndarray, max_faces: int) -> list
     return groups
 
 
-def build_model(scene: Scene, max_faces_per_geom: int = 20000) -> mujoco.MjModel:
+def build_model(scene: Scene, max_faces_per_geom: int = 1_000_000) -> mujoco.MjModel:
     """Compile an MjModel holding the scene as static mesh geoms (world body, no contacts).
 
-    Large meshes are split into spatially compact geoms so that MuJoCo's per-geom bounding
-    tests prune most of them for each ray.
+    Meshes above ``max_faces_per_geom`` are split into spatially compact geoms. MuJoCo's mesh
+    ray test walks a per-mesh BVH, so one geom is fastest: on ``procedural:office`` (90k faces)
+    1 geom cast 0.26 M rays/s against 0.22 (8 geoms) and 0.13 (32 geoms) on the 2-core machine.
     """
     spec = mujoco.MjSpec()
     spec.modelname = "narutojax_scene"

@@ -40,7 +40,7 @@ class Sensor:
     threads: ray-casting threads (one MjData each).
     """
 
-    def __init__(self, scene: Scene, camera: CameraConfig | None = None, threads: int = 2, max_faces_per_geom: int = 20000):
+    def __init__(self, scene: Scene, camera: CameraConfig | None = None, threads: int = 2, max_faces_per_geom: int = 1_000_000):
         self.scene = scene
         self.camera = camera or CameraConfig()
         self.model = build_model(scene, max_faces_per_geom)
