@@ -1,0 +1,133 @@
+"""Camera trajectories: TUM and 4x4 pose files, and built-in passive scans (orbit, lawn-mower).
+
+TUM format: one line per pose, ``timestamp tx ty tz qx qy qz qw`` (camera-to-world, OpenCV
+camera axes as everywhere in narutojax). A 4x4 file holds 16 numbers per pose (one pose per line
+or four lines per pose).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from narutojax import geometry
+
+
+def write_tum(path, poses: np.ndarray, timestamps: np.ndarray | None = None) -> None:
+    """Write poses (T, 4, 4) as a TUM trajectory file (timestamps default to the step index)."""
+    poses = np.asarray(poses, np.float64)
+    stamps = np.arange(len(poses), dtype=np.float64) if timestamps is None else np.asarray(timestamps, np.float64)
+    lines = []
+    for stamp, pose in zip(stamps, poses):
+        w, x, y, z = np.asarray(geometry.rotmat_to_quat(pose[:3, :3]), np.float64)
+        t = pose[:3, 3]
+        lines.append(f"{stamp:.6f} {t[0]:.6f} {t[1]:.6f} {t[2]:.6f} {x:.8f} {y:.8f} {z:.8f} {w:.8f}")
+    Path(path).write_text("\n".join(lines) + "\n")
+
+
+def read_poses(path) -> np.ndarray:
+    """Read a TUM (8 numbers per line) or 4x4 (16 numbers per pose) pose file -> (T, 4, 4) float32.
+
+    Comment lines (``#``) are skipped; a malformed file gets an error naming it and the line.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"trajectory file {path} does not exist")
+    rows = []
+    for number, line in enumerate(path.read_text().splitlines(), 1):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        try:
+            rows.append([float(v) for v in line.replace(",", " ").split()])
+        except ValueError:
+            raise ValueError(f"trajectory file {path}, line {number}: not numbers: {line[:60]!r}") from None
+    if not rows:
+        raise ValueError(f"trajectory file {path} holds no poses")
+    widths = {len(r) for r in rows}
+    if widths == {8}:
+        data = np.asarray(rows)
+        poses = []
+        for row in data:
+            qx, qy, qz, qw = row[4:8]
+            rot = np.asarray(geometry.quat_to_rotmat(np.array([qw, qx, qy, qz], np.float32)))
+            poses.append(np.asarray(geometry.pose_from(rot, row[1:4])))
+        out = np.stack(poses)
+    elif widths == {16}:
+        out = np.asarray(rows).reshape(-1, 4, 4)
+    elif widths == {4}:
+        if len(rows) % 4:
+            raise ValueError(f"trajectory file {path}: {len(rows)} rows of 4 numbers is not a whole number of 4x4 poses")
+        out = np.asarray(rows).reshape(-1, 4, 4)
+    else:
+        raise ValueError(f"trajectory file {path}: expected TUM lines (8 numbers) or 4x4 poses (16 or 4 per line), got widths {sorted(widths)}")
+    if not np.all(np.isfinite(out)):
+        raise ValueError(f"trajectory file {path} has non-finite values")
+    return out.astype(np.float32)
+
+
+def _free_height(sensor, xy: np.ndarray, z: float, clearance: float) -> float:
+    """Lift ``z`` in 10 cm steps until the point is ``clearance`` from all geometry."""
+    top = float(sensor.scene.bound[2, 1]) - 0.3
+    while z < top and sensor.distance_to_surface(np.array([[xy[0], xy[1], z]]), clearance)[0] <= clearance:
+        z += 0.1
+    return z
+
+
+def orbit(sensor, n_frames: int, laps: float = 2.0, clearance: float = 0.25) -> np.ndarray:
+    """A passive scan: an ellipse inside the bound at 35 % of its half-extents around the centre,
+    looking outward with a slow yaw lead and a pitch sweeping floor to ceiling.
+
+    sensor: the scene's Sensor (for free-space checks) -> poses (n_frames, 4, 4) float32.
+    """
+    bound = np.asarray(sensor.scene.bound, np.float64)
+    centre = bound.mean(axis=1)
+    radius = 0.35 * (bound[:2, 1] - bound[:2, 0])
+    floor = float(sensor.scene.vertices[:, 2].min())
+    poses = []
+    for i in range(n_frames):
+        theta = 2 * np.pi * laps * i / max(n_frames, 1)
+        xy = centre[:2] + radius * np.array([np.cos(theta), np.sin(theta)])
+        z = _free_height(sensor, xy, floor + 1.4 + 0.3 * np.sin(3 * theta), clearance)
+        yaw = theta + 0.6 * np.sin(2.5 * theta)
+        pitch = -0.35 - 0.4 * np.sin(5 * theta)
+        direction = np.array([np.cos(pitch) * np.cos(yaw), np.cos(pitch) * np.sin(yaw), np.sin(pitch)])
+        eye = np.array([xy[0], xy[1], z])
+        poses.append(np.asarray(geometry.look_at(eye, eye + direction)))
+    return np.stack(poses).astype(np.float32)
+
+
+def lawn_mower(sensor, n_frames: int, spacing: float = 1.0, clearance: float = 0.25) -> np.ndarray:
+    """A passive scan: back-and-forth rows ``spacing`` apart at 1.5 m, turning the view around
+    a full circle along each row with a pitch sweep. -> poses (n_frames, 4, 4) float32."""
+    bound = np.asarray(sensor.scene.bound, np.float64)
+    lo, hi = bound[:2, 0] + 0.6, bound[:2, 1] - 0.6
+    ys = np.arange(lo[1], hi[1] + 1e-9, spacing)
+    waypoints = []
+    for row, y in enumerate(ys):
+        xs = (lo[0], hi[0]) if row % 2 == 0 else (hi[0], lo[0])
+        waypoints += [(xs[0], y), (xs[1], y)]
+    waypoints = np.asarray(waypoints)
+    seg = np.linalg.norm(np.diff(waypoints, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    floor = float(sensor.scene.vertices[:, 2].min())
+    poses = []
+    for i in range(n_frames):
+        s = arc[-1] * i / max(n_frames - 1, 1)
+        k = min(int(np.searchsorted(arc, s, side="right")) - 1, len(seg) - 1)
+        t = (s - arc[k]) / max(seg[k], 1e-9)
+        xy = waypoints[k] + t * (waypoints[k + 1] - waypoints[k])
+        z = _free_height(sensor, xy, floor + 1.5, clearance)
+        yaw = 2 * np.pi * s / 2.0
+        pitch = -0.3 - 0.35 * np.sin(2 * np.pi * s / 3.1)
+        direction = np.array([np.cos(pitch) * np.cos(yaw), np.cos(pitch) * np.sin(yaw), np.sin(pitch)])
+        eye = np.array([xy[0], xy[1], z])
+        poses.append(np.asarray(geometry.look_at(eye, eye + direction)))
+    return np.stack(poses).astype(np.float32)
+
+
+def path_length(poses: np.ndarray) -> float:
+    """Total camera-centre travel in metres of poses (T, 4, 4)."""
+    centres = np.asarray(poses)[:, :3, 3]
+    return float(np.sum(np.linalg.norm(np.diff(centres, axis=0), axis=1)))
