@@ -40,6 +40,35 @@ class BoxList:
         self.obj.append(obj)
         self.mat.append(mat)
 
+    def close_slits(self, min_gap: float = 0.01, rounds: int = 8) -> None:
+        """Extend furniture boxes across gaps narrower than ``min_gap`` to the box they face.
+
+        Two boxes whose projections overlap on two axes and are 0 < gap < min_gap apart on the third
+        leave a slit no camera can look into; the later furniture box grows to touch the other.
+        """
+        lo, hi = np.array(self.lo), np.array(self.hi)
+        movable = np.array(self.obj) >= 0
+        for _ in range(rounds):
+            sep = np.maximum(lo[None] - hi[:, None], lo[:, None] - hi[None])  # (B, B, 3), < 0: overlap
+            facing = (sep < -1e-9).sum(-1) == 2
+            slit = facing[..., None] & (sep > 1e-9) & (sep < min_gap - 1e-9)
+            pairs = np.argwhere(slit)
+            if len(pairs) == 0:
+                break
+            moved = set()
+            for i, j, axis in pairs:
+                if i >= j:
+                    continue
+                k, other = (j, i) if movable[j] else (i, j)
+                if not movable[k] or k in moved or other in moved:
+                    continue
+                if lo[other, axis] >= hi[k, axis]:
+                    hi[k, axis] = lo[other, axis]
+                else:
+                    lo[k, axis] = hi[other, axis]
+                moved.add(k)
+        self.lo, self.hi = list(lo), list(hi)
+
     def add_object(self, rng, kind: str, parts: list[Part], offset=(0.0, 0.0, 0.0)) -> int:
         """Add one furniture piece (world-frame parts) with fresh per-role materials; returns its index."""
         index = len(self.objects)
@@ -66,9 +95,9 @@ def rotate_parts(parts: list[Part], k: int) -> list[Part]:
 
 
 def shift_parts(parts: list[Part], dx: float, dy: float, dz: float = 0.0) -> list[Part]:
-    """Translate parts (rounded to millimetres)."""
-    d = np.array([dx, dy, dz])
-    return [(tuple(np.round(np.add(lo, d), 3).tolist()), tuple(np.round(np.add(hi, d), 3).tolist()), r) for lo, hi, r in parts]
+    """Translate parts (exactly: flush contacts stay flush; BoxList.add rounds the result)."""
+    d = np.array([dx, dy, dz], np.float64)
+    return [(tuple(np.add(lo, d).tolist()), tuple(np.add(hi, d).tolist()), r) for lo, hi, r in parts]
 
 
 def footprint(parts: list[Part]) -> np.ndarray:
@@ -191,14 +220,14 @@ def _wall_pose(rng, rect, fp, side):
     if side in (0, 2):
         if fx1 - fx0 > x1 - x0:
             return None
-        tx = rng.uniform(x0 - fx0, x1 - fx1)
+        tx = round(float(rng.uniform(x0 - fx0, x1 - fx1)), 3)
         ty = (y0 - fy0) if side == 0 else (y1 - fy1)
     else:
         if fy1 - fy0 > y1 - y0:
             return None
-        ty = rng.uniform(y0 - fy0, y1 - fy1)
+        ty = round(float(rng.uniform(y0 - fy0, y1 - fy1)), 3)
         tx = (x1 - fx1) if side == 1 else (x0 - fx0)
-    return round(float(tx), 3), round(float(ty), 3)
+    return float(tx), float(ty)
 
 
 _SIDE_ROTATION = (2, 3, 0, 1)  # local back (+y) toward wall side 0 (-y), 1 (+x), 2 (+y), 3 (-x)

@@ -77,7 +77,7 @@ def desk(rng, w: float, d: float) -> list[Part]:
     top = parts[0][0][2]
     if rng.uniform() < 0.6:
         pw = _u(rng, 0.38, 0.45)
-        x0 = w / 2 - 0.05 - pw if rng.uniform() < 0.5 else -w / 2 + 0.05
+        x0 = w / 2 - 0.1 - pw if rng.uniform() < 0.5 else -w / 2 + 0.1  # clear of the legs
         parts.append(_box(x0, -d / 2 + 0.1, 0.0, x0 + pw, d / 2 - 0.06, top - 0.05, "paint"))
         for k in range(3):  # drawer fronts with a gap between them
             z0 = 0.05 + k * (top - 0.1) / 3
@@ -147,7 +147,7 @@ def shelf(rng, w: float, h: float) -> list[Part]:
         z = 0.08 + k * gap
         if k > 0:
             parts.append(_box(-w / 2 + t, -d / 2, z - t, w / 2 - t, d / 2 - 0.01, z, "wood"))
-        x = -w / 2 + t + _u(rng, 0.0, 0.1)
+        x = -w / 2 + t + (_u(rng, 0.02, 0.1) if rng.uniform() < 0.7 else 0.0)  # books touch or leave >= 2 cm
         while True:
             bw = _u(rng, 0.03, 0.08)
             if x + bw > w / 2 - t - 0.02 or rng.uniform() < 0.06:
@@ -206,13 +206,14 @@ def table_lamp(rng, x: float, y: float, z: float) -> list[Part]:
 
 
 def plant(rng) -> list[Part]:
-    """Pot, a 3 cm stem and crossing foliage blocks."""
+    """Pot, a 3 cm stem and crossing foliage blocks (heights on a 6 cm grid: blocks overlap, touch or are >= 6 cm apart)."""
     p, ph = _u(rng, 0.14, 0.2), _u(rng, 0.3, 0.45)
-    h = ph + _u(rng, 0.5, 1.0)
+    base, step, levels = ph + 0.2, 0.06, int(rng.integers(6, 15))
+    top = _mm(base + step * levels)
     parts = [_box(-p, -p, 0.0, p, p, ph, "pot"), _box(-p + 0.02, -p + 0.02, ph, p - 0.02, p - 0.02, ph + 0.02, "soil")]
-    parts.append(_box(-0.015, -0.015, ph + 0.02, 0.015, 0.015, h - 0.2, "stem"))
+    parts.append(_box(-0.015, -0.015, ph + 0.02, 0.015, 0.015, top + 0.02, "stem"))
     for k in range(int(rng.integers(2, 4))):
-        r, z = _u(rng, 0.12, 0.25), _u(rng, ph + 0.2, h - 0.2)
+        r, z = _u(rng, 0.12, 0.25), _mm(base + step * int(rng.integers(0, levels - 2)))
         long = r + 0.1
         parts.append(
             _box(-long, -r * 0.6, z, long, r * 0.6, z + 0.18, "leaf")
@@ -220,18 +221,19 @@ def plant(rng) -> list[Part]:
             else _box(-r * 0.6, -long, z, r * 0.6, long, z + 0.18, "leaf")
         )
     span = max(max(abs(a[0]), abs(b[0]), abs(a[1]), abs(b[1])) for a, b, _ in parts)
-    parts.append(_box(-0.5 * span, -0.5 * span, h - 0.2, 0.5 * span, 0.5 * span, h, "leaf"))
+    parts.append(_box(-0.5 * span, -0.5 * span, top, 0.5 * span, 0.5 * span, top + 0.18, "leaf"))
     return parts
 
 
 def box_stack(rng) -> list[Part]:
-    """One to three cardboard boxes stacked, each a little shifted."""
+    """One to three cardboard boxes stacked, each smaller and a little shifted sideways."""
     parts, z = [], 0.0
     w, d = _u(rng, 0.35, 0.6), _u(rng, 0.3, 0.5)
-    for k in range(int(rng.integers(1, 4))):
+    back = d / 2
+    for k in range(int(rng.integers(1, 4))):  # backs aligned (the stack stands against a wall)
         h = _u(rng, 0.2, 0.4)
-        dx, dy = (_u(rng, -0.04, 0.04), _u(rng, -0.04, 0.04)) if k else (0.0, 0.0)
-        parts.append(_box(-w / 2 + dx, -d / 2 + dy, z, w / 2 + dx, d / 2 + dy, z + h, f"box{k % 2}"))
+        dx = _u(rng, -0.04, 0.04) if k else 0.0
+        parts.append(_box(-w / 2 + dx, back - d, z, w / 2 + dx, back, z + h, f"box{k % 2}"))
         z += h
         w, d = _mm(w * _u(rng, 0.75, 0.95)), _mm(d * _u(rng, 0.75, 0.95))
     return parts

@@ -84,9 +84,8 @@ def _lounge(rng):
     return parts + shift_parts(table, 0.0, front - 0.42 - d / 2)
 
 
-def _dining(rng, long_side=2):
-    w = round(rng.uniform(1.2, 1.6) if long_side == 2 else rng.uniform(1.8, 2.2), 3)
-    d = round(rng.uniform(0.8, 0.95), 3)
+def _dining(rng, long_side=2, width=(1.2, 1.6), depth=(0.8, 0.95)):
+    w, d = round(rng.uniform(*width), 3), round(rng.uniform(*depth), 3)
     parts = fu.table(rng, w, d, round(rng.uniform(0.73, 0.77), 3))
     chair = fu.chair(rng)
     cd = max(p[1][1] for p in chair) - min(p[0][1] for p in chair)
@@ -101,7 +100,11 @@ def _dining(rng, long_side=2):
 
 
 def _meeting(rng):
-    return _dining(rng, long_side=3)
+    return _dining(rng, long_side=3, width=(1.8, 2.2))
+
+
+def _bistro(rng):
+    return _dining(rng, long_side=1, width=(0.75, 0.95), depth=(0.7, 0.8))
 
 
 def _desk_set(rng):
@@ -126,6 +129,7 @@ _ITEMS = {
     "lounge": _lounge,
     "dining": _dining,
     "meeting": _meeting,
+    "bistro": _bistro,
     "desk": _desk_set,
     "bed": _bed_set,
     "sofa": lambda rng: fu.sofa(rng, round(rng.uniform(1.6, 2.2), 3), 3),
@@ -142,7 +146,7 @@ _ITEMS = {
     "boxes": fu.box_stack,
 }
 
-# (item, placement mode, corridor gap in metres, probability), in placement order
+# (item or "a|b" alternatives tried in turn, placement mode, corridor gap in metres, probability), in placement order
 _LIVING = (
     ("lounge", "wall", 0.8, 1.0),
     ("tv", "wall", 0.8, 0.8),
@@ -178,7 +182,7 @@ _OFFICE = (
 )
 _KITCHEN = (
     ("counter", "wall", 0.8, 1.0),
-    ("dining", "free", 0.8, 1.0),
+    ("dining|bistro", "free", 0.8, 1.0),
     ("shelf", "wall", 0.6, 0.6),
     ("cabinet", "wall", 0.6, 0.5),
     ("plant", "wall", 0.3, 0.8),
@@ -202,7 +206,7 @@ def _u(rng, a, b):
 def _apartment_plan(rng):
     """Four rooms: living (-x, -y), kitchen (-x, +y), bedrooms (+x, +y) and (+x, -y), with doorways."""
     width, depth, height = _u(rng, 11.7, 12.3), _u(rng, 8.2, 8.8), _u(rng, 2.75, 2.85)
-    a, b, c, h = _u(rng, 6.6, 7.4), _u(rng, 3.3, 3.9), _u(rng, 5.4, 5.9), INNER_WALL / 2
+    a, b, c, h = _u(rng, 6.6, 7.4), _u(rng, 3.2, 3.8), _u(rng, 5.0, 5.6), INNER_WALL / 2
     rooms = [(0.0, 0.0, a - h, c - h), (0.0, c + h, a - h, depth), (a + h, b + h, width, depth), (a + h, 0.0, width, b - h)]
     names = ("living", "kitchen", "bedroom", "bedroom")
 
@@ -211,10 +215,11 @@ def _apartment_plan(rng):
         return ([a - h, s, 0.0], [a + h, round(s + w, 3), _u(rng, DOOR_HEIGHT, 2.2)])
 
     doors = [door_x(0.0, b - h, _u(rng, DOOR_WIDTH, 1.0))]
-    if rng.uniform() < 0.5:
-        doors.append(door_x(b + h, c - h, _u(rng, DOOR_WIDTH, 1.0)))
-    else:
-        doors.append(door_x(c + h, depth, _u(rng, DOOR_WIDTH, 1.0)))
+    w = _u(rng, DOOR_WIDTH, 1.0)
+    if (c - b) - 2 * h >= w + 0.5 and rng.uniform() < 0.5:  # second bedroom opens on the living room
+        doors.append(door_x(b + h, c - h, w))
+    else:  # or on the kitchen
+        doors.append(door_x(c + h, depth, w))
     w = _u(rng, 1.2, 1.8)
     s = _u(rng, 0.4, a - h - 0.4 - w)
     doors.append(([s, c - h, 0.0], [round(s + w, 3), c + h, _u(rng, DOOR_HEIGHT, 2.3)]))
@@ -252,6 +257,8 @@ def check_preset(preset: str) -> str:
 def procedural_layout(preset: str, seed: int = 0) -> ProceduralLayout:
     """The box layout of a procedural scene (cheap: no mesh). Raises SceneError for unknown presets."""
     check_preset(preset)
+    if int(seed) != seed or seed < 0:
+        raise SceneError(f"procedural:{preset}: seed must be a non-negative integer, got {seed!r}")
     seed = int(seed)
     rng = np.random.default_rng([seed, PRESETS.index(preset)])
     if preset == "apartment":
@@ -274,16 +281,18 @@ def procedural_layout(preset: str, seed: int = 0) -> ProceduralLayout:
         for name, mode, gap, prob in program:
             if rng.uniform() >= prob:
                 continue
-            parts = centred(_ITEMS[name](rng))
-            world = place(rng, room, parts, mode, gap)
-            if world is not None:
-                boxes.add_object(rng, name, world)
+            for option in name.split("|"):
+                world = place(rng, room, centred(_ITEMS[option](rng)), mode, gap)
+                if world is not None:
+                    boxes.add_object(rng, option, world)
+                    break
         for _ in range(int(rng.integers(1, 4))):
             w, h = _u(rng, 0.5, 1.2), _u(rng, 0.4, 0.8)
             z = _u(rng, 1.2, min(1.7, size[2] - 0.2 - h))
             world = place(rng, room, fu.painting(rng, w, h), "hang", 0.0, z=z)
             if world is not None:
                 boxes.add_object(rng, "painting", world)
+    boxes.close_slits()
     lo, hi = np.array(boxes.lo), np.array(boxes.hi)
     rooms3 = np.array([[[r[0], r[1], 0.0], [r[2], r[3], size[2]]] for r in rooms])
     doors3 = np.array([[d[0], d[1]] for d in doors], np.float64).reshape(-1, 2, 3)
