@@ -81,11 +81,13 @@ class MappingConfig:
     w_uncertainty: float = 0.005  # Kendall uncertainty loss weight
     smooth_lattice: int = 32  # points per side of the random smoothness lattice
     smooth_spacing: float = 0.1  # lattice spacing in metres
+    smooth_margin: float = 0.05  # the smoothness lattice keeps this far inside the bound (metres)
     lr: float = 0.01  # Adam learning rate (grid and decoders)
     beta1: float = 0.9  # Adam beta1
     beta2: float = 0.99  # Adam beta2
     eps: float = 1e-15  # Adam epsilon
     decoder_weight_decay: float = 1e-6  # weight decay on the decoders
+    decoder_eps: float = 1e-8  # Adam epsilon of the decoders (Co-SLAM: torch default; 1e-15 is the grid's)
     first_frame_iters: int = 200  # iterations on the first frame
     keyframe_every: int = 5  # a keyframe every this many steps
     keyframe_pixel_ratio: float = 0.05  # share of a keyframe's pixels stored
@@ -100,6 +102,8 @@ class MappingConfig:
     uncertainty_min: float = 0.01  # floor added to softplus(u)
     uncertainty_lr: float = 0.1  # Adam learning rate of the uncertainty grid
     uncertainty_every: int = 5  # the uncertainty optimiser steps every this many iterations
+    uncertainty_eps: float = 1e-8  # Adam epsilon of the uncertainty optimiser
+    uncertainty_net_lr: float = 0.01  # Adam learning rate of the Uncertainty Net ablation
     active_rays: bool = True  # active ray sampling (paper section 3.4)
     active_oversample: int = 4  # candidate rays drawn per kept ray
     n_active: int = 500  # most uncertain rays kept

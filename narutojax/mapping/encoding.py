@@ -1,0 +1,202 @@
+"""Multi-resolution hash encoding (tiny-cuda-nn rule) and OneBlob encoding (SPEC section 4).
+
+Inputs are world points; both encodings first normalise them to [0, 1]^3 by the bound (per axis,
+as Co-SLAM does). The hash grid follows tiny-cuda-nn exactly:
+
+- per-level scale b = (finest / base)^(1 / (L - 1)), finest = int(max_extent / finest_voxel);
+- level l: scale_l = base * b^l - 1, res_l = ceil(scale_l) + 1, grid position x * scale_l + 0.5;
+- a level with res_l^3 <= T is dense: index x + y res + z res^2, modulo the level size
+  (res_l^3 rounded up to a multiple of 8, as tiny-cuda-nn sizes it); otherwise hashed:
+  (x * 1) ^ (y * 2654435761) ^ (z * 805459861) in uint32, modulo T (a power of two);
+- trilinear interpolation of the 8 corners, features of all levels concatenated level-major.
+
+The table is one (L, T, F) float32 array; level l uses rows [0, size_l). Kernels are written for
+one point (``hash_corners``, ``hash_encode``) and vmapped. ``hash_encode_batch`` is the fast path
+of a batch of points: the gathered rows and the table gradient are ONE gather of F-float rows and
+ONE segment-sum over a flat (L T, F) view (``gather_rows``, custom VJP), laid out level-major so
+consecutive scatter targets stay inside one level's 512 KB slice (measured 1.6x faster scatter on
+the CPU than point-major order).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from narutojax.config import MappingConfig
+
+HASH_PRIMES = (1, 2654435761, 805459861)
+# Corner c = 0..7 has offsets (c & 1, (c >> 1) & 1, (c >> 2) & 1) along (x, y, z).
+CORNER_OFFSETS = np.array([[c & 1, (c >> 1) & 1, (c >> 2) & 1] for c in range(8)], np.uint32)
+
+
+@dataclass(frozen=True)
+class HashGridSpec:
+    """Static description of a hash grid (hashable: usable as a jit static argument)."""
+
+    bound_min: tuple  # (3,) world minimum corner of the bound
+    bound_extent: tuple  # (3,) world extent of the bound per axis
+    n_levels: int  # L
+    features: int  # F per level
+    table_size: int  # T rows per level (power of two)
+    scales: tuple  # (L,) scale_l = base b^l - 1
+    resolutions: tuple  # (L,) res_l = ceil(scale_l) + 1
+    level_sizes: tuple  # (L,) rows used by level l (dense: res^3 rounded up to 8; hashed: T)
+    dense: tuple  # (L,) True where the level indexes directly
+
+    @property
+    def out_dim(self) -> int:
+        """Encoding width L * F."""
+        return self.n_levels * self.features
+
+
+def check_bound(bound) -> np.ndarray:
+    """Validate a bound [[xmin,xmax],[ymin,ymax],[zmin,zmax]] -> float64 (3, 2); clear error otherwise."""
+    arr = np.asarray(bound, np.float64)
+    if arr.shape != (3, 2) or not np.all(np.isfinite(arr)) or np.any(arr[:, 1] <= arr[:, 0]):
+        raise ValueError(f"mapping bound must be finite [[xmin,xmax],[ymin,ymax],[zmin,zmax]] with min < max, got {arr.tolist()}")
+    return arr
+
+
+def make_hash_spec(cfg: MappingConfig, bound) -> HashGridSpec:
+    """The tiny-cuda-nn level layout for ``cfg`` over ``bound`` (3, 2)."""
+    bound = check_bound(bound)
+    if cfg.n_levels < 2:
+        raise ValueError(f"MappingConfig.n_levels must be >= 2, got {cfg.n_levels}")
+    if not 1 <= cfg.log2_table_size <= 24:
+        raise ValueError(f"MappingConfig.log2_table_size must be in [1, 24], got {cfg.log2_table_size}")
+    extent = bound[:, 1] - bound[:, 0]
+    finest = int(float(extent.max()) / cfg.finest_voxel)
+    if finest < cfg.base_resolution:
+        raise ValueError(
+            f"MappingConfig.finest_voxel={cfg.finest_voxel} gives finest resolution {finest} below base_resolution={cfg.base_resolution}"
+        )
+    per_level = (finest / cfg.base_resolution) ** (1.0 / (cfg.n_levels - 1))
+    table = 2**cfg.log2_table_size
+    scales, resolutions, sizes, dense = [], [], [], []
+    for level in range(cfg.n_levels):
+        scale = cfg.base_resolution * per_level**level - 1.0
+        res = int(math.ceil(scale)) + 1
+        is_dense = res**3 <= table
+        scales.append(float(scale))
+        resolutions.append(res)
+        dense.append(bool(is_dense))
+        sizes.append(int((res**3 + 7) // 8 * 8) if is_dense else table)
+    return HashGridSpec(
+        bound_min=tuple(float(v) for v in bound[:, 0]),
+        bound_extent=tuple(float(v) for v in extent),
+        n_levels=cfg.n_levels,
+        features=cfg.features_per_level,
+        table_size=table,
+        scales=tuple(scales),
+        resolutions=tuple(resolutions),
+        level_sizes=tuple(min(s, table) for s in sizes),
+        dense=tuple(dense),
+    )
+
+
+def per_level_scale(spec: HashGridSpec) -> float:
+    """The growth factor b between consecutive levels' (scale + 1)."""
+    return ((spec.scales[-1] + 1.0) / (spec.scales[0] + 1.0)) ** (1.0 / (spec.n_levels - 1))
+
+
+def init_table(key, spec: HashGridSpec, init_scale: float) -> jax.Array:
+    """Hash table parameters, uniform in +- init_scale. -> (L, T, F) float32."""
+    return jax.random.uniform(key, (spec.n_levels, spec.table_size, spec.features), jnp.float32, -init_scale, init_scale)
+
+
+def normalise(spec: HashGridSpec, x) -> jax.Array:
+    """World point(s) (..., 3) -> [0, 1]^3 coordinates by the bound (not clipped)."""
+    lo = jnp.asarray(spec.bound_min, jnp.float32)
+    ext = jnp.asarray(spec.bound_extent, jnp.float32)
+    return (x - lo) / ext
+
+
+def hash_corners(spec: HashGridSpec, x01) -> tuple[jax.Array, jax.Array]:
+    """Corner rows and trilinear weights of one normalised point.
+
+    x01: (3,) in [0, 1]^3 -> rows (L, 8) int32 into the flat (L * T, F) table view (level l's
+    rows start at l * T), weights (L, 8) float32 (sum 1 per level).
+    """
+    scales = jnp.asarray(spec.scales, jnp.float32)
+    pos = x01[None, :] * scales[:, None] + 0.5  # (L, 3)
+    cell = jnp.floor(pos)
+    frac = pos - cell
+    corner = cell.astype(jnp.int32).astype(jnp.uint32)[:, None, :] + jnp.asarray(CORNER_OFFSETS)[None, :, :]  # (L, 8, 3)
+    res = jnp.asarray(spec.resolutions, jnp.uint32)[:, None]
+    sizes = jnp.asarray(spec.level_sizes, jnp.uint32)[:, None]
+    dense_index = (corner[..., 0] + corner[..., 1] * res + corner[..., 2] * (res * res)) % sizes
+    hashed = (corner[..., 0] * jnp.uint32(HASH_PRIMES[0])) ^ (corner[..., 1] * jnp.uint32(HASH_PRIMES[1]))
+    hashed = (hashed ^ (corner[..., 2] * jnp.uint32(HASH_PRIMES[2]))) & jnp.uint32(spec.table_size - 1)
+    index = jnp.where(jnp.asarray(spec.dense)[:, None], dense_index, hashed)
+    rows = index.astype(jnp.int32) + (jnp.arange(spec.n_levels, dtype=jnp.int32) * spec.table_size)[:, None]
+    offsets = jnp.asarray(CORNER_OFFSETS, jnp.float32)[None, :, :]
+    weights = jnp.prod(offsets * frac[:, None, :] + (1.0 - offsets) * (1.0 - frac[:, None, :]), axis=-1)
+    return rows, weights
+
+
+def hash_encode(spec: HashGridSpec, table, x) -> jax.Array:
+    """Hash features of one world point (plain autodiff; vmappable). table: (L, T, F), x: (3,) -> (L * F,)."""
+    rows, weights = hash_corners(spec, normalise(spec, x))
+    flat = table.reshape(spec.n_levels * spec.table_size, spec.features)
+    feats = jnp.sum(flat[rows] * weights[..., None], axis=1)  # (L, F)
+    return feats.reshape(spec.out_dim)
+
+
+@jax.custom_vjp
+def gather_rows(flat, rows):
+    """flat: (M, F), rows: (...) int32 -> (..., F); its VJP is one segment-sum over flat."""
+    return flat[rows]
+
+
+def _gather_rows_fwd(flat, rows):
+    return flat[rows], (rows, flat.shape[0])
+
+
+def _gather_rows_bwd(saved, cotangent):
+    rows, n_rows = saved
+    width = cotangent.shape[-1]
+    grad = jax.ops.segment_sum(cotangent.reshape(-1, width), rows.reshape(-1), num_segments=n_rows)
+    return grad, None
+
+
+gather_rows.defvjp(_gather_rows_fwd, _gather_rows_bwd)
+
+
+def hash_encode_batch(spec: HashGridSpec, table, points) -> jax.Array:
+    """Hash features of many world points (fast path, same values as vmapped ``hash_encode``).
+
+    table: (L, T, F), points: (N, 3) -> (N, L * F).
+    """
+    rows, weights = jax.vmap(hash_corners, in_axes=(None, 0), out_axes=1)(spec, normalise(spec, points))  # (L, N, 8)
+    flat = table.reshape(spec.n_levels * spec.table_size, spec.features)
+    corner_feats = gather_rows(flat, rows)  # (L, N, 8, F), level-major
+    feats = jnp.einsum("lncf,lnc->nlf", corner_feats, weights)
+    return feats.reshape(points.shape[0], spec.out_dim)
+
+
+# ----------------------------------------------------------------------------- OneBlob
+
+
+def _quartic_cdf(x, inv_radius):
+    """CDF of the quartic kernel 15/16 (1 - u^2)^2 of radius 1 / inv_radius (tiny-cuda-nn)."""
+    u = x * inv_radius
+    u2 = u * u
+    return jnp.clip((15.0 / 16.0) * u * (1.0 - u2 * (2.0 / 3.0) + u2 * u2 * (1.0 / 5.0)) + 0.5, 0.0, 1.0)
+
+
+def oneblob(x01, n_bins: int) -> jax.Array:
+    """OneBlob encoding (Mueller et al. 2019, tiny-cuda-nn's periodic quartic kernel) of one point.
+
+    Each coordinate's bins k = 0..n_bins-1 hold the kernel mass (radius 1 / n_bins, centred on the
+    coordinate, wrapped with period 1) over [k / n_bins, (k + 1) / n_bins].
+    x01: (3,) in [0, 1]^3 -> (3 * n_bins,), coordinate-major.
+    """
+    edges = jnp.arange(n_bins + 1, dtype=jnp.float32) / n_bins  # (n_bins + 1,)
+    delta = edges[None, :] - x01[:, None]  # (3, n_bins + 1)
+    cdf = _quartic_cdf(delta, float(n_bins)) + _quartic_cdf(delta - 1.0, float(n_bins)) + _quartic_cdf(delta + 1.0, float(n_bins))
+    return (cdf[:, 1:] - cdf[:, :-1]).reshape(3 * n_bins)

@@ -1,0 +1,126 @@
+"""Mapping losses (paper Eqs. 3-7 and Eq. 8, Co-SLAM's implementation; SPEC section 4).
+
+With N rays of M samples, observed depth D (valid: finite and > 0), truncation tr (metres) and
+s the SDF in truncation units:
+
+- rgb: mean over N x 3 of c (c_hat - c)^2, c = 1 on rays with valid depth and ``w_rgb_no_depth``
+  without (a weight on the squared error; Co-SLAM multiplies both colours by it, i.e. squares it);
+- depth: mean over valid rays of (d_hat - D)^2;
+- band samples |z - D| <= tr of valid rays: sdf = sum (z + s tr - D)^2 / (N M), times
+  1 - N_band / (N_front + N_band);
+- front samples z < D - tr: free-space = sum (s - 1)^2 / (N M), times 1 - N_front / (N_front + N_band)
+  (Co-SLAM divides both by all N M samples, masked ones included);
+- smoothness: squared forward differences of the raw hash features on a random lattice, summed
+  and divided by the lattice size (Co-SLAM);
+- uncertainty (Kendall, paper Eq. 8): mean over valid rays of
+  (d_hat - D)^2 / (2 sigma_hat^2) + 0.5 log sigma_hat^2, per ray (not an M x M broadcast).
+  d_hat and the weights inside sigma_hat^2 are under ``stop_gradient``: this term trains only the
+  uncertainty (grid or net), the geometry learns from the depth loss alone. Otherwise the term
+  would also push the geometry to reduce error where sigma is small and ignore it where sigma is
+  large (1 / sigma^2 reweighting), i.e. learn least where the map is worst.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from narutojax.mapping import encoding
+from narutojax.mapping.render import Rendered
+
+
+def valid_depth(depth) -> jax.Array:
+    """(N,) -> (N,) bool: depth finite and > 0."""
+    return jnp.isfinite(depth) & (depth > 0)
+
+
+def _masked_mean(values, mask) -> jax.Array:
+    return jnp.sum(jnp.where(mask, values, 0.0)) / jnp.maximum(jnp.sum(mask), 1)
+
+
+def rgb_loss(rgb_hat, rgb, depth, w_no_depth: float) -> jax.Array:
+    """rgb_hat, rgb: (N, 3), depth: (N,) -> ()."""
+    weight = jnp.where(valid_depth(depth), 1.0, w_no_depth)[:, None]
+    return jnp.mean(weight * (rgb_hat - rgb) ** 2)
+
+
+def depth_loss(depth_hat, depth) -> jax.Array:
+    """depth_hat, depth: (N,) -> ()."""
+    valid = valid_depth(depth)
+    safe = jnp.where(valid, depth, 0.0)
+    return _masked_mean((depth_hat - safe) ** 2, valid)
+
+
+def sdf_losses(z, sdf, depth, truncation: float) -> tuple[jax.Array, jax.Array]:
+    """Band SDF and free-space losses (already weighted by the sample-count balance).
+
+    z: (N, M), sdf: (N, M) truncation units, depth: (N,) -> (sdf_loss (), free_loss ()).
+    """
+    valid = valid_depth(depth)
+    d = jnp.where(valid, depth, 0.0)[:, None]
+    front = (z < d - truncation) & valid[:, None]
+    band = (jnp.abs(z - d) <= truncation) & valid[:, None]
+    n_front = jnp.sum(front).astype(jnp.float32)
+    n_band = jnp.sum(band).astype(jnp.float32)
+    total = jnp.maximum(n_front + n_band, 1.0)
+    n_all = z.size
+    free = jnp.sum(jnp.where(front, (sdf - 1.0) ** 2, 0.0)) / n_all * (1.0 - n_front / total)
+    band_loss = jnp.sum(jnp.where(band, (z + sdf * truncation - d) ** 2, 0.0)) / n_all * (1.0 - n_band / total)
+    return band_loss, free
+
+
+def uncertainty_loss(depth_hat, sigma2_hat, depth) -> jax.Array:
+    """Kendall depth-uncertainty loss, gradient only into sigma_hat^2. depth_hat, sigma2_hat, depth: (N,) -> ()."""
+    valid = valid_depth(depth)
+    err2 = (jax.lax.stop_gradient(depth_hat) - jnp.where(valid, depth, 0.0)) ** 2
+    per_ray = err2 / (2.0 * sigma2_hat) + 0.5 * jnp.log(sigma2_hat)
+    return _masked_mean(per_ray, valid)
+
+
+def smoothness_lattice(key, bound, n: int, spacing: float, margin: float) -> jax.Array:
+    """A random axis-aligned lattice of n^3 points, ``spacing`` apart, inside ``bound`` (3, 2).
+
+    Its corner is uniform in [lo + margin, hi - margin - (n - 1) spacing] per axis (clamped when the
+    bound is smaller than the lattice; points are clipped to the bound). -> (n, n, n, 3).
+    """
+    bound = jnp.asarray(bound, jnp.float32)
+    lo, hi = bound[:, 0], bound[:, 1]
+    slack = jnp.maximum(hi - lo - (n - 1) * spacing - 2.0 * margin, 0.0)
+    corner = lo + margin + jax.random.uniform(key, (3,), jnp.float32) * slack
+    ticks = jnp.arange(n, dtype=jnp.float32) * spacing
+    grid = jnp.stack(jnp.meshgrid(ticks, ticks, ticks, indexing="ij"), axis=-1)  # (n, n, n, 3)
+    return jnp.clip(corner + grid, lo, hi)
+
+
+def smoothness_loss(hash_spec: encoding.HashGridSpec, table, lattice) -> jax.Array:
+    """Feature smoothness of the hash grid on a lattice. lattice: (n, n, n, 3) -> ()."""
+    n = lattice.shape[0]
+    feats = encoding.hash_encode_batch(hash_spec, table, lattice.reshape(-1, 3)).reshape(n, n, n, -1)
+    tv_x = jnp.sum((feats[1:] - feats[:-1]) ** 2)
+    tv_y = jnp.sum((feats[:, 1:] - feats[:, :-1]) ** 2)
+    tv_z = jnp.sum((feats[:, :, 1:] - feats[:, :, :-1]) ** 2)
+    return (tv_x + tv_y + tv_z) / (n**3)
+
+
+def mapping_losses(cfg, rendered: Rendered, rays) -> dict:
+    """All per-batch terms but smoothness. cfg: MappingConfig, rays: RayBatch -> dict of ()."""
+    sdf_loss, free_loss = sdf_losses(rendered.z, rendered.sdf, rays.depth, cfg.truncation)
+    return {
+        "rgb": rgb_loss(rendered.rgb, rays.rgb, rays.depth, cfg.w_rgb_no_depth),
+        "depth": depth_loss(rendered.depth, rays.depth),
+        "sdf": sdf_loss,
+        "free": free_loss,
+        "uncertainty": uncertainty_loss(rendered.depth, rendered.sigma2, rays.depth),
+    }
+
+
+def total_loss(cfg, terms: dict) -> jax.Array:
+    """Weighted sum of the terms (keys rgb, depth, sdf, free, smooth, uncertainty)."""
+    return (
+        cfg.w_rgb * terms["rgb"]
+        + cfg.w_depth * terms["depth"]
+        + cfg.w_sdf * terms["sdf"]
+        + cfg.w_free * terms["free"]
+        + cfg.w_smooth * terms["smooth"]
+        + cfg.w_uncertainty * terms["uncertainty"]
+    )

@@ -1,0 +1,206 @@
+"""The mapper: state, keyframes and the jitted map update (paper sections 3.1-3.2, 3.4; SPEC section 4).
+
+Optimisers (optax), one per parameter group:
+- hash grid: Adam lr ``lr``, betas (beta1, beta2), eps ``eps`` (1e-15);
+- decoders: AdamW lr ``lr``, same betas, eps ``decoder_eps``, decoupled weight decay
+  ``decoder_weight_decay`` (Co-SLAM uses torch Adam's L2 weight decay 1e-6; at this size the two
+  are indistinguishable);
+- uncertainty: Adam lr ``uncertainty_lr`` (grid) or ``uncertainty_net_lr`` (net), NO weight decay,
+  stepped every ``uncertainty_every`` iterations on the mean of the accumulated gradients
+  (``optax.MultiSteps``). A voxel that never received gradient has zero Adam moments and so
+  never moves from its initial value (exactly).
+
+One iteration: draw a ray batch (active or random, ``sampling``), render it, sum the losses
+(``losses``), take one gradient of everything, step the optimisers. An iteration whose loss or
+gradient is not finite is skipped (parameters and optimiser states unchanged) and reported in
+``metrics["finite"]``; so is a frame with non-finite values. ``check_finite`` raises on the host.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import struct
+
+from narutojax.config import CameraConfig, MappingConfig
+from narutojax.mapping import keyframes, losses, sampling
+from narutojax.mapping.field import Field, FieldParams, make_field
+from narutojax.mapping.frame import CameraModel, Frame, keyframe_pixel_count, make_camera
+from narutojax.mapping.keyframes import KeyframeDB
+from narutojax.mapping.render import render_rays
+
+METRIC_KEYS = ("loss", "rgb", "depth", "sdf", "free", "smooth", "uncertainty", "sigma2_hat")
+
+
+@struct.dataclass
+class MapperState:
+    """Everything the map update changes."""
+
+    params: FieldParams  # field parameters
+    grid_opt: Any  # Adam state of the hash table
+    decoder_opt: Any  # AdamW state of the decoders
+    uncertainty_opt: Any  # MultiSteps(Adam) state of the uncertainty grid / net
+    keyframes: KeyframeDB  # keyframe ray database
+    iteration: jax.Array  # () int32 mapping iterations done
+
+
+@dataclass(frozen=True)
+class Mapper:
+    """Pure mapper functions for one configuration, camera and bound (see ``make_mapper``)."""
+
+    cfg: MappingConfig
+    camera_cfg: CameraConfig
+    camera: CameraModel
+    field: Field
+    bound: tuple  # ((xmin, xmax), (ymin, ymax), (zmin, zmax))
+    capacity: int  # keyframe slots
+    n_pixels: int  # P: pixels stored per keyframe (and expected per Frame)
+    grid_tx: Any  # optax transformation of the hash table
+    decoder_tx: Any  # optax transformation of the decoders
+    uncertainty_tx: Any  # optax transformation of the uncertainty
+    init: Callable  # (key) -> MapperState
+    add_keyframe: Callable  # (state, frame) -> state  [jitted]
+    iterate: Callable  # (state, key, frame) -> (state, metrics) one iteration  [pure, not jitted]
+    update: Callable  # (state, key, frame, n_iters) -> (state, metrics)  [jitted, n_iters traced]
+
+    def first_frame(self, state: MapperState, key, frame: Frame):
+        """Add the first frame as keyframe and run ``first_frame_iters`` iterations. -> (state, metrics)."""
+        state = self.add_keyframe(state, frame)
+        return self.update(state, key, frame, self.cfg.first_frame_iters)
+
+
+def _finite_tree(tree) -> jax.Array:
+    leaves = [jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree) if jnp.issubdtype(x.dtype, jnp.inexact)]
+    return jnp.all(jnp.stack(leaves)) if leaves else jnp.ones((), bool)
+
+
+def frame_finite(frame: Frame) -> jax.Array:
+    """() bool: pose, colour and depth of a frame are all finite."""
+    return jnp.all(jnp.isfinite(frame.c2w)) & jnp.all(jnp.isfinite(frame.rgb)) & jnp.all(jnp.isfinite(frame.depth))
+
+
+def make_mapper(mapping_cfg: MappingConfig, camera_cfg: CameraConfig, bound, capacity: int | None = None) -> Mapper:
+    """Build the mapper.
+
+    bound: [[xmin,xmax],[ymin,ymax],[zmin,zmax]] (the mapping bound); capacity: keyframe slots
+    (None: ``mapping_cfg.keyframe_capacity``, which must then be > 0).
+    """
+    cfg = mapping_cfg
+    if capacity is None:
+        capacity = cfg.keyframe_capacity
+    if capacity is None or capacity < 1:
+        raise ValueError(f"make_mapper: keyframe capacity must be >= 1 (pass capacity or set MappingConfig.keyframe_capacity), got {capacity}")
+    if cfg.uncertainty_every < 1:
+        raise ValueError(f"MappingConfig.uncertainty_every must be >= 1, got {cfg.uncertainty_every}")
+    field = make_field(cfg, bound)
+    bound = tuple(tuple(float(v) for v in row) for row in np.asarray(bound, np.float64))
+    camera = make_camera(camera_cfg)
+    n_pixels = keyframe_pixel_count(cfg, camera)
+    far = float(camera_cfg.far)
+
+    grid_tx = optax.adam(cfg.lr, b1=cfg.beta1, b2=cfg.beta2, eps=cfg.eps)
+    decoder_tx = optax.adamw(cfg.lr, b1=cfg.beta1, b2=cfg.beta2, eps=cfg.decoder_eps, weight_decay=cfg.decoder_weight_decay)
+    unc_lr = cfg.uncertainty_lr if field.uses_grid else cfg.uncertainty_net_lr
+    uncertainty_tx = optax.MultiSteps(optax.adam(unc_lr, b1=cfg.beta1, b2=cfg.beta2, eps=cfg.uncertainty_eps), every_k_schedule=cfg.uncertainty_every)
+
+    def init(key) -> MapperState:
+        params = field.init(key)
+        return MapperState(
+            params=params,
+            grid_opt=grid_tx.init(params.table),
+            decoder_opt=decoder_tx.init(params.decoders),
+            uncertainty_opt=uncertainty_tx.init(params.uncertainty),
+            keyframes=keyframes.init_keyframes(capacity, n_pixels, camera),
+            iteration=jnp.zeros((), jnp.int32),
+        )
+
+    def add_keyframe(state: MapperState, frame: Frame) -> MapperState:
+        return state.replace(keyframes=keyframes.add(state.keyframes, frame))
+
+    def loss_fn(params: FieldParams, key, rays, lattice):
+        rendered = render_rays(field, params, key, rays, far)
+        terms = losses.mapping_losses(cfg, rendered, rays)
+        terms["smooth"] = losses.smoothness_loss(field.hash_spec, params.table, lattice)
+        total = losses.total_loss(cfg, terms)
+        valid = losses.valid_depth(rays.depth)
+        terms["sigma2_hat"] = jnp.sum(jnp.where(valid, rendered.sigma2, 0.0)) / jnp.maximum(jnp.sum(valid), 1)
+        return total, terms
+
+    def iterate(state: MapperState, key, frame: Frame):
+        k_batch, k_render, k_smooth = jax.random.split(key, 3)
+        params = state.params
+        db = state.keyframes
+        if cfg.active_rays:
+            rays = sampling.active_batch(k_batch, cfg, db, frame, functools.partial(field.uncertainty_batch, params))
+        else:
+            rays = sampling.random_batch(k_batch, cfg, db, frame)
+        lattice = losses.smoothness_lattice(k_smooth, bound, cfg.smooth_lattice, cfg.smooth_spacing, cfg.smooth_margin)
+        (total, terms), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, k_render, rays, lattice)
+        finite = jnp.isfinite(total) & _finite_tree(grads)
+
+        g_up, grid_opt = grid_tx.update(grads.table, state.grid_opt, params.table)
+        d_up, decoder_opt = decoder_tx.update(grads.decoders, state.decoder_opt, params.decoders)
+        u_up, unc_opt = uncertainty_tx.update(grads.uncertainty, state.uncertainty_opt, params.uncertainty)
+        new_params = FieldParams(
+            table=optax.apply_updates(params.table, g_up),
+            decoders=optax.apply_updates(params.decoders, d_up),
+            uncertainty=optax.apply_updates(params.uncertainty, u_up),
+        )
+        stepped = state.replace(params=new_params, grid_opt=grid_opt, decoder_opt=decoder_opt, uncertainty_opt=unc_opt, iteration=state.iteration + 1)
+        kept = jax.tree_util.tree_map(lambda new, old: jnp.where(finite, new, old), stepped, state)
+        metrics = {"loss": total, **terms, "finite": finite}
+        return kept, metrics
+
+    def update(state: MapperState, key, frame: Frame, n_iters):
+        zero = {k: jnp.zeros((), jnp.float32) for k in METRIC_KEYS}
+
+        def body(i, carry):
+            st, _, all_finite = carry
+            st, metrics = iterate(st, jax.random.fold_in(key, i), frame)
+            return st, {k: metrics[k] for k in METRIC_KEYS}, all_finite & metrics["finite"]
+
+        state, last, all_finite = jax.lax.fori_loop(0, n_iters, body, (state, zero, jnp.ones((), bool)))
+        inputs_ok = frame_finite(frame)
+        metrics = {
+            **last,
+            "finite": all_finite & inputs_ok,
+            "inputs_finite": inputs_ok,
+            "n_keyframes": state.keyframes.count,
+            "keyframe_overflow": state.keyframes.overflow,
+            "iteration": state.iteration,
+        }
+        return state, metrics
+
+    return Mapper(
+        cfg=cfg,
+        camera_cfg=camera_cfg,
+        camera=camera,
+        field=field,
+        bound=bound,
+        capacity=int(capacity),
+        n_pixels=n_pixels,
+        grid_tx=grid_tx,
+        decoder_tx=decoder_tx,
+        uncertainty_tx=uncertainty_tx,
+        init=init,
+        add_keyframe=jax.jit(add_keyframe),
+        iterate=iterate,
+        update=jax.jit(update),
+    )
+
+
+def check_finite(metrics: dict, step: int) -> None:
+    """Host-side: raise FloatingPointError naming the step if an update reported non-finite values."""
+    finite = bool(np.asarray(metrics["finite"]))
+    if finite:
+        return
+    inputs = bool(np.asarray(metrics.get("inputs_finite", True)))
+    where = "the frame (pose, colour or depth) holds NaN/inf" if not inputs else "a loss or gradient became NaN/inf (iteration skipped)"
+    loss = float(np.asarray(metrics.get("loss", np.nan)))
+    raise FloatingPointError(f"mapping update at step {step} is not finite: {where}; last loss {loss}")
