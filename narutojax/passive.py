@@ -1,0 +1,130 @@
+"""Passive mapping: the paper's "Neural Mapping, tracking disabled" baseline.
+
+Frames are rendered along a given trajectory (a TUM / 4x4 pose file, or a built-in orbit or
+lawn-mower scan of the free space) and mapped on the same schedule as the active loop: the first
+frame with ``first_frame_iters`` iterations, a keyframe every ``keyframe_every`` steps, a map update
+of ``map_iters`` iterations every ``map_every`` steps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from narutojax import scenes, trajectories
+from narutojax.config import Config
+from narutojax.mapping.frame import Frame
+from narutojax.mapping.mapper import check_finite, make_mapper
+from narutojax.observation import stratified_pixels
+from narutojax.sim import Sensor
+
+TRAJECTORIES = ("orbit", "lawnmower")
+
+
+def passive_poses(sensor, trajectory: str, steps: int) -> np.ndarray:
+    """Poses (steps, 4, 4) of a built-in scan name or from a pose file (first ``steps``)."""
+    if trajectory == "orbit":
+        return trajectories.orbit(sensor, steps)
+    if trajectory == "lawnmower":
+        return trajectories.lawn_mower(sensor, steps)
+    poses = trajectories.read_poses(trajectory)
+    if len(poses) < steps:
+        raise ValueError(f"trajectory file {trajectory} holds {len(poses)} poses, fewer than --steps {steps}")
+    return poses[:steps]
+
+
+def map_frames(config: Config, sensor, poses: np.ndarray, key, progress=None):
+    """Map frames rendered at ``poses`` (T, 4, 4). -> (mapper, final MapperState, per-update losses)."""
+    cfg = config.mapping
+    steps = len(poses)
+    mapper = make_mapper(cfg, config.camera, sensor.scene.bound, capacity=steps // cfg.keyframe_every + 1)
+    k_init, k_pix, k_map = jax.random.split(key, 3)
+    state = mapper.init(k_init)
+    n_total = mapper.camera.width * mapper.camera.height
+    losses = []
+    for t in range(steps):
+        pixel_index = np.asarray(stratified_pixels(jax.random.fold_in(k_pix, t), n_total, mapper.n_pixels))
+        rgb, depth = sensor.render_pixels(poses[t], pixel_index, noise_seed=config.loop.seed * 1_000_003 + t)
+        frame = Frame(c2w=jnp.asarray(poses[t]), pixel_index=jnp.asarray(pixel_index), rgb=jnp.asarray(rgb), depth=jnp.asarray(depth))
+        k_t = jax.random.fold_in(k_map, t)
+        if t == 0:
+            state, metrics = mapper.first_frame(state, k_t, frame)
+        else:
+            if t % cfg.keyframe_every == 0:
+                state = mapper.add_keyframe(state, frame)
+            if t % cfg.map_every != 0:
+                continue
+            state, metrics = mapper.update(state, k_t, frame, cfg.map_iters)
+        check_finite(metrics, t)
+        losses.append(float(metrics["loss"]))
+        if progress is not None:
+            progress(t, metrics)
+    return mapper, state, losses
+
+
+def run_passive(config: Config, trajectory: str, steps: int, out_dir, active_rays: bool | None = None) -> dict:
+    """Passive mapping end to end; writes mesh.ply, metrics.json, trajectory.txt, slices.png to out_dir.
+
+    -> the metrics dict (Acc / Comp / Comp ratio / MAD and timing).
+    """
+    from narutojax import config as C
+    from narutojax.eval.evaluate import evaluate
+    from narutojax.eval.report import write_metrics_json
+    from narutojax.viz.plots import save_slices
+
+    if active_rays is not None:
+        config = dataclasses.replace(config, mapping=dataclasses.replace(config.mapping, active_rays=active_rays))
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    C.save(config, out / "config.json")
+    scene = scenes.load(config.scene.spec, config.scene)
+    sensor = Sensor(scene, config.camera)
+    poses = passive_poses(sensor, trajectory, steps)
+    trajectories.write_tum(out / "trajectory.txt", poses)
+    start = time.perf_counter()
+    mapper, state, losses = map_frames(config, sensor, poses, jax.random.PRNGKey(config.loop.seed))
+    map_seconds = time.perf_counter() - start
+    mesh, volumes = extract_outputs(mapper, state, config)
+    mesh.export(out / "mesh.ply")
+    save_slices(out / "slices.png", np.asarray(volumes.sdf), np.asarray(volumes.uncertainty), scene.bound, title=f"{scene.name} passive {trajectory}")
+    sdf_m = jax.jit(lambda p: mapper.field.sdf_and_color_batch(state.params, p)[0] * config.mapping.truncation)
+    metrics = evaluate(mesh, scene, poses, config.camera, cull=True, sdf_fn=sdf_m, n_points=config.loop.eval_points, seed=config.loop.seed)
+    metrics.update(
+        mode="passive",
+        trajectory=trajectory,
+        steps=steps,
+        active_rays=config.mapping.active_rays,
+        trajectory_length_m=trajectories.path_length(poses),
+        mapping_wall_s=map_seconds,
+        final_loss=losses[-1] if losses else None,
+        scene=scene.name,
+    )
+    write_metrics_json(metrics, out / "metrics.json")
+    sensor.close()
+    return json.loads((out / "metrics.json").read_text())
+
+
+def extract_outputs(mapper, state, config: Config, voxel: float | None = None):
+    """The final mesh (marching cubes at ``mesh_voxel``) and the planning-resolution volumes."""
+    from narutojax.mapping.mesh import extract_mesh
+    from narutojax.planning.volumes import make_volumes
+
+    params = state.params
+    query = jax.jit(lambda p: mapper.field.sdf_and_color_batch(params, p))
+    mesh = extract_mesh(query, mapper.bound, voxel=voxel or config.mapping.mesh_voxel, sdf_clip=config.mapping.mesh_sdf_clip)
+    volumes = jax.jit(
+        lambda prm: make_volumes(
+            lambda p: mapper.field.sdf_and_color_batch(prm, p)[0],
+            lambda p: mapper.field.uncertainty_batch(prm, p),
+            mapper.bound,
+            config.planning.voxel,
+            sdf_scale=config.mapping.truncation,
+        )
+    )(params)
+    return mesh, volumes
