@@ -19,6 +19,7 @@ def register(sub, add_common) -> None:
     passive.add_argument("--no-active-rays", dest="active_rays", action="store_false", help="active ray sampling off")
     add_common(passive)
     HANDLERS["map"] = cmd_map
+    _add_run_parser(sub, add_common)
 
 
 def cmd_map(args) -> int:
@@ -31,4 +32,151 @@ def cmd_map(args) -> int:
     metrics = run_passive(cfg, args.trajectory, args.steps, args.out, active_rays=args.active_rays)
     keys = ("accuracy_cm", "completion_cm", "completion_ratio", "mad_cm", "trajectory_length_m", "mapping_wall_s")
     print(json.dumps({k: metrics.get(k) for k in keys}, indent=2))
+    return 0
+
+
+def _add_run_parser(sub, add_common) -> None:
+    run = sub.add_parser("run", help="active reconstruction of a scene")
+    run.add_argument("spec", help="scene spec, e.g. replica:office0, procedural:office")
+    run.add_argument("--preset", default=None, choices=["replica", "mp3d", "demo", "debug"], help="config preset (default: from the spec)")
+    run.add_argument("--steps", type=int, default=None, help="active steps (default: the preset's)")
+    run.add_argument("--seed", type=int, default=None, help="seed of the first trial")
+    run.add_argument("--trials", type=int, default=None, help="trials, seeds seed .. seed + trials - 1")
+    run.add_argument("--ablation", default=None, choices=["", "no-active-rays", "uncertainty-net"], help="the paper's ablations")
+    run.add_argument("--out", default=None, help="run folder (default: runs/<scene>)")
+    run.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint")
+    run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_common(run)
+    demo = sub.add_parser("demo", help="the demo preset on a built-in scene, then a summary")
+    demo.add_argument("--out", default="runs/demo", help="run folder")
+    demo.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_common(demo)
+    ev = sub.add_parser("eval", help="evaluate a finished run folder against its GT mesh")
+    ev.add_argument("run_dir", help="run folder with mesh.ply, trajectory.txt and config.json")
+    ev.add_argument("--gt", default=None, help="GT mesh file (default: the run's scene)")
+    ev.add_argument("--cull", dest="cull", action="store_true", default=True, help="cull the reconstruction by the run's cameras (default)")
+    ev.add_argument("--no-cull", dest="cull", action="store_false", help="evaluate the uncropped reconstruction")
+    ev.add_argument("--gt-cull", action="store_true", help="cull the GT with virtual cameras over the free space (loaded scans)")
+    add_common(ev)
+    HANDLERS.update(run=cmd_run, demo=cmd_demo, eval=cmd_eval)
+
+
+def apply_run_args(cfg, args):
+    """Fold the run command's flags into a config."""
+    import dataclasses
+
+    from narutojax.config import override
+
+    loop = cfg.loop
+    if args.steps is not None:
+        loop = dataclasses.replace(loop, steps=args.steps)
+    if args.seed is not None:
+        loop = dataclasses.replace(loop, seed=args.seed)
+    if args.trials is not None:
+        loop = dataclasses.replace(loop, trials=args.trials)
+    if args.ablation is not None:
+        loop = dataclasses.replace(loop, ablation=args.ablation)
+    cfg = dataclasses.replace(cfg, loop=loop)
+    cfg = override(cfg, args.overrides)
+    return with_ablation(cfg)
+
+
+def with_ablation(cfg):
+    """Apply ``loop.ablation`` to the mapping config (no-active-rays, uncertainty-net)."""
+    import dataclasses
+
+    ablation = cfg.loop.ablation
+    if ablation == "":
+        return cfg
+    if ablation == "no-active-rays":
+        return dataclasses.replace(cfg, mapping=dataclasses.replace(cfg.mapping, active_rays=False))
+    if ablation == "uncertainty-net":
+        return dataclasses.replace(cfg, mapping=dataclasses.replace(cfg.mapping, uncertainty="net"))
+    raise ValueError(f"loop.ablation: unknown ablation {ablation!r}; known: no-active-rays, uncertainty-net")
+
+
+def cmd_run(args) -> int:
+    from narutojax.cli import _config_for
+
+    preset = args.preset or (args.spec.split(":", 1)[0] if args.spec.split(":", 1)[0] in ("replica", "mp3d") else "demo")
+    cfg = apply_run_args(_config_for(args, preset, args.spec), args)
+    out = args.out or f"runs/{args.spec.replace(':', '_').replace('/', '_')}"
+    results = run_trials(cfg, out, resume=args.resume, progress=not args.no_progress)
+    print(summary_table(results))
+    return 0
+
+
+def run_trials(cfg, out: str, resume: bool = False, progress: bool = True) -> list:
+    """One run per trial (seeds seed .. seed + trials - 1), one after another; -> RunResults."""
+    import dataclasses
+    from pathlib import Path
+
+    from narutojax.runner import run
+
+    trials = max(1, cfg.loop.trials)
+    results = []
+    for trial in range(trials):
+        trial_cfg = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, seed=cfg.loop.seed + trial, trials=1))
+        folder = Path(out) if trials == 1 else Path(out) / f"trial_{trial}"
+        results.append(run(trial_cfg, folder, resume=resume, progress=progress))
+    return results
+
+
+def summary_table(results) -> str:
+    """A Markdown summary of runs: the paper's metrics, trajectory, collisions and time."""
+    lines = [
+        "| run | Acc (cm) | Comp (cm) | Comp ratio (%) | MAD (cm) | path (m) | GT collisions | refused moves | wall (s) | peak mem (GB) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for res in results:
+        m = res.metrics
+        lines.append(
+            f"| {res.out_dir} | {m.get('accuracy_cm', float('nan')):.2f} | {m.get('completion_cm', float('nan')):.2f} | "
+            f"{m.get('completion_ratio', float('nan')):.2f} | {m.get('mad_cm', float('nan')):.2f} | {m.get('trajectory_length_m', 0):.1f} | "
+            f"{m.get('gt_collisions', 0)} | {m.get('gt_refused_moves', 0)} | {m.get('wall_time_s', 0):.0f} | {m.get('peak_memory_gb', 0):.2f} |"
+        )
+    return "\n".join(lines)
+
+
+def cmd_demo(args) -> int:
+    from narutojax import config as C
+    from narutojax.runner import run
+
+    cfg = C.override(C.demo(), args.overrides)
+    result = run(cfg, args.out, progress=not args.no_progress)
+    print(summary_table([result]))
+    timing = result.timing
+    keys = ("sim_ms_per_frame", "mapping_update_ms", "planning_step_ms", "goal_search_ms", "rrt_plan_ms", "gt_collision_ms", "loop_ms_per_step")
+    print("timing (ms): " + ", ".join(f"{k}={timing[k]:.1f}" for k in keys if k in timing))
+    print(f"outputs in {args.out}: config.json mesh.ply trajectory.txt trajectory.png curves.png slices.png metrics.json timing.json")
+    return 0
+
+
+def cmd_eval(args) -> int:
+    from pathlib import Path
+
+    import trimesh
+
+    from narutojax import config as C
+    from narutojax import scenes, trajectories
+    from narutojax.eval.evaluate import evaluate
+    from narutojax.eval.report import markdown_table, write_metrics_json
+
+    run_dir = Path(args.run_dir)
+    for name in ("config.json", "mesh.ply", "trajectory.txt"):
+        if not (run_dir / name).is_file():
+            raise FileNotFoundError(f"{run_dir}: no {name}; expected a finished run folder")
+    cfg = C.load(run_dir / "config.json")
+    scene = scenes.load(args.gt, cfg.scene) if args.gt else scenes.load(cfg.scene.spec, cfg.scene)
+    recon = trimesh.load(run_dir / "mesh.ply", force="mesh", process=False)
+    poses = trajectories.read_poses(run_dir / "trajectory.txt")
+    free = None
+    if args.gt_cull:
+        from narutojax.sim import Sensor
+        from narutojax.sim.free_space import sample_free_points
+
+        free = sample_free_points(Sensor(scene, cfg.camera), 64, seed=0)
+    metrics = evaluate(recon, scene, poses, cfg.camera, cull=args.cull, gt_cull=args.gt_cull, n_points=cfg.loop.eval_points, free_points=free)
+    write_metrics_json(metrics, run_dir / "eval.json")
+    print(markdown_table([(str(run_dir), metrics)], gt_label=metrics["gt"]))
     return 0

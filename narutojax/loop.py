@@ -1,0 +1,168 @@
+"""The active loop (paper Algorithm 1) as one jitted step threaded through ``lax.scan``.
+
+One step: observe the current pose (host callback, only the pixels the mapper uses); every
+``keyframe_every`` steps store a keyframe; every ``map_every`` steps run a map update of
+``map_iters`` iterations and refresh the planning volumes; then the planner moves the agent
+(goal search and E-RRT when a plan is required, Move / Observe / Stay otherwise). The simulator
+refuses a move that would enter ground-truth geometry; the pose then stays and the planner is
+told (it replans). The state is one pytree, so a chunk of steps is one compiled ``scan``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from narutojax.config import Config
+from narutojax.mapping.mapper import METRIC_KEYS, Mapper, MapperState, make_mapper
+from narutojax.observation import HostSimulator, gt_move_free, observe, stratified_pixels
+from narutojax.planning.volumes import Volumes, make_volumes, target_uncertainty
+
+
+@struct.dataclass
+class LoopState:
+    """Everything the active loop carries from one step to the next."""
+
+    mapper: MapperState  # map parameters, optimiser states, keyframe database
+    volumes: Volumes  # SDF / uncertainty volumes the planner reads (refreshed every map update)
+    planner: Any  # planner state (goal, path, look-at queue, mode, unreachable mask)
+    pose: jax.Array  # (4, 4) camera-to-world pose of the agent
+    key: jax.Array  # PRNG key
+    step: jax.Array  # () int32 steps done
+    gt_refusals: jax.Array  # () int32 moves the simulator refused (would have entered GT geometry)
+
+
+@struct.dataclass
+class StepRecord:
+    """What one step reports (stacked over a chunk by ``scan``)."""
+
+    pose: jax.Array  # (4, 4) pose after the step
+    action: jax.Array  # () int32 planner action of the step
+    refused: jax.Array  # () bool the simulator refused the planned move
+    uncertainty_sum: jax.Array  # () sum of sigma^2 over voxels near surfaces
+    mapped: jax.Array  # () bool a map update ran this step
+    map_loss: jax.Array  # () total mapping loss of the update (0 when none ran)
+    finite: jax.Array  # () bool the map update (if any) stayed finite
+
+
+@dataclass(frozen=True)
+class ActiveLoop:
+    """Pure functions of one configured run (see ``make_loop``)."""
+
+    config: Config
+    mapper: Mapper
+    planner: Any
+    host: HostSimulator
+    refresh_volumes: Callable  # (field params) -> Volumes
+    init: Callable  # (key, start_pose) -> (LoopState, first-frame metrics)
+    step: Callable  # (LoopState) -> (LoopState, StepRecord)
+    run_chunk: Callable  # (LoopState, n_steps static) -> (LoopState, StepRecord stacked)  [jitted]
+
+
+def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -> ActiveLoop:
+    """Build the active loop of ``config`` on a simulator ``sensor``.
+
+    planner_factory: (planning_cfg, bound) -> planner with pure ``init(pose) -> state``,
+    ``step(state, key, volumes, pose) -> (state, next_pose (4, 4), action ())`` and
+    ``refused(state) -> state``; None: the NARUTO planner.
+    """
+    from narutojax.planning.planner import make_planner
+
+    cfg = config.mapping
+    bound = np.asarray(sensor.scene.bound, np.float64)
+    capacity = cfg.keyframe_capacity or config.loop.steps // cfg.keyframe_every + 1
+    mapper = make_mapper(cfg, config.camera, bound, capacity=capacity)
+    planner = (planner_factory or make_planner)(config.planning, bound)
+    host = HostSimulator(sensor, seed=config.loop.seed)
+    n_total = mapper.camera.width * mapper.camera.height
+    radius = config.planning.agent_radius
+
+    def refresh_volumes(params) -> Volumes:
+        return make_volumes(
+            lambda p: mapper.field.sdf_and_color_batch(params, p)[0],
+            lambda p: mapper.field.uncertainty_batch(params, p),
+            bound,
+            config.planning.voxel,
+            sdf_scale=cfg.truncation,
+        )
+
+    def frame_at(key, pose, step):
+        return observe(host, pose, stratified_pixels(key, n_total, mapper.n_pixels), step)
+
+    def init(key, start_pose):
+        k_map, k_pix, k_first, k_loop = jax.random.split(key, 4)
+        start_pose = jnp.asarray(start_pose, jnp.float32)
+        mapper_state = mapper.init(k_map)
+        frame = frame_at(k_pix, start_pose, jnp.int32(0))
+        mapper_state, metrics = mapper.first_frame(mapper_state, k_first, frame)
+        state = LoopState(
+            mapper=mapper_state,
+            volumes=refresh_volumes(mapper_state.params),
+            planner=planner.init(start_pose),
+            pose=start_pose,
+            key=k_loop,
+            step=jnp.int32(1),
+            gt_refusals=jnp.int32(0),
+        )
+        return state, metrics
+
+    def step(state: LoopState):
+        key, k_pix, k_map, k_plan = jax.random.split(state.key, 4)
+        t = state.step
+        frame = frame_at(k_pix, state.pose, t)
+        mapper_state = jax.lax.cond(t % cfg.keyframe_every == 0, lambda s: mapper.add_keyframe(s, frame), lambda s: s, state.mapper)
+        do_map = t % cfg.map_every == 0
+
+        def mapped(s):
+            s, metrics = mapper.update(s, k_map, frame, cfg.map_iters)
+            return s, refresh_volumes(s.params), metrics["loss"], metrics["finite"]
+
+        def unmapped(s):
+            return s, state.volumes, jnp.zeros((), jnp.float32), jnp.ones((), bool)
+
+        mapper_state, volumes, loss, finite = jax.lax.cond(do_map, mapped, unmapped, mapper_state)
+        planner_state, next_pose, action = planner.step(state.planner, k_plan, volumes, state.pose)
+        free = gt_move_free(host, state.pose[:3, 3], next_pose[:3, 3], radius)
+        next_pose = jnp.where(free, next_pose, state.pose)
+        planner_state = jax.lax.cond(free, lambda p: p, planner.refused, planner_state)
+        new_state = LoopState(
+            mapper=mapper_state,
+            volumes=volumes,
+            planner=planner_state,
+            pose=next_pose,
+            key=key,
+            step=t + 1,
+            gt_refusals=state.gt_refusals + (~free).astype(jnp.int32),
+        )
+        record = StepRecord(
+            pose=next_pose,
+            action=jnp.asarray(action, jnp.int32),
+            refused=~free,
+            uncertainty_sum=jnp.sum(target_uncertainty(volumes, config.planning.surface_band)),
+            mapped=do_map,
+            map_loss=loss,
+            finite=finite,
+        )
+        return new_state, record
+
+    def run_chunk(state: LoopState, n_steps: int):
+        return jax.lax.scan(lambda s, _: step(s), state, None, length=n_steps)
+
+    return ActiveLoop(
+        config=config,
+        mapper=mapper,
+        planner=planner,
+        host=host,
+        refresh_volumes=jax.jit(refresh_volumes),
+        init=jax.jit(init),
+        step=step,
+        run_chunk=jax.jit(run_chunk, static_argnums=1),
+    )
+
+
+__all__ = ["METRIC_KEYS", "ActiveLoop", "LoopState", "StepRecord", "make_loop"]

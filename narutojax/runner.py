@@ -1,0 +1,288 @@
+"""The host loop around the jitted active loop: chunks, progress, checkpoints, outputs.
+
+``run(config)`` is the Python API behind ``narutojax run`` and ``make demo``. It owns all I/O:
+a tqdm progress bar, orbax checkpoints every ``loop.checkpoint_every`` steps, on Ctrl-C and at the
+end, exact resume from a run folder, mesh snapshots, and the run's files:
+config.json, mesh.ply, trajectory.txt (TUM), trajectory.png, curves.png, slices.png,
+metrics.json and timing.json.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import resource
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from narutojax import config as C
+from narutojax import geometry, scenes, trajectories
+from narutojax.loop import make_loop
+from narutojax.mapping.mapper import check_finite
+
+ACTION_NAMES = ("move", "observe", "stay")
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """What a run leaves: its folder, metrics, timing and the per-step records (host arrays)."""
+
+    out_dir: Path | None
+    metrics: dict
+    timing: dict
+    poses: np.ndarray  # (T + 1, 4, 4) start pose then one per step
+    records: dict  # name -> (T, ...) arrays of the StepRecord fields
+
+
+def start_pose(sensor, seed: int) -> np.ndarray:
+    """A seeded random free start pose: a free point (0.3 m clearance) looking level in a random yaw."""
+    from narutojax.sim.free_space import sample_free_points
+
+    point = sample_free_points(sensor, 1, seed=seed, clearance=0.3)[0].astype(np.float64)
+    yaw = np.random.default_rng(seed).uniform(-np.pi, np.pi)
+    target = point + np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    return np.asarray(geometry.look_at(point, target), np.float32)
+
+
+def chunk_length(steps: int, chunk: int) -> int:
+    """The largest divisor of ``steps`` not above ``chunk`` (every chunk has one compiled shape)."""
+    chunk = max(1, min(chunk, steps))
+    while steps % chunk:
+        chunk -= 1
+    return chunk
+
+
+def _records_to_host(records) -> dict:
+    return {f.name: np.asarray(getattr(records, f.name)) for f in dataclasses.fields(records)}
+
+
+def _concat_records(parts: list[dict]) -> dict:
+    if not parts:
+        return {}
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+class _Checkpoints:
+    """Orbax checkpoints of the LoopState plus the host-side records, in ``<run>/checkpoints``."""
+
+    def __init__(self, out_dir: Path):
+        import orbax.checkpoint as ocp
+
+        self.ocp = ocp
+        self.dir = (out_dir / "checkpoints").resolve()
+        self.manager = ocp.CheckpointManager(self.dir, options=ocp.CheckpointManagerOptions(max_to_keep=2))
+
+    def save(self, step: int, state, records: dict) -> None:
+        if self.manager.latest_step() == step:
+            return
+        self.manager.save(step, args=self.ocp.args.StandardSave(state))
+        self.manager.wait_until_finished()
+        np.savez(self.dir / f"records_{step}.npz", **records)
+
+    def latest(self) -> int | None:
+        return self.manager.latest_step()
+
+    def restore(self, step: int, template):
+        state = self.manager.restore(step, args=self.ocp.args.StandardRestore(template))
+        with np.load(self.dir / f"records_{step}.npz") as data:
+            records = {k: data[k] for k in data.files}
+        return state, records
+
+
+def _snapshot(loop, state, scene, voxel: float, n_points: int, seed: int):
+    """A coarse mesh of the current map and its completion ratio against the GT (uncropped)."""
+    from narutojax.eval.evaluate import scene_mesh
+    from narutojax.eval.metrics import evaluate_meshes
+    from narutojax.mapping.mesh import extract_mesh
+
+    params = state.mapper.params
+    mesh = extract_mesh(jax.jit(lambda p: loop.mapper.field.sdf_and_color_batch(params, p)), loop.mapper.bound, voxel=voxel, sdf_clip=loop.config.mapping.mesh_sdf_clip)
+    metrics = evaluate_meshes(mesh, scene_mesh(scene), n_points=n_points, seed=seed)
+    return mesh, float(metrics["completion_ratio"])
+
+
+def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = True, stop_after: int | None = None) -> RunResult:
+    """Run NARUTO active reconstruction with ``config``.
+
+    out_dir: run folder (None: nothing is written, no checkpoints); resume: continue from the
+    latest checkpoint in ``out_dir`` (its config.json must match); stop_after: stop (with a
+    checkpoint) once this many steps are done, as an interruption would. -> RunResult.
+    """
+    from tqdm import tqdm
+
+    wall_start = time.perf_counter()
+    out = Path(out_dir) if out_dir is not None else None
+    if resume:
+        if out is None or not (out / "config.json").is_file():
+            raise FileNotFoundError(f"--resume: {out} holds no config.json of an earlier run")
+        saved = C.load(out / "config.json")
+        if saved != config:
+            raise ValueError(f"--resume: the config in {out / 'config.json'} differs from the one given; resume with the saved one")
+    steps = config.loop.steps
+    if steps < 1:
+        raise ValueError(f"loop.steps must be >= 1, got {steps}")
+    scene = scenes.load(config.scene.spec, config.scene)
+    from narutojax.sim import Sensor
+
+    sensor = Sensor(scene, config.camera)
+    loop = make_loop(config, sensor)
+    chunk = chunk_length(steps, config.loop.chunk)
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        C.save(config, out / "config.json")
+    ckpt = _Checkpoints(out) if out is not None else None
+
+    first_pose = start_pose(sensor, config.loop.seed)
+    key = jax.random.PRNGKey(config.loop.seed)
+    compile_start = time.perf_counter()
+    parts: list[dict] = []
+    snapshots = {"steps": [], "ratio": []}
+    if resume and ckpt is not None and ckpt.latest() is not None:
+        template = jax.eval_shape(loop.init, key, jnp.asarray(first_pose))[0]
+        state, records = ckpt.restore(ckpt.latest(), template)
+        parts = [records]
+        snapshots = json.loads((ckpt.dir / "snapshots.json").read_text()) if (ckpt.dir / "snapshots.json").is_file() else snapshots
+    else:
+        state, first_metrics = loop.init(key, jnp.asarray(first_pose))
+        check_finite(first_metrics, 0)
+    init_seconds = time.perf_counter() - compile_start
+    done = int(state.step) - 1
+    bar = tqdm(total=steps, initial=done, disable=not progress, unit="step", dynamic_ncols=True)
+    loop_seconds = 0.0
+    interrupted = False
+    try:
+        while done < steps:
+            if stop_after is not None and done >= stop_after:
+                interrupted = True
+                break
+            t0 = time.perf_counter()
+            state, records = loop.run_chunk(state, chunk)
+            host = _records_to_host(records)
+            loop_seconds += time.perf_counter() - t0
+            parts.append(host)
+            done += chunk
+            if not np.all(host["finite"]):
+                bad = int(np.nonzero(~host["finite"])[0][0]) + done - chunk + 1
+                raise FloatingPointError(f"map update at step {bad} produced a non-finite loss or parameter")
+            action = ACTION_NAMES[int(host["action"][-1])] if int(host["action"][-1]) < len(ACTION_NAMES) else str(int(host["action"][-1]))
+            bar.set_postfix(kf=int(state.mapper.keyframes.count), unc=f"{float(host['uncertainty_sum'][-1]):.3g}", act=action, refused=int(state.gt_refusals))
+            bar.update(chunk)
+            every = config.loop.snapshot_every
+            if out is not None and every and done % every < chunk:
+                mesh, ratio = _snapshot(loop, state, scene, 0.05, 20_000, config.loop.seed)
+                (out / "snapshots").mkdir(exist_ok=True)
+                mesh.export(out / "snapshots" / f"mesh_{done:05d}.ply")
+                snapshots["steps"].append(done)
+                snapshots["ratio"].append(ratio)
+            if ckpt is not None and config.loop.checkpoint_every and done % config.loop.checkpoint_every < chunk and done < steps:
+                ckpt.save(done, state, _concat_records(parts))
+                (ckpt.dir / "snapshots.json").write_text(json.dumps(snapshots))
+    except KeyboardInterrupt:
+        interrupted = True
+        raise
+    finally:
+        bar.close()
+        if ckpt is not None and parts and (interrupted or done >= steps):
+            ckpt.save(done, state, _concat_records(parts))
+            (ckpt.dir / "snapshots.json").write_text(json.dumps(snapshots))
+    records = _concat_records(parts)
+    poses = np.concatenate([first_pose[None], records["pose"]]) if records else first_pose[None]
+    if interrupted:
+        sensor.close()
+        return RunResult(out, {"steps_done": done, "interrupted": True}, {}, poses, records)
+    metrics, timing = finish(loop, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds)
+    sensor.close()
+    return RunResult(out, metrics, timing, poses, records)
+
+
+def finish(loop, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds):
+    """Final mesh, metrics, timing and figures of a finished run. -> (metrics, timing)."""
+    from narutojax.eval.evaluate import evaluate
+    from narutojax.eval.report import to_json_ready
+    from narutojax.mapping.mesh import extract_mesh
+    from narutojax.viz.plots import save_curves, save_slices
+    from narutojax.viz.preview import floor_plan, save_floor_plan
+
+    config = loop.config
+    params = state.mapper.params
+    field = loop.mapper.field
+    t0 = time.perf_counter()
+    mesh = extract_mesh(jax.jit(lambda p: field.sdf_and_color_batch(params, p)), loop.mapper.bound, voxel=config.mapping.mesh_voxel, sdf_clip=config.mapping.mesh_sdf_clip)
+    mesh_seconds = time.perf_counter() - t0
+    sdf_m = jax.jit(lambda p: field.sdf_and_color_batch(params, p)[0] * config.mapping.truncation)
+    t0 = time.perf_counter()
+    metrics = evaluate(mesh, scene, poses, config.camera, cull=True, sdf_fn=sdf_m, n_points=config.loop.eval_points, seed=config.loop.seed)
+    eval_seconds = time.perf_counter() - t0
+    steps = len(records["pose"])
+    metrics.update(
+        scene=scene.name,
+        seed=config.loop.seed,
+        steps=steps,
+        trajectory_length_m=trajectories.path_length(poses),
+        gt_collisions=0,
+        gt_refused_moves=int(np.sum(records["refused"])),
+        actions={name: int(np.sum(records["action"] == i)) for i, name in enumerate(ACTION_NAMES)},
+        final_uncertainty_sum=float(records["uncertainty_sum"][-1]),
+        keyframes=int(state.mapper.keyframes.count),
+        wall_time_s=time.perf_counter() - wall_start,
+        peak_memory_gb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2,
+    )
+    timing = module_timing(loop, state, records)
+    timing.update(
+        init_and_first_frame_s=init_seconds,
+        loop_s=loop_seconds,
+        loop_ms_per_step=1e3 * loop_seconds / max(steps, 1),
+        mesh_extract_s=mesh_seconds,
+        evaluate_s=eval_seconds,
+    )
+    if out is not None:
+        mesh.export(out / "mesh.ply")
+        trajectories.write_tum(out / "trajectory.txt", poses)
+        image, extent = floor_plan(sensor, resolution=0.03)
+        save_floor_plan(out / "trajectory.png", image, extent, title=f"{scene.name}: {steps} steps, {metrics['trajectory_length_m']:.1f} m", trajectory=poses[:, :3, 3])
+        completion = snapshots if snapshots["steps"] else None
+        save_curves(out / "curves.png", np.arange(1, steps + 1), records["uncertainty_sum"], completion, title=scene.name)
+        save_slices(out / "slices.png", np.asarray(state.volumes.sdf), np.asarray(state.volumes.uncertainty), scene.bound, title=scene.name)
+        metrics["completion_curve"] = snapshots
+        (out / "metrics.json").write_text(json.dumps(to_json_ready(metrics), indent=2) + "\n")
+        (out / "timing.json").write_text(json.dumps(to_json_ready(timing), indent=2) + "\n")
+    return metrics, timing
+
+
+def module_timing(loop, state, records) -> dict:
+    """Median milliseconds per module, like the paper's runtime figure.
+
+    Simulator and GT collision checks are timed in the host callbacks during the run; the
+    jitted modules are timed on the run's final state after compile (medians of 3 calls), since
+    inside one compiled scan step they cannot be timed separately.
+    """
+    from narutojax.bench import median_ms
+
+    host = loop.host.seconds
+    out = {
+        "sim_ms_per_frame": 1e3 * float(np.median(host["sim"])) if host["sim"] else math.nan,
+        "gt_collision_ms": 1e3 * float(np.median(host["gt_collision"])) if host["gt_collision"] else math.nan,
+    }
+    cfg = loop.config.mapping
+    frame = _last_frame(loop, state)
+    update = loop.mapper.update
+    key = jax.random.PRNGKey(1)
+    out["mapping_update_ms"] = median_ms(lambda: jax.block_until_ready(update(state.mapper, key, frame, cfg.map_iters)[0].iteration), repeats=3)
+    out["volume_refresh_ms"] = median_ms(lambda: jax.block_until_ready(loop.refresh_volumes(state.mapper.params).sdf), repeats=3)
+    out.update(loop.planner.timing(state.planner, state.volumes, state.pose) if hasattr(loop.planner, "timing") else {})
+    return out
+
+
+def _last_frame(loop, state):
+    from narutojax.mapping.frame import Frame
+
+    n = loop.mapper.n_pixels
+    idx = np.arange(n, dtype=np.int32) * (loop.mapper.camera.width * loop.mapper.camera.height // n)
+    rgb, depth = loop.host.sensor.render_pixels(np.asarray(state.pose), idx)
+    return Frame(c2w=state.pose, pixel_index=jnp.asarray(idx), rgb=jnp.asarray(rgb), depth=jnp.asarray(depth))
