@@ -53,8 +53,10 @@ def test_depth_matches_reference_on_procedural_presets(preset):
     starts = sample_free_points(layout, 20, seed=2)
     origins = starts[rng.integers(0, 20, 1000)]
     dirs = rng.normal(size=(1000, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
     hits = sensor.cast(origins, dirs)
-    t_ref, _ = reference_depth(origins, dirs, scene.triangles(), chunk=4)
+    assert np.all(hits.depth > 0)  # closed scene
+    t_ref, _ = reference_depth(origins, dirs, scene.triangles())
     assert np.mean(np.abs(hits.depth - t_ref) <= 1e-4) >= 0.999
 
 
