@@ -45,10 +45,6 @@ DOCUMENTED_MODULES = [
     "narutojax.mapping.render",
     "narutojax.mapping.sampling",
     "narutojax.planning",
-    "narutojax.planning.box_scenes",
-    "narutojax.planning.goal_search",
-    "narutojax.planning.gt_sdf",
-    "narutojax.planning.volumes",
     "narutojax.scenes",
     "narutojax.scenes.base",
     "narutojax.scenes.boxmesh",
@@ -159,7 +155,6 @@ PUBLIC = {
     "make_field": ("narutojax.mapping.field", "make_field"),
     "make_loop": ("narutojax.loop", "make_loop"),
     "make_planner": ("narutojax.planning.planner", "make_planner"),
-    "make_volumes": ("narutojax.planning.volumes", "make_volumes"),
 }
 
 
@@ -200,3 +195,47 @@ def test_docs_gen_check_mode_detects_staleness(tmp_path, monkeypatch):
     assert docs_gen.main([]) == 0
     assert (tmp_path / "CONFIG.md").read_text() == docs_gen.config_markdown()
     assert docs_gen.main(["--check"]) == 0
+
+
+def architecture_example() -> str:
+    """The Python example of docs/ARCHITECTURE.md's "A planner variant" section."""
+    text = (ROOT / "docs" / "ARCHITECTURE.md").read_text()
+    section = text.split("### A planner variant", 1)[1]
+    return section.split("```python\n", 1)[1].split("```", 1)[0]
+
+
+def test_architecture_planner_example_obeys_the_planner_contract():
+    """The example's planner (cheap part, run here) and the names its loop part uses (checked, not
+    run: compiling the loop takes over a minute; tests/test_wheel.py runs the whole loop)."""
+    import inspect
+
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    import narutojax
+    from narutojax import geometry
+    from narutojax.loop import ActiveLoop, make_loop
+
+    code = architecture_example()
+    planner_part, loop_part = code.split("cfg = narutojax.debug()", 1)
+    namespace = {}
+    exec(compile(planner_part, "ARCHITECTURE.md", "exec"), namespace)
+    cfg = C.debug()
+    planner = namespace["turning_planner"](cfg.planning, np.asarray([[0.0, 4.0], [0.0, 3.0], [0.0, 2.5]]))
+    pose = jnp.asarray(geometry.look_at([1.0, 1.0, 1.2], [2.0, 1.5, 1.2]), jnp.float32)
+    state = planner.init(pose)
+    state2, next_pose, action = jax.jit(planner.step)(state, jax.random.PRNGKey(0), None, pose)
+    assert next_pose.shape == (4, 4) and jnp.shape(action) == () and int(action) == 1
+    assert jax.tree_util.tree_structure(state2) == jax.tree_util.tree_structure(state)
+    np.testing.assert_allclose(np.asarray(next_pose[:3, 3]), np.asarray(pose[:3, 3]))
+    turned = float(np.degrees(geometry.rotation_angle(np.asarray(pose[:3, :3]), np.asarray(next_pose[:3, :3]))))
+    assert abs(turned - cfg.planning.max_rotation_deg) < 1e-3
+    assert planner.refused(state2) is state2
+
+    compile(loop_part, "ARCHITECTURE.md", "exec")
+    assert "planner_factory" in inspect.signature(make_loop).parameters
+    used = {n.attr for n in ast.walk(ast.parse(loop_part)) if isinstance(n, ast.Attribute) and isinstance(n.value, ast.Name)}
+    for name in used & {"debug", "Sensor", "load_scene", "make_loop"}:
+        assert name in narutojax.__all__, name
+    assert {"init", "run_chunk"} <= {f.name for f in dataclasses.fields(ActiveLoop)}
