@@ -155,6 +155,7 @@ PUBLIC = {
     "make_field": ("narutojax.mapping.field", "make_field"),
     "make_loop": ("narutojax.loop", "make_loop"),
     "make_planner": ("narutojax.planning.planner", "make_planner"),
+    "make_volumes": ("narutojax.planning.volumes", "make_volumes"),
 }
 
 
