@@ -243,6 +243,7 @@ def finish(loop, state, scene, sensor, poses, records, snapshots, out, wall_star
     )
     if out is not None:
         mesh.export(out / "mesh.ply")
+        np.savez(out / "records.npz", **records)
         trajectories.write_tum(out / "trajectory.txt", poses)
         image, extent = floor_plan(sensor, resolution=0.03)
         save_floor_plan(out / "trajectory.png", image, extent, title=f"{scene.name}: {steps} steps, {metrics['trajectory_length_m']:.1f} m", trajectory=poses[:, :3, 3])

@@ -1,0 +1,65 @@
+"""Shared pieces of the experiment scripts: arguments, the sweep, Markdown / CSV tables."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent
+sys.path.insert(0, str(ROOT.parent))
+
+from narutojax import sweep  # noqa: E402
+
+RESULTS = ROOT / "results"
+
+
+def parser(name: str, default_scenes: str, default_steps: int, default_trials: int = 1) -> argparse.ArgumentParser:
+    """Arguments every experiment takes: --scenes, --trials, --steps, --workers, --preset, --set, --out."""
+    p = argparse.ArgumentParser(description=f"narutojax experiment: {name}")
+    p.add_argument("--scenes", default=default_scenes, help="comma list of scene specs")
+    p.add_argument("--trials", type=int, default=default_trials, help="trials (seeds 0 .. trials - 1) per scene and variant")
+    p.add_argument("--steps", type=int, default=default_steps, help="active steps (passive: frames) per run")
+    p.add_argument("--workers", type=int, default=1, help="parallel worker processes")
+    p.add_argument("--preset", default="demo", help="config preset: demo, debug, replica, mp3d")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="config override (repeatable)")
+    p.add_argument("--out", default=str(RESULTS / name), help="output folder")
+    return p
+
+
+def run_sweep(args, variants: list[str]) -> list[dict]:
+    """Run (or reuse) every job of the sweep; failed jobs are printed and left out."""
+    scenes = [s for s in args.scenes.split(",") if s]
+    jobs = sweep.make_jobs(scenes, args.trials, variants, args.steps, Path(args.out) / "jobs", args.preset, args.overrides)
+    results = sweep.run_local(jobs, workers=args.workers)
+    for res in results:
+        if res["status"] == "failed":
+            print(f"job failed: {res['job']['scene']} {res['job']['variant']} trial {res['job']['trial']}: {res['error']}", file=sys.stderr)
+    return [r for r in results if r["status"] != "failed"]
+
+
+def mean_std(values) -> tuple[float, float]:
+    """Mean and population variance-free standard deviation of finite values."""
+    vals = [float(v) for v in values if v is not None and math.isfinite(float(v))]
+    if not vals:
+        return math.nan, math.nan
+    mean = sum(vals) / len(vals)
+    return mean, math.sqrt(sum((v - mean) ** 2 for v in vals) / len(vals))
+
+
+def write_table(out: Path, name: str, header: list[str], rows: list[list], notes: str = "") -> Path:
+    """Write ``<out>/<name>.md`` and ``<out>/<name>.csv``; returns the Markdown path."""
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / f"{name}.csv", "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(header)
+        writer.writerows(rows)
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * len(header)) + "|"]
+    for row in rows:
+        lines.append("| " + " | ".join(f"{v:.2f}" if isinstance(v, float) else str(v) for v in row) + " |")
+    text = "\n".join(lines) + "\n" + (f"\n{notes}\n" if notes else "")
+    (out / f"{name}.md").write_text(text)
+    print(text)
+    return out / f"{name}.md"

@@ -1,0 +1,95 @@
+"""Sweeps: a job list (scene x trial x variant) run in parallel worker processes, or on Ray.
+
+A job is a plain dict (JSON-able), so the same list runs locally (``run_local``) or on a cluster
+(``run_ray``, optional extra ``cluster``). A job whose folder already holds ``metrics.json`` is
+skipped on rerun.
+
+Variants (the paper's ablation rows): ``full`` (NARUTO), ``no-active-rays``, ``uncertainty-net``,
+``passive`` (mapping along an orbit, no planning) and ``passive-active-rays``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import traceback
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+from pathlib import Path
+
+VARIANTS = ("full", "no-active-rays", "uncertainty-net", "passive", "passive-active-rays")
+
+
+def make_jobs(scenes: list[str], trials: int, variants: list[str], steps: int, root, preset: str = "demo", overrides=()) -> list[dict]:
+    """The job list: one dict per (scene, variant, trial) with its output folder under ``root``."""
+    unknown = [v for v in variants if v not in VARIANTS]
+    if unknown:
+        raise ValueError(f"unknown variant(s) {', '.join(unknown)}; known: {', '.join(VARIANTS)}")
+    jobs = []
+    for scene in scenes:
+        for variant in variants:
+            for trial in range(trials):
+                folder = Path(root) / scene.replace(":", "_").replace("/", "_") / variant / f"trial_{trial}"
+                jobs.append(dict(scene=scene, variant=variant, trial=trial, steps=steps, preset=preset, overrides=list(overrides), out=str(folder)))
+    return jobs
+
+
+def job_config(job: dict):
+    """The Config of a job (preset, scene, steps, seed = trial, variant's ablation, overrides)."""
+    from narutojax import config as C
+    from narutojax.commands import with_ablation
+
+    cfg = C.PRESETS[job["preset"]]() if job["preset"] not in ("replica", "mp3d") else C.PRESETS[job["preset"]](job["scene"].split(":", 1)[-1])
+    cfg = dataclasses.replace(cfg, scene=dataclasses.replace(cfg.scene, spec=job["scene"]))
+    ablation = {"no-active-rays": "no-active-rays", "uncertainty-net": "uncertainty-net"}.get(job["variant"], "")
+    cfg = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, steps=job["steps"], seed=job["trial"], ablation=ablation, trials=1))
+    cfg = C.override(cfg, job["overrides"])
+    if job["variant"] == "passive":
+        cfg = dataclasses.replace(cfg, mapping=dataclasses.replace(cfg.mapping, active_rays=False))
+    return with_ablation(cfg)
+
+
+def run_job(job: dict) -> dict:
+    """Run one job (skipped when its metrics.json exists). -> {"job", "status", "metrics" | "error"}."""
+    out = Path(job["out"])
+    done = out / "metrics.json"
+    if done.is_file():
+        return {"job": job, "status": "skipped", "metrics": json.loads(done.read_text())}
+    try:
+        cfg = job_config(job)
+        if job["variant"].startswith("passive"):
+            from narutojax.passive import run_passive
+
+            metrics = run_passive(cfg, "orbit", job["steps"], out, active_rays=job["variant"] == "passive-active-rays")
+        else:
+            from narutojax.runner import run
+
+            metrics = run(cfg, out, progress=False).metrics
+        return {"job": job, "status": "done", "metrics": json.loads(done.read_text()) if done.is_file() else metrics}
+    except Exception as err:  # a failed job is reported, the sweep goes on
+        return {"job": job, "status": "failed", "error": f"{type(err).__name__}: {err}", "traceback": traceback.format_exc()}
+
+
+def _worker_init() -> None:
+    # each worker gets one core's worth of XLA threads so parallel jobs do not oversubscribe
+    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+
+
+def run_local(jobs: list[dict], workers: int = 2) -> list[dict]:
+    """Run jobs in ``workers`` fresh processes (spawned, so each has its own JAX). -> results in job order."""
+    if workers <= 1:
+        return [run_job(job) for job in jobs]
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=_worker_init) as pool:
+        return list(pool.map(run_job, jobs))
+
+
+def run_ray(jobs: list[dict], address: str | None = None) -> list[dict]:
+    """Run the same job list on a Ray cluster (``pip install narutojax[cluster]``)."""
+    try:
+        import ray
+    except ImportError:
+        raise RuntimeError("run_ray needs Ray: pip install 'narutojax[cluster]' (or use run_local)") from None
+    ray.init(address=address, ignore_reinit_error=True)
+    remote = ray.remote(run_job)
+    return ray.get([remote.remote(job) for job in jobs])
