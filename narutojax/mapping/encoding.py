@@ -13,7 +13,7 @@ as Co-SLAM does). The hash grid follows tiny-cuda-nn exactly:
 The table is one (L, T, F) float32 array; level l uses rows [0, size_l). Kernels are written for
 one point (``hash_corners``, ``hash_encode``) and vmapped. ``hash_encode_batch`` is the fast path
 of a batch of points: the gathered rows and the table gradient are ONE gather of F-float rows and
-ONE segment-sum over a flat (L T, F) view (``gather_rows``, custom VJP), laid out level-major so
+ONE segment-sum over a flat (L T, F) view (``interpolate_rows``, custom VJP), laid out level-major so
 consecutive scatter targets stay inside one level's 512 KB slice (measured 1.6x faster scatter on
 the CPU than point-major order).
 """
@@ -116,27 +116,44 @@ def normalise(spec: HashGridSpec, x) -> jax.Array:
     return (x - lo) / ext
 
 
-def hash_corners(spec: HashGridSpec, x01) -> tuple[jax.Array, jax.Array]:
-    """Corner rows and trilinear weights of one normalised point.
+def corner_weights(frac) -> jax.Array:
+    """Trilinear weights of the 8 corners (CORNER_OFFSETS order) from in-cell positions. frac: (..., 3) -> (..., 8)."""
+    fx, fy, fz = frac[..., 0], frac[..., 1], frac[..., 2]
+    gx, gy, gz = 1.0 - fx, 1.0 - fy, 1.0 - fz
+    return jnp.stack([gx * gy * gz, fx * gy * gz, gx * fy * gz, fx * fy * gz, gx * gy * fz, fx * gy * fz, gx * fy * fz, fx * fy * fz], axis=-1)
+
+
+def hash_cells(spec: HashGridSpec, x01) -> tuple[jax.Array, jax.Array]:
+    """Corner rows and in-cell positions of one normalised point.
 
     x01: (3,) in [0, 1]^3 -> rows (L, 8) int32 into the flat (L * T, F) table view (level l's
-    rows start at l * T), weights (L, 8) float32 (sum 1 per level).
+    rows start at l * T), frac (L, 3) float32 position inside the level's cell.
+
+    Levels are unrolled so that each dense level's modulo is by a constant (a multiply-shift
+    after compilation, not an integer division per corner: 2x faster on the CPU).
     """
-    scales = jnp.asarray(spec.scales, jnp.float32)
-    pos = x01[None, :] * scales[:, None] + 0.5  # (L, 3)
-    cell = jnp.floor(pos)
-    frac = pos - cell
-    corner = cell.astype(jnp.int32).astype(jnp.uint32)[:, None, :] + jnp.asarray(CORNER_OFFSETS)[None, :, :]  # (L, 8, 3)
-    res = jnp.asarray(spec.resolutions, jnp.uint32)[:, None]
-    sizes = jnp.asarray(spec.level_sizes, jnp.uint32)[:, None]
-    dense_index = (corner[..., 0] + corner[..., 1] * res + corner[..., 2] * (res * res)) % sizes
-    hashed = (corner[..., 0] * jnp.uint32(HASH_PRIMES[0])) ^ (corner[..., 1] * jnp.uint32(HASH_PRIMES[1]))
-    hashed = (hashed ^ (corner[..., 2] * jnp.uint32(HASH_PRIMES[2]))) & jnp.uint32(spec.table_size - 1)
-    index = jnp.where(jnp.asarray(spec.dense)[:, None], dense_index, hashed)
-    rows = index.astype(jnp.int32) + (jnp.arange(spec.n_levels, dtype=jnp.int32) * spec.table_size)[:, None]
-    offsets = jnp.asarray(CORNER_OFFSETS, jnp.float32)[None, :, :]
-    weights = jnp.prod(offsets * frac[:, None, :] + (1.0 - offsets) * (1.0 - frac[:, None, :]), axis=-1)
-    return rows, weights
+    offsets = jnp.asarray(CORNER_OFFSETS)  # (8, 3) uint32
+    rows, fracs = [], []
+    for level in range(spec.n_levels):
+        pos = x01 * np.float32(spec.scales[level]) + np.float32(0.5)  # (3,)
+        cell = jnp.floor(pos)
+        corner = cell.astype(jnp.int32).astype(jnp.uint32)[None, :] + offsets  # (8, 3)
+        cx, cy, cz = corner[:, 0], corner[:, 1], corner[:, 2]
+        if spec.dense[level]:
+            res = np.uint32(spec.resolutions[level])
+            index = (cx + cy * res + cz * np.uint32(res * res)) % np.uint32(spec.level_sizes[level])
+        else:
+            index = (cx * np.uint32(HASH_PRIMES[0])) ^ (cy * np.uint32(HASH_PRIMES[1])) ^ (cz * np.uint32(HASH_PRIMES[2]))
+            index = index & np.uint32(spec.table_size - 1)
+        rows.append(index.astype(jnp.int32) + np.int32(level * spec.table_size))
+        fracs.append(pos - cell)
+    return jnp.stack(rows), jnp.stack(fracs)
+
+
+def hash_corners(spec: HashGridSpec, x01) -> tuple[jax.Array, jax.Array]:
+    """Corner rows and trilinear weights of one normalised point. x01: (3,) -> rows (L, 8) int32, weights (L, 8)."""
+    rows, frac = hash_cells(spec, x01)
+    return rows, corner_weights(frac)
 
 
 def hash_encode(spec: HashGridSpec, table, x) -> jax.Array:
@@ -147,36 +164,58 @@ def hash_encode(spec: HashGridSpec, table, x) -> jax.Array:
     return feats.reshape(spec.out_dim)
 
 
+def materialise(x):
+    """x, computed into its own buffer before its consumers run.
+
+    Left fusible, XLA fuses whatever produced a cotangent into the per-corner scatter operand and
+    recomputes it once per corner (the smoothness backward ran 6x slower). XLA's CPU pipeline
+    drops optimisation barriers, but a conditional's operand is always a real buffer.
+    """
+    first = x.reshape(-1)[0]
+    return jax.lax.cond(jnp.isnan(first), lambda v: v * 1.0, lambda v: v, x)
+
+
 @jax.custom_vjp
-def gather_rows(flat, rows):
-    """flat: (M, F), rows: (...) int32 -> (..., F); its VJP is one segment-sum over flat."""
-    return flat[rows]
+def interpolate_rows(flat, rows, frac):
+    """Trilinear sum of gathered table rows: out[..., f] = sum_c w_c(frac) flat[rows[..., c], f].
+
+    flat: (M, F), rows: (..., 8) int32, frac: (..., 3) -> (..., F). One gather; the table
+    gradient is one segment-sum over ``flat`` (custom VJP). The weights are recomputed from
+    ``frac`` where needed instead of being stored (the CPU is memory-bound here). The gradient
+    of ``frac`` re-gathers (dead code, removed by XLA, when nothing needs it).
+    """
+    weights = corner_weights(frac)
+    corner_values = flat[rows]  # (..., 8, F)
+    return materialise(sum(corner_values[..., c, :] * weights[..., c, None] for c in range(rows.shape[-1])))
 
 
-def _gather_rows_fwd(flat, rows):
-    return flat[rows], (rows, flat.shape[0])
+def _interpolate_fwd(flat, rows, frac):
+    return interpolate_rows(flat, rows, frac), (flat, rows, frac)
 
 
-def _gather_rows_bwd(saved, cotangent):
-    rows, n_rows = saved
-    width = cotangent.shape[-1]
-    grad = jax.ops.segment_sum(cotangent.reshape(-1, width), rows.reshape(-1), num_segments=n_rows)
-    return grad, None
+def _interpolate_bwd(saved, cotangent):
+    flat, rows, frac = saved
+    width = flat.shape[-1]
+    cotangent = materialise(cotangent)
+    weights, weights_vjp = jax.vjp(corner_weights, frac)
+    per_corner = weights[..., None] * cotangent[..., None, :]  # (..., 8, F)
+    grad_flat = jax.ops.segment_sum(per_corner.reshape(-1, width), rows.reshape(-1), num_segments=flat.shape[0])
+    (grad_frac,) = weights_vjp(jnp.sum(flat[rows] * cotangent[..., None, :], axis=-1))
+    return grad_flat, None, grad_frac
 
 
-gather_rows.defvjp(_gather_rows_fwd, _gather_rows_bwd)
+interpolate_rows.defvjp(_interpolate_fwd, _interpolate_bwd)
 
 
 def hash_encode_batch(spec: HashGridSpec, table, points) -> jax.Array:
     """Hash features of many world points (fast path, same values as vmapped ``hash_encode``).
 
-    table: (L, T, F), points: (N, 3) -> (N, L * F).
+    table: (L, T, F), points: (N, 3) -> (N, L * F). Corners are laid out level-major (L, N, 8).
     """
-    rows, weights = jax.vmap(hash_corners, in_axes=(None, 0), out_axes=1)(spec, normalise(spec, points))  # (L, N, 8)
+    rows, frac = jax.vmap(hash_cells, in_axes=(None, 0), out_axes=1)(spec, normalise(spec, points))  # (L, N, 8), (L, N, 3)
     flat = table.reshape(spec.n_levels * spec.table_size, spec.features)
-    corner_feats = gather_rows(flat, rows)  # (L, N, 8, F), level-major
-    feats = jnp.einsum("lncf,lnc->nlf", corner_feats, weights)
-    return feats.reshape(points.shape[0], spec.out_dim)
+    feats = interpolate_rows(flat, rows, frac)  # (L, N, F)
+    return jnp.transpose(feats, (1, 0, 2)).reshape(points.shape[0], spec.out_dim)
 
 
 # ----------------------------------------------------------------------------- OneBlob
@@ -192,11 +231,30 @@ def _quartic_cdf(x, inv_radius):
 def oneblob(x01, n_bins: int) -> jax.Array:
     """OneBlob encoding (Mueller et al. 2019, tiny-cuda-nn's periodic quartic kernel) of one point.
 
-    Each coordinate's bins k = 0..n_bins-1 hold the kernel mass (radius 1 / n_bins, centred on the
-    coordinate, wrapped with period 1) over [k / n_bins, (k + 1) / n_bins].
-    x01: (3,) in [0, 1]^3 -> (3 * n_bins,), coordinate-major.
+    Each coordinate's bins k = 0..n_bins-1 hold the mass of a quartic kernel of radius 1 / n_bins
+    centred on the coordinate, wrapped with period 1, over [k / n_bins, (k + 1) / n_bins]. The
+    kernel is one bin wide, so only the two bin edges around the coordinate have a CDF strictly
+    between 0 and 1: bins j - 1, j, j + 1 (mod n_bins) get c_lo, c_hi - c_lo, 1 - c_hi. Equal to
+    tiny-cuda-nn's sum over all edges and three periods for coordinates in (-1, 2) (up to float
+    rounding); outside it this stays periodic where tiny-cuda-nn decays to zeros.
+    x01: (3,) -> (3 * n_bins,), coordinate-major.
     """
-    edges = jnp.arange(n_bins + 1, dtype=jnp.float32) / n_bins  # (n_bins + 1,)
+    t = x01 - jnp.floor(x01)  # (3,) in [0, 1)
+    j = jnp.minimum(jnp.floor(t * n_bins), n_bins - 1).astype(jnp.int32)
+    c_lo = _quartic_cdf(j.astype(jnp.float32) / n_bins - t, float(n_bins))
+    c_hi = _quartic_cdf((j + 1).astype(jnp.float32) / n_bins - t, float(n_bins))
+    k = jnp.arange(n_bins, dtype=jnp.int32)[None, :]  # (1, n_bins)
+    jj = j[:, None]
+    out = jnp.where(k == (jj - 1) % n_bins, c_lo[:, None], 0.0)
+    out = out + jnp.where(k == jj, (c_hi - c_lo)[:, None], 0.0)
+    out = out + jnp.where(k == (jj + 1) % n_bins, (1.0 - c_hi)[:, None], 0.0)
+    return out.reshape(3 * n_bins)
+
+
+def oneblob_reference(x01, n_bins: int) -> jax.Array:
+    """tiny-cuda-nn's OneBlob formula (CDF at all edges, three periods). x01: (3,) -> (3 * n_bins,)."""
+    edges = jnp.arange(n_bins + 1, dtype=jnp.float32) / n_bins
     delta = edges[None, :] - x01[:, None]  # (3, n_bins + 1)
-    cdf = _quartic_cdf(delta, float(n_bins)) + _quartic_cdf(delta - 1.0, float(n_bins)) + _quartic_cdf(delta + 1.0, float(n_bins))
+    r = float(n_bins)
+    cdf = _quartic_cdf(delta, r) + _quartic_cdf(delta - 1.0, r) + _quartic_cdf(delta + 1.0, r)
     return (cdf[:, 1:] - cdf[:, :-1]).reshape(3 * n_bins)

@@ -143,9 +143,14 @@ class Field:
 
     def decode(self, params: FieldParams, feats, blob) -> tuple[jax.Array, jax.Array, jax.Array]:
         """Decoders on one point's encodings. feats: (L F,), blob: (3 bins,) -> sdf (), h (geo_feat,), rgb (3,)."""
-        out = _mlp(params.decoders["geo"], jnp.concatenate([feats, blob]))
+        # First layers as split products (feats W[:n] + blob W[n:]): no concatenated input is built.
+        geo1, geo2 = params.decoders["geo"]
+        n_feat = feats.shape[0]
+        out = jax.nn.relu(feats @ geo1[:n_feat] + blob @ geo1[n_feat:]) @ geo2
         sdf, h = out[0], out[1:]
-        rgb = jax.nn.sigmoid(_mlp(params.decoders["color"], jnp.concatenate([blob, h])))
+        col1, col2 = params.decoders["color"]
+        n_blob = blob.shape[0]
+        rgb = jax.nn.sigmoid(jax.nn.relu(blob @ col1[:n_blob] + h @ col1[n_blob:]) @ col2)
         return sdf, h, rgb
 
     def sdf(self, params: FieldParams, x) -> jax.Array:
