@@ -107,12 +107,13 @@ def _snapshot(loop, state, scene, voxel: float, n_points: int, seed: int):
     return mesh, float(metrics["completion_ratio"])
 
 
-def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = True, stop_after: int | None = None) -> RunResult:
+def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = True, stop_after: int | None = None, planner_factory=None) -> RunResult:
     """Run NARUTO active reconstruction with ``config``.
 
     out_dir: run folder (None: nothing is written, no checkpoints); resume: continue from the
     latest checkpoint in ``out_dir`` (its config.json must match); stop_after: stop (with a
-    checkpoint) once this many steps are done, as an interruption would. -> RunResult.
+    checkpoint) once this many steps are done, as an interruption would; planner_factory: a
+    planner variant for ``make_loop`` (None: the NARUTO planner). -> RunResult.
     """
     from tqdm import tqdm
 
@@ -131,7 +132,7 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
     from narutojax.sim import Sensor
 
     sensor = Sensor(scene, config.camera)
-    loop = make_loop(config, sensor)
+    loop = make_loop(config, sensor, planner_factory)
     chunk = chunk_length(steps, config.loop.chunk)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
