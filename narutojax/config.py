@@ -134,6 +134,16 @@ class PlanningConfig:
     max_translation: float = 0.1  # per-step translation limit (metres)
     max_rotation_deg: float = 10.0  # per-step rotation limit (degrees)
     plan_retries: int = 1  # retries before a goal is marked unreachable
+    rrt_sample_tries: int = 8  # free-space sampling: uniform candidates per RRT sample, the first free one is used
+    max_path_len: int = 1024  # path buffer capacity (nodes); a longer path counts as a failed plan
+    reachability: str = "lattice"  # reachability filter: lattice (flood fill of the free voxel lattice) or rrt (full-volume RRT)
+    reach_max_nodes: int = 16384  # node capacity of the full-volume RRT behind the reachability mask
+    reach_max_iters: int = 8192  # iterations of the full-volume RRT
+    reach_radius: float = 0.1  # a voxel farther than this from every full-volume RRT node is unreachable (one step)
+    visibility_lookup: str = "nearest"  # SDF lookup along goal-target segments: nearest (the reference) or trilinear
+    goal_batch: int = 128  # goals per lax.map batch of the aggregation (bounds memory)
+    pair_capacity: float = 0.25  # share of a batch's goal-target pairs whose visibility is tested compactly (more: dense)
+    stay_steps: int = 5  # after a failed plan, Stay this many steps before planning again (a map update comes every 5)
 
 
 @dataclass(frozen=True)

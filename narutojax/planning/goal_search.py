@@ -1,0 +1,186 @@
+"""Uncertainty aggregation over the goal space (paper section 3.3, SPEC section 5).
+
+Goal space: x, y every ``goal_xy_step`` from the bound's minimum corner, z at the bound's floor
+plus ``goal_z_offsets`` (clipped to the bound). Goals fall on the 0.1 m voxel lattice, so their
+SDF tests read voxel values (nearest lookup, as the reference).
+
+Targets: the top-k most uncertain voxels that count (0 <= SDF < surface_band) and are reachable.
+A goal-target pair counts when the target is valid, the goal is free (SDF >= goal_free_sdf at it
+and its 6 lattice neighbours, and the neighbours lie inside the lattice, i.e. the goal is not on
+the bound's border), min_goal_dist < |g - t| < max_goal_dist, and the segment is visible: the
+SDF is > 0 at ``visibility_samples`` points evenly spaced from the goal to the target (both
+included; nearest-voxel lookup by default, as the reference, or trilinear).
+The visibility test, the expensive part, runs only on the pairs that pass the cheap tests,
+compacted per batch of goals into ``pair_capacity`` of the batch's pairs (a batch with more falls
+back to the dense computation; same result either way).
+score(g) = sum of the uncertainties of the counted targets; the goal is the argmax over allowed
+goals; its look-at points are its n_lookat most uncertain counted targets.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from narutojax.config import PlanningConfig
+
+from .volumes import Volumes, _concrete_bound, nearest, surface_mask, trilinear
+
+
+def goal_space(bound, cfg: PlanningConfig) -> np.ndarray:
+    """Candidate goal positions of a bound (3, 2). -> (G, 3) float32, ordered x, y, z ('ij')."""
+    b = _concrete_bound(bound)
+    if not cfg.goal_xy_step > 0 or len(cfg.goal_z_offsets) == 0:
+        raise ValueError(
+            f"goal space: goal_xy_step must be > 0 and goal_z_offsets non-empty, got {cfg.goal_xy_step}, {cfg.goal_z_offsets}"
+        )
+    axes = []
+    for a in range(2):
+        n = int(math.floor((b[a, 1] - b[a, 0]) / cfg.goal_xy_step + 1e-3)) + 1
+        axes.append(b[a, 0] + cfg.goal_xy_step * np.arange(n))
+    axes.append(np.clip(b[2, 0] + np.asarray(cfg.goal_z_offsets, np.float64), b[2, 0], b[2, 1]))
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3).astype(np.float32)
+
+
+@struct.dataclass
+class GoalSearchResult:
+    """goal: (3,), goal_index: () int32, score: (), found: () bool (some allowed goal scores > 0);
+    lookat: (L, 3), lookat_uncertainty: (L,), lookat_valid: (L,) bool, most uncertain first;
+    scores: (G,) (disallowed goals -1), goal_free: (G,) bool;
+    targets: (K, 3), target_uncertainty: (K,), target_valid: (K,) bool."""
+
+    goal: jax.Array
+    goal_index: jax.Array
+    score: jax.Array
+    found: jax.Array
+    lookat: jax.Array
+    lookat_uncertainty: jax.Array
+    lookat_valid: jax.Array
+    scores: jax.Array
+    goal_free: jax.Array
+    targets: jax.Array
+    target_uncertainty: jax.Array
+    target_valid: jax.Array
+
+
+def select_targets(vol: Volumes, reachable, cfg: PlanningConfig):
+    """True top-k (lax.top_k) of the uncertainty that counts, among reachable voxels.
+
+    reachable: (X, Y, Z) bool -> targets (K, 3) voxel centres, uncertainty (K,) (0 where invalid),
+    valid (K,) bool."""
+    counts = surface_mask(vol, cfg.surface_band) & reachable
+    flat = jnp.where(counts, vol.uncertainty, -jnp.inf).reshape(-1)
+    k = min(cfg.top_k, flat.shape[0])
+    values, index = jax.lax.top_k(flat, k)
+    ijk = jnp.stack(jnp.unravel_index(index, vol.sdf.shape), axis=-1).astype(jnp.float32)
+    valid = values > -jnp.inf
+    return vol.origin[None, :] + ijk * vol.voxel, jnp.where(valid, values, 0.0), valid
+
+
+def goal_is_free(vol: Volumes, goal, cfg: PlanningConfig):
+    """SDF >= goal_free_sdf at the goal and its 6 lattice neighbours, all inside the lattice. goal: (3,) -> () bool."""
+    u = (goal - vol.origin) / vol.voxel
+    dims = jnp.array(vol.sdf.shape, jnp.float32)
+    interior = jnp.all(u >= 1.0 - 1e-3) & jnp.all(u <= dims - 2.0 + 1e-3)
+    offsets = jnp.concatenate([jnp.zeros((1, 3)), jnp.eye(3), -jnp.eye(3)], axis=0)
+    values = jax.vmap(lambda o: nearest(vol.sdf, u + o))(offsets)
+    return interior & jnp.all(values >= cfg.goal_free_sdf)
+
+
+def segment_visible(vol: Volumes, goal, target, cfg: PlanningConfig):
+    """SDF > 0 at visibility_samples points from goal to target (both included). (3,), (3,) -> () bool."""
+    t = jnp.linspace(0.0, 1.0, cfg.visibility_samples)
+    u = ((goal - vol.origin) / vol.voxel)[None, :] + t[:, None] * ((target - goal) / vol.voxel)[None, :]
+    if cfg.visibility_lookup == "trilinear":
+        return jnp.all(jax.vmap(lambda q: trilinear(vol.sdf, q))(u) > 0.0)
+    # nearest voxel: one gather per sample from a flat "SDF > 0" grid
+    dims = jnp.array(vol.sdf.shape, jnp.int32)
+    idx = jnp.clip(jnp.round(u).astype(jnp.int32), 0, dims[None, :] - 1)
+    flat = (idx[:, 0] * dims[1] + idx[:, 1]) * dims[2] + idx[:, 2]
+    return jnp.all((vol.sdf > 0.0).reshape(-1)[flat])
+
+
+def pair_counts(vol: Volumes, goal, goal_ok, target, target_valid, cfg: PlanningConfig):
+    """Whether one goal-target pair counts (goal_ok: the goal is free and allowed). -> () bool."""
+    dist = jnp.linalg.norm(target - goal)
+    in_range = (dist > cfg.min_goal_dist) & (dist < cfg.max_goal_dist)
+    return goal_ok & target_valid & in_range & segment_visible(vol, goal, target, cfg)
+
+
+def _check_config(cfg: PlanningConfig):
+    if cfg.visibility_lookup not in ("nearest", "trilinear"):
+        raise ValueError(f"planning.visibility_lookup must be 'nearest' or 'trilinear', got {cfg.visibility_lookup!r}")
+    if not 0.0 < cfg.pair_capacity <= 1.0:
+        raise ValueError(f"planning.pair_capacity must be in (0, 1], got {cfg.pair_capacity}")
+    if cfg.visibility_samples < 2 or cfg.top_k < 1 or cfg.n_lookat < 1 or cfg.goal_batch < 1:
+        raise ValueError(
+            f"planning: need visibility_samples >= 2, top_k >= 1, n_lookat >= 1, goal_batch >= 1, got "
+            f"{cfg.visibility_samples}, {cfg.top_k}, {cfg.n_lookat}, {cfg.goal_batch}"
+        )
+
+
+@functools.partial(jax.jit, static_argnames=("cfg",))
+def goal_search(vol: Volumes, goals, reachable, goal_allowed, cfg: PlanningConfig) -> GoalSearchResult:
+    """One goal search (fixed shapes, jitted).
+
+    vol: Volumes; goals: (G, 3) from ``goal_space``; reachable: (X, Y, Z) bool; goal_allowed:
+    (G,) bool (False: e.g. marked unreachable). -> GoalSearchResult.
+    """
+    _check_config(cfg)
+    targets, target_unc, target_valid = select_targets(vol, reachable, cfg)
+    free = jax.vmap(lambda g: goal_is_free(vol, g, cfg))(goals)
+    goal_ok = free & goal_allowed
+
+    n_goals = goals.shape[0]
+    batch = min(cfg.goal_batch, n_goals)
+    n_batches = -(-n_goals // batch)
+    pad = n_batches * batch - n_goals
+    goals_p = jnp.concatenate([goals, jnp.broadcast_to(goals[:1], (pad, 3))], axis=0).reshape(n_batches, batch, 3)
+    ok_p = jnp.concatenate([goal_ok, jnp.zeros((pad,), bool)]).reshape(n_batches, batch)
+    capacity = max(1, int(cfg.pair_capacity * batch * targets.shape[0]))
+
+    def batch_scores(xs):
+        goals_b, ok_b = xs
+        dist = jnp.linalg.norm(goals_b[:, None, :] - targets[None, :, :], axis=-1)
+        cheap = ok_b[:, None] & target_valid[None, :] & (dist > cfg.min_goal_dist) & (dist < cfg.max_goal_dist)
+
+        def compact(_):  # visibility only for the pairs that pass the cheap tests
+            gi, ti = jnp.nonzero(cheap, size=capacity, fill_value=0)
+            slot = jnp.arange(capacity) < jnp.sum(cheap)
+            vis = jax.vmap(lambda a, b: segment_visible(vol, a, b, cfg))(goals_b[gi], targets[ti])
+            return jnp.zeros((batch,), jnp.float32).at[gi].add(jnp.where(slot & vis, target_unc[ti], 0.0))
+
+        def dense(_):
+            vis = jax.vmap(lambda a: jax.vmap(lambda b: segment_visible(vol, a, b, cfg))(targets))(goals_b)
+            return jnp.sum(jnp.where(cheap & vis, target_unc[None, :], 0.0), axis=1)
+
+        return jax.lax.cond(jnp.sum(cheap) <= capacity, compact, dense, None)
+
+    scores = jax.lax.map(batch_scores, (goals_p, ok_p)).reshape(-1)[:n_goals]
+    scores = jnp.where(goal_allowed, scores, -1.0)
+
+    best = jnp.argmax(scores).astype(jnp.int32)
+    goal = goals[best]
+    counted = jax.vmap(lambda t, v: pair_counts(vol, goal, goal_ok[best], t, v, cfg))(targets, target_valid)
+    n_lookat = min(cfg.n_lookat, targets.shape[0])
+    values, index = jax.lax.top_k(jnp.where(counted, target_unc, -jnp.inf), n_lookat)
+    lookat_valid = values > -jnp.inf
+    return GoalSearchResult(
+        goal=goal,
+        goal_index=best,
+        score=scores[best],
+        found=scores[best] > 0.0,
+        lookat=targets[index],
+        lookat_uncertainty=jnp.where(lookat_valid, values, 0.0),
+        lookat_valid=lookat_valid,
+        scores=scores,
+        goal_free=free,
+        targets=targets,
+        target_uncertainty=target_unc,
+        target_valid=target_valid,
+    )
