@@ -78,6 +78,7 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
     capacity = cfg.keyframe_capacity or config.loop.steps // cfg.keyframe_every + 1
     mapper = make_mapper(cfg, config.camera, bound, capacity=capacity)
     planner = (planner_factory or make_planner)(config.planning, bound)
+    refused = getattr(planner, "refused", None) or _replan_after_refusal
     host = HostSimulator(sensor, seed=config.loop.seed)
     n_total = mapper.camera.width * mapper.camera.height
     radius = config.planning.agent_radius
@@ -129,7 +130,7 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
         planner_state, next_pose, action = planner.step(state.planner, k_plan, volumes, state.pose)
         free = gt_move_free(host, state.pose[:3, 3], next_pose[:3, 3], radius)
         next_pose = jnp.where(free, next_pose, state.pose)
-        planner_state = jax.lax.cond(free, lambda p: p, planner.refused, planner_state)
+        planner_state = jax.lax.cond(free, lambda p: p, refused, planner_state)
         new_state = LoopState(
             mapper=mapper_state,
             volumes=volumes,
@@ -163,6 +164,13 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
         step=step,
         run_chunk=jax.jit(run_chunk, static_argnums=1),
     )
+
+
+def _replan_after_refusal(planner_state):
+    """Default reaction to a move the simulator refused: Stay and plan again next step."""
+    from narutojax.planning.planner import STAY
+
+    return planner_state.replace(mode=jnp.int32(STAY), plan_required=jnp.bool_(True))
 
 
 __all__ = ["METRIC_KEYS", "ActiveLoop", "LoopState", "StepRecord", "make_loop"]
