@@ -77,7 +77,7 @@ def _free_height(sensor, xy: np.ndarray, z: float, clearance: float) -> float:
 
 def orbit(sensor, n_frames: int, laps: float = 2.0, clearance: float = 0.25) -> np.ndarray:
     """A passive scan: an ellipse inside the bound at 35 % of its half-extents around the centre,
-    looking outward with a slow yaw lead and a pitch sweeping floor to ceiling.
+    looking outward with a slow yaw lead and a pitch sweeping floor to ceiling (-55 to +31 deg).
 
     sensor: the scene's Sensor (for free-space checks) -> poses (n_frames, 4, 4) float32.
     """
@@ -91,7 +91,7 @@ def orbit(sensor, n_frames: int, laps: float = 2.0, clearance: float = 0.25) -> 
         xy = centre[:2] + radius * np.array([np.cos(theta), np.sin(theta)])
         z = _free_height(sensor, xy, floor + 1.4 + 0.3 * np.sin(3 * theta), clearance)
         yaw = theta + 0.6 * np.sin(2.5 * theta)
-        pitch = -0.35 - 0.4 * np.sin(5 * theta)
+        pitch = -0.2 - 0.75 * np.sin(5 * theta)  # from 55 deg down (floor) to 31 deg up (ceiling)
         direction = np.array([np.cos(pitch) * np.cos(yaw), np.cos(pitch) * np.sin(yaw), np.sin(pitch)])
         eye = np.array([xy[0], xy[1], z])
         poses.append(np.asarray(geometry.look_at(eye, eye + direction)))
