@@ -89,7 +89,7 @@ def smoothness_lattice(key, bound, n: int, spacing: float, margin: float) -> jax
     corner = lo + margin + jax.random.uniform(key, (3,), jnp.float32) * slack
     ticks = jnp.arange(n, dtype=jnp.float32) * spacing
     grid = jnp.stack(jnp.meshgrid(ticks, ticks, ticks, indexing="ij"), axis=-1)  # (n, n, n, 3)
-    return jnp.clip(corner + grid, lo, hi)
+    return jnp.clip(corner[None, None, None, :] + grid, lo[None, None, None, :], hi[None, None, None, :])
 
 
 def smoothness_loss(hash_spec: encoding.HashGridSpec, table, lattice) -> jax.Array:
