@@ -100,9 +100,9 @@ class MappingConfig:
     uncertainty_voxel: float = 0.1  # uncertainty grid voxel size in metres
     uncertainty_init: float = 3.0  # raw initial uncertainty (sigma^2 = softplus(u) + min)
     uncertainty_min: float = 0.01  # floor added to softplus(u)
-    uncertainty_lr: float = 0.1  # Adam learning rate of the uncertainty grid
+    uncertainty_lr: float = 0.3  # Adam learning rate of the uncertainty grid (tuned on a noisy/clean plane)
     uncertainty_every: int = 5  # the uncertainty optimiser steps every this many iterations
-    uncertainty_eps: float = 1e-8  # Adam epsilon of the uncertainty optimiser
+    uncertainty_eps: float = 1e-7  # Adam epsilon of the uncertainty optimiser (damps voxels seen only through tiny weights)
     uncertainty_net_lr: float = 0.01  # Adam learning rate of the Uncertainty Net ablation
     active_rays: bool = True  # active ray sampling (paper section 3.4)
     active_oversample: int = 4  # candidate rays drawn per kept ray

@@ -51,12 +51,14 @@ def composite(weights, z, rgb, sigma2) -> tuple[jax.Array, jax.Array, jax.Array]
     """Rendered colour, depth and sigma_hat^2 (paper Eq. 8) of one ray.
 
     weights: (M,) normalised, z: (M,), rgb: (M, 3), sigma2: (M,) -> colour (3,), depth (), sigma2_hat ().
-    sigma_hat^2 = sum w sigma^2 / sum w; a ray whose weights all vanish falls back to the mean sigma^2.
+    sigma_hat^2 = sum w sigma^2 / sum w; a ray whose weights all vanish (sum < 1e-6) falls back to
+    the mean sigma^2 of its samples. Samples of weight 0 get exactly zero gradient otherwise.
     """
     color = jnp.sum(weights[:, None] * rgb, axis=0)
     depth = jnp.sum(weights * z)
-    eps = 1e-8
-    sigma2_hat = (jnp.sum(weights * sigma2) + eps * jnp.mean(sigma2)) / (jnp.sum(weights) + eps)
+    total = jnp.sum(weights)
+    some = total > 1e-6
+    sigma2_hat = jnp.where(some, jnp.sum(weights * sigma2) / jnp.where(some, total, 1.0), jnp.mean(sigma2))
     return color, depth, sigma2_hat
 
 
