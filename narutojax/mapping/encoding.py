@@ -111,8 +111,10 @@ def init_table(key, spec: HashGridSpec, init_scale: float) -> jax.Array:
 
 def normalise(spec: HashGridSpec, x) -> jax.Array:
     """World point(s) (..., 3) -> [0, 1]^3 coordinates by the bound (not clipped)."""
-    lo = jnp.asarray(spec.bound_min, jnp.float32)
-    ext = jnp.asarray(spec.bound_extent, jnp.float32)
+    x = jnp.asarray(x)
+    shape = (1,) * (x.ndim - 1) + (3,)
+    lo = jnp.asarray(spec.bound_min, jnp.float32).reshape(shape)
+    ext = jnp.asarray(spec.bound_extent, jnp.float32).reshape(shape)
     return (x - lo) / ext
 
 
