@@ -1,0 +1,118 @@
+"""Ray samples, weights and compositing vs numpy per-ray loops."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from narutojax.config import MappingConfig
+from narutojax.mapping import render
+from narutojax.mapping.field import make_field
+from narutojax.mapping.frame import RayBatch
+
+
+def test_sample_depths_valid_and_invalid():
+    keys = jax.random.split(jax.random.PRNGKey(0), 64)
+    depth = jnp.where(jnp.arange(64) % 4 == 0, 0.0, jnp.linspace(0.05, 7.0, 64))
+    z = np.asarray(jax.jit(jax.vmap(lambda k, d: render.sample_depths(k, d, 5.0, 32, 11, 0.1)))(keys, depth))
+    assert z.shape == (64, 43)
+    assert np.all(np.diff(z, axis=1) >= 0) and np.all(z >= 0)
+    for zi, d in zip(z, np.asarray(depth)):
+        band = np.abs(zi - d) <= 0.1 + 1e-6
+        if d > 0:
+            assert band.sum() >= 11  # 11 band samples (stratified ones may fall in the band too)
+            in_far = zi[~band]
+            assert np.all(in_far <= 5.0 + 1e-6)
+        else:
+            assert np.all(zi <= 5.0 + 1e-6)
+            # 32 + 11 stratified: every bin of [0, 5] of width 5/32 holds at least one sample
+            counts = np.histogram(zi, bins=32, range=(0, 5))[0]
+            assert np.all(counts >= 1)
+
+
+def test_stratified_one_per_bin():
+    z = np.asarray(render.stratified(jax.random.PRNGKey(1), 10, 1.0, 3.0))
+    bins = np.floor((z - 1.0) / 0.2).astype(int)
+    assert bins.tolist() == list(range(10))
+
+
+def reference_weights(sdf, z, k, tr):
+    w = [1 / (1 + np.exp(-k * s)) * 1 / (1 + np.exp(k * s)) for s in sdf]
+    first = 0
+    for i in range(len(sdf) - 1):
+        if sdf[i] * sdf[i + 1] < 0:
+            first = i
+            break
+    w = [wi if zi < z[first] + tr else 0.0 for wi, zi in zip(w, z)]
+    total = sum(w) + 1e-8
+    return np.array([wi / total for wi in w])
+
+
+def test_weights_composite_vs_numpy_loop():
+    rng = np.random.default_rng(0)
+    n, m = 12, 20
+    z = np.sort(rng.uniform(0, 5, (n, m)), axis=1).astype(np.float32)
+    surface = rng.uniform(1, 4, (n, 1))
+    sdf = ((surface - z) / 0.1).astype(np.float32)  # one crossing per ray
+    sdf[0] = 0.3 + 0.01 * np.arange(m)  # no crossing: first change = sample 0
+    sdf[1, 5] = -0.2  # an early spurious crossing
+    rgb = rng.uniform(0, 1, (n, m, 3)).astype(np.float32)
+    sigma2 = rng.uniform(0.01, 3, (n, m)).astype(np.float32)
+    w = np.asarray(jax.vmap(lambda s, zz: render.ray_weights(s, zz, 10.0, 0.1))(jnp.asarray(sdf), jnp.asarray(z)))
+    c, d, s2 = (np.asarray(a) for a in jax.vmap(render.composite)(jnp.asarray(w), jnp.asarray(z), jnp.asarray(rgb), jnp.asarray(sigma2)))
+    for i in range(n):
+        wr = reference_weights(sdf[i].astype(np.float64), z[i].astype(np.float64), 10.0, 0.1)
+        np.testing.assert_allclose(w[i], wr, atol=1e-6)
+        np.testing.assert_allclose(c[i], (wr[:, None] * rgb[i]).sum(0), atol=1e-5)
+        np.testing.assert_allclose(d[i], (wr * z[i]).sum(), atol=1e-5)
+        want_s2 = (wr * sigma2[i]).sum() / wr.sum() if wr.sum() > 1e-6 else sigma2[i].mean()
+        np.testing.assert_allclose(s2[i], want_s2, rtol=1e-5)
+    # weights vanish on ray 1 beyond its early crossing at sample 5 (+ tr)
+    assert np.all(w[1][z[1] >= z[1][4] + 0.1] == 0.0)
+
+
+def test_sigma2_hat_falls_back_to_mean_when_weights_vanish():
+    z = jnp.linspace(0.5, 4.5, 20)
+    w = render.ray_weights(jnp.full((20,), 30.0), z, 10.0, 0.1)  # sigmoid(-300) underflows
+    s2 = jnp.linspace(0.1, 2.0, 20)
+    _, _, s2_hat = render.composite(w, z, jnp.zeros((20, 3)), s2)
+    assert float(jnp.sum(w)) == 0.0
+    np.testing.assert_allclose(float(s2_hat), float(jnp.mean(s2)), rtol=1e-6)
+
+
+def test_sigma2_hat_gradient_is_zero_on_masked_samples():
+    z = jnp.linspace(0.5, 4.5, 20)
+    sdf = (2.0 - z) / 0.1
+    w = render.ray_weights(sdf, z, 10.0, 0.1)
+    grad = jax.grad(lambda s2: render.composite(w, z, jnp.zeros((20, 3)), s2)[2])(jnp.ones(20))
+    masked = np.asarray(w) == 0
+    assert masked.any()
+    assert np.all(np.asarray(grad)[masked] == 0.0)
+
+
+def test_render_rays_matches_pointwise_field():
+    cfg = MappingConfig(n_levels=4, log2_table_size=10, base_resolution=4, finest_voxel=0.1, n_stratified=8, n_importance=3)
+    bound = [[-1.0, 1.0], [-1.0, 3.0], [-1.0, 1.0]]
+    field = make_field(cfg, bound)
+    params = field.init(jax.random.PRNGKey(0))
+    params = params.replace(table=params.table * 1e3)  # non-trivial SDF
+    rays = RayBatch(
+        origins=jnp.zeros((3, 3)),
+        directions=jnp.array([[0.0, 1.0, 0.0], [0.1, 1.0, 0.2], [-0.3, 1.0, 0.0]]),
+        rgb=jnp.full((3, 3), 0.5),
+        depth=jnp.array([2.0, 0.0, 1.5]),
+    )
+    key = jax.random.PRNGKey(1)
+    out = jax.jit(lambda p, k, r: render.render_rays(field, p, k, r, 5.0))(params, key, rays)
+    keys = jax.random.split(key, 3)
+    query = jax.jit(jax.vmap(lambda p: field.query(params, p)))
+    for i in range(3):
+        z = render.sample_depths(keys[i], rays.depth[i], 5.0, 8, 3, 0.1)
+        np.testing.assert_allclose(out.z[i], z, atol=1e-6)
+        pts = rays.origins[i][None, :] + z[:, None] * rays.directions[i][None, :]
+        sdf, rgb, s2 = query(pts)
+        np.testing.assert_allclose(out.sdf[i], sdf, atol=1e-5)
+        w = reference_weights(np.asarray(sdf, np.float64), np.asarray(z, np.float64), cfg.sharpness, cfg.truncation)
+        np.testing.assert_allclose(out.depth[i], (w * np.asarray(z)).sum(), atol=1e-4)
+        np.testing.assert_allclose(out.rgb[i], (w[:, None] * np.asarray(rgb)).sum(0), atol=1e-5)
+        want_s2 = (w * np.asarray(s2)).sum() / w.sum() if w.sum() > 1e-6 else np.asarray(s2).mean()
+        np.testing.assert_allclose(out.sigma2[i], want_s2, rtol=1e-4)
