@@ -100,15 +100,9 @@ def test_wheel_builds_installs_and_runs_debug(tmp_path):
     assert not Path(where).resolve().is_relative_to(ROOT)
     assert "usage: narutojax" in run([venv / "bin" / "narutojax", "--help"], cwd=cwd).stdout
 
-    if not (ROOT / "narutojax" / "planning" / "planner.py").is_file():
-        # narutojax.run needs the planner (narutojax.planning.planner), not written yet: check the rest
-        script = SCRIPT.split("result = ")[0]
-    else:
-        script = SCRIPT
-    out = run([python, "-c", script], cwd=cwd, timeout=600).stdout
+    out = run([python, "-c", SCRIPT], cwd=cwd, timeout=600).stdout
     assert "scene procedural:room" in out and "render (" in out, out
     assert float(out.split("render ")[1].split(")")[1].split()[0]) > 0.5, out  # most pixels of a free pose hit a wall
-    if script == SCRIPT:
-        steps = int(out.split("steps ")[1].split()[0])
-        assert steps == debug().loop.steps, out
-        assert not any((cwd / d).exists() for d in ("runs", "checkpoints")), "run(config) with out_dir=None must write nothing"
+    steps = int(out.split("steps ")[1].split()[0])
+    assert steps == debug().loop.steps, out
+    assert not any(cwd.iterdir()), f"run(config) with out_dir=None must write nothing, found {sorted(cwd.iterdir())}"
