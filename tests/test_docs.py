@@ -14,9 +14,11 @@ from narutojax import docs_gen
 
 ROOT = Path(__file__).resolve().parent.parent
 
-# Modules whose public top-level functions must all have a docstring. An explicit list: a module is
-# added once it passes (narutojax.cli and narutojax.commands have undocumented cmd_* handlers and
-# are left out until they are documented).
+# Modules whose public top-level functions must all have a docstring. An explicit list of the
+# committed modules that pass; a new module is added once it is committed and passes. Left out:
+# narutojax.cli (build_parser, cmd_scene, cmd_bench, main) and narutojax.commands (cmd_map, cmd_run,
+# cmd_demo, cmd_eval) have undocumented functions; narutojax.planning.planner and .motion were not
+# committed yet.
 DOCUMENTED_MODULES = [
     "narutojax",
     "narutojax.bench",
@@ -27,6 +29,7 @@ DOCUMENTED_MODULES = [
     "narutojax.observation",
     "narutojax.passive",
     "narutojax.runner",
+    "narutojax.sweep",
     "narutojax.trajectories",
     "narutojax.eval",
     "narutojax.eval.cull",
@@ -45,6 +48,12 @@ DOCUMENTED_MODULES = [
     "narutojax.mapping.render",
     "narutojax.mapping.sampling",
     "narutojax.planning",
+    "narutojax.planning.box_scenes",
+    "narutojax.planning.goal_search",
+    "narutojax.planning.gt_sdf",
+    "narutojax.planning.reachability",
+    "narutojax.planning.rrt",
+    "narutojax.planning.volumes",
     "narutojax.scenes",
     "narutojax.scenes.base",
     "narutojax.scenes.boxmesh",
