@@ -19,6 +19,7 @@ import numpy as np
 from flax import struct
 
 from narutojax.config import Config
+from narutojax.mapping.frame import Frame
 from narutojax.mapping.mapper import METRIC_KEYS, Mapper, MapperState, make_mapper
 from narutojax.observation import HostSimulator, gt_move_free, observe, stratified_pixels
 from narutojax.planning.volumes import Volumes, make_volumes, target_uncertainty
@@ -60,6 +61,7 @@ class ActiveLoop:
     host: HostSimulator
     refresh_volumes: Callable  # (field params) -> Volumes
     init: Callable  # (key, start_pose) -> (LoopState, first-frame metrics)
+    state_template: Callable  # (key, start_pose) -> LoopState of ShapeDtypeStructs
     step: Callable  # (LoopState) -> (LoopState, StepRecord)
     run_chunk: Callable  # (LoopState, n_steps static) -> (LoopState, StepRecord stacked)  [jitted]
 
@@ -92,18 +94,21 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
             sdf_scale=cfg.truncation,
         )
 
+    refresh_jit = jax.jit(refresh_volumes)
+
     def frame_at(key, pose, step):
         return observe(host, pose, stratified_pixels(key, n_total, mapper.n_pixels), step)
 
-    def init(key, start_pose):
-        k_map, k_pix, k_first, k_loop = jax.random.split(key, 4)
-        start_pose = jnp.asarray(start_pose, jnp.float32)
+    def first_pixels(key):
+        return stratified_pixels(jax.random.split(key, 4)[1], n_total, mapper.n_pixels)
+
+    def init_from_frame(key, start_pose, frame):
+        k_map, _, k_first, k_loop = jax.random.split(key, 4)
         mapper_state = mapper.init(k_map)
-        frame = frame_at(k_pix, start_pose, jnp.int32(0))
         mapper_state, metrics = mapper.first_frame(mapper_state, k_first, frame)
         state = LoopState(
             mapper=mapper_state,
-            volumes=refresh_volumes(mapper_state.params),
+            volumes=refresh_jit(mapper_state.params),
             planner=planner.init(start_pose),
             pose=start_pose,
             key=k_loop,
@@ -111,6 +116,22 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
             gt_refusals=jnp.int32(0),
         )
         return state, metrics
+
+    def init(key, start_pose):
+        # composed on the host from jitted parts (the first-frame update is the same compiled
+        # ``mapper.update`` the timing report reuses), so no separate fused program compiles
+        start_pose = jnp.asarray(start_pose, jnp.float32)
+        pixel_index = first_pixels(key)
+        rgb, depth = host.render(start_pose, pixel_index, 0)
+        frame = Frame(c2w=start_pose, pixel_index=pixel_index, rgb=jnp.asarray(rgb), depth=jnp.asarray(depth))
+        return init_from_frame(key, start_pose, frame)
+
+    def state_template(key, start_pose):
+        """The LoopState's shapes and dtypes (for restoring a checkpoint), without running."""
+        start_pose = jnp.asarray(start_pose, jnp.float32)
+        n = mapper.n_pixels
+        frame = Frame(c2w=start_pose, pixel_index=jnp.zeros((n,), jnp.int32), rgb=jnp.zeros((n, 3)), depth=jnp.zeros((n,)))
+        return jax.eval_shape(init_from_frame, key, start_pose, frame)[0]
 
     def step(state: LoopState):
         key, k_pix, k_map, k_plan = jax.random.split(state.key, 4)
@@ -159,8 +180,9 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
         mapper=mapper,
         planner=planner,
         host=host,
-        refresh_volumes=jax.jit(refresh_volumes),
-        init=jax.jit(init),
+        refresh_volumes=refresh_jit,
+        init=init,
+        state_template=state_template,
         step=step,
         run_chunk=jax.jit(run_chunk, static_argnums=1),
     )

@@ -107,6 +107,27 @@ def _snapshot(loop, state, scene, voxel: float, n_points: int, seed: int):
     return mesh, float(metrics["completion_ratio"])
 
 
+_LOOPS: dict = {}
+
+
+def _cached_loop(config: C.Config, planner_factory):
+    """The compiled loop of a config, reused across runs that differ only in the seed (the seed
+    enters the jitted code as data), so a rerun, a resume or another trial does not recompile."""
+    from narutojax.sim import Sensor
+
+    key = (dataclasses.replace(config, loop=dataclasses.replace(config.loop, seed=0, trials=1)), planner_factory)
+    if key not in _LOOPS:
+        if len(_LOOPS) >= 2:
+            old = _LOOPS.pop(next(iter(_LOOPS)))
+            old.host.sensor.close()
+        scene = scenes.load(config.scene.spec, config.scene)
+        _LOOPS[key] = make_loop(config, Sensor(scene, config.camera), planner_factory)
+    loop = _LOOPS[key]
+    loop.host.seed = int(config.loop.seed)
+    loop.host.seconds = {name: [] for name in loop.host.seconds}
+    return loop
+
+
 def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = True, stop_after: int | None = None, planner_factory=None) -> RunResult:
     """Run NARUTO active reconstruction with ``config``.
 
@@ -128,11 +149,8 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
     steps = config.loop.steps
     if steps < 1:
         raise ValueError(f"loop.steps must be >= 1, got {steps}")
-    scene = scenes.load(config.scene.spec, config.scene)
-    from narutojax.sim import Sensor
-
-    sensor = Sensor(scene, config.camera)
-    loop = make_loop(config, sensor, planner_factory)
+    loop = _cached_loop(config, planner_factory)
+    sensor, scene = loop.host.sensor, loop.host.sensor.scene
     chunk = chunk_length(steps, config.loop.chunk)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
@@ -145,7 +163,7 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
     parts: list[dict] = []
     snapshots = {"steps": [], "ratio": []}
     if resume and ckpt is not None and ckpt.latest() is not None:
-        template = jax.eval_shape(loop.init, key, jnp.asarray(first_pose))[0]
+        template = loop.state_template(key, jnp.asarray(first_pose))
         state, records = ckpt.restore(ckpt.latest(), template)
         parts = [records]
         snapshots = json.loads((ckpt.dir / "snapshots.json").read_text()) if (ckpt.dir / "snapshots.json").is_file() else snapshots
@@ -195,22 +213,19 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
     records = _concat_records(parts)
     poses = np.concatenate([first_pose[None], records["pose"]]) if records else first_pose[None]
     if interrupted:
-        sensor.close()
         return RunResult(out, {"steps_done": done, "interrupted": True}, {}, poses, records)
-    metrics, timing = finish(loop, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds)
-    sensor.close()
+    metrics, timing = finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds)
     return RunResult(out, metrics, timing, poses, records)
 
 
-def finish(loop, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds):
-    """Final mesh, metrics, timing and figures of a finished run. -> (metrics, timing)."""
+def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds):
+    """Final mesh, metrics, timing and figures of a finished run of ``config``. -> (metrics, timing)."""
     from narutojax.eval.evaluate import evaluate
     from narutojax.eval.report import to_json_ready
     from narutojax.mapping.mesh import extract_mesh
     from narutojax.viz.plots import save_curves, save_slices
     from narutojax.viz.preview import floor_plan, save_floor_plan
 
-    config = loop.config
     params = state.mapper.params
     field = loop.mapper.field
     t0 = time.perf_counter()

@@ -1,0 +1,64 @@
+"""The active loop end to end on a tiny scene: outputs, determinism, resume, seeds."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from narutojax import config as C
+from narutojax.runner import run, start_pose
+
+
+def tiny(steps: int = 20) -> C.Config:
+    cfg = C.debug()
+    return dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, steps=steps, chunk=10, checkpoint_every=10, eval_points=5000))
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    out = tmp_path_factory.mktemp("full")
+    return out, run(tiny(), out, progress=False)
+
+
+def test_run_writes_every_output(uninterrupted):
+    out, result = uninterrupted
+    for name in ("config.json", "mesh.ply", "trajectory.txt", "trajectory.png", "curves.png", "slices.png", "metrics.json", "timing.json", "records.npz"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["steps"] == 20 and metrics["gt_collisions"] == 0
+    assert 0.0 <= metrics["completion_ratio"] <= 100.0 and metrics["accuracy_cm"] > 0
+    assert result.poses.shape == (21, 4, 4)
+    steps = np.linalg.norm(np.diff(result.poses[:, :3, 3], axis=0), axis=1)
+    assert steps.max() <= 0.1 + 1e-5  # SPEC: at most 10 cm per step
+    assert len(open(out / "trajectory.txt").read().splitlines()) == 21
+    timing = json.loads((out / "timing.json").read_text())
+    assert timing["sim_ms_per_frame"] > 0 and timing["mapping_update_ms"] > 0
+
+
+def test_resume_gives_the_same_run(uninterrupted, tmp_path):
+    _, full = uninterrupted
+    first = run(tiny(), tmp_path, progress=False, stop_after=10)
+    assert first.metrics["interrupted"] and first.metrics["steps_done"] == 10
+    resumed = run(tiny(), tmp_path, resume=True, progress=False)
+    np.testing.assert_array_equal(resumed.poses, full.poses)
+    for key in ("accuracy_cm", "completion_cm", "completion_ratio", "trajectory_length_m"):
+        assert resumed.metrics[key] == pytest.approx(full.metrics[key], rel=1e-6), key
+
+
+def test_resume_refuses_a_different_config(uninterrupted):
+    out, _ = uninterrupted
+    other = dataclasses.replace(tiny(), loop=dataclasses.replace(tiny().loop, seed=5))
+    with pytest.raises(ValueError, match="differs from the one given"):
+        run(other, out, resume=True, progress=False)
+
+
+def test_seeds_change_the_start_pose():
+    from narutojax import scenes
+    from narutojax.sim import Sensor
+
+    sensor = Sensor(scenes.load(tiny().scene.spec), tiny().camera)
+    a, b, a2 = start_pose(sensor, 0), start_pose(sensor, 1), start_pose(sensor, 0)
+    np.testing.assert_array_equal(a, a2)
+    assert np.linalg.norm(a[:3, 3] - b[:3, 3]) > 1e-3 or np.abs(a[:3, :3] - b[:3, :3]).max() > 1e-3
+    assert sensor.distance_to_surface(a[None, :3, 3], 0.3)[0] > 0.3
