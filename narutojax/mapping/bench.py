@@ -35,7 +35,7 @@ def synthetic_frame(key, mapper, c2w=None):
 def bench_map_iter(mapping_cfg: MappingConfig | None = None, camera_cfg: CameraConfig | None = None, bound=OFFICE0_BOUND, repeats: int = 5) -> dict:
     """Median wall time of one jitted mapping iteration after compile, and its compile time.
 
-    -> {"map_iter_ms", "map_compile_s", "map_iter_rays", "map_iter_samples", "map_update10_ms"}.
+    -> {"map_iter_ms", "map_compile_s", "map_iter_cpu_ms", "map_iter_rays", "map_iter_samples"}.
     """
     from narutojax.mapping.mapper import make_mapper
 
@@ -54,19 +54,21 @@ def bench_map_iter(mapping_cfg: MappingConfig | None = None, camera_cfg: CameraC
     compile_s = time.perf_counter() - start
     out = compiled(state, key, frame)
     jax.block_until_ready(out)
-    times = []
+    times, cpu_times = [], []
     for i in range(repeats):
         k = jax.random.fold_in(key, i)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         state, metrics = compiled(state, k, frame)
         jax.block_until_ready(state)
         times.append((time.perf_counter() - t0) * 1e3)
+        cpu_times.append((time.process_time() - c0) * 1e3)
     from narutojax.mapping.sampling import batch_size
 
     rays = batch_size(mapping_cfg)
     return {
         "map_iter_ms": round(float(np.median(times)), 1),
         "map_compile_s": round(compile_s, 2),
+        "map_iter_cpu_ms": round(float(np.median(cpu_times)), 1),  # CPU time of all threads: robust to a shared machine
         "map_iter_rays": int(rays),
         "map_iter_samples": int(rays * (mapping_cfg.n_stratified + mapping_cfg.n_importance)),
     }
