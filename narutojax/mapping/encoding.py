@@ -167,14 +167,35 @@ def hash_encode(spec: HashGridSpec, table, x) -> jax.Array:
 
 
 def materialise(x):
-    """x, computed into its own buffer before its consumers run.
+    """x, computed into its own buffer before its consumers run (value unchanged).
 
-    Left fusible, XLA fuses whatever produced a cotangent into the per-corner scatter operand and
-    recomputes it once per corner (the smoothness backward ran 6x slower). XLA's CPU pipeline
-    drops optimisation barriers, but a conditional's operand is always a real buffer.
+    Left fusible, XLA fuses cheap-looking producers into every consumer element: the ray points
+    o + z d were recomputed for each of 16 x 8 hash corners and 48 OneBlob bins, and the
+    smoothness cotangent once per corner inside the scatter operand (each 2-6x slower). XLA's CPU
+    pipeline drops optimisation barriers, but a conditional's operand is always a real buffer.
     """
-    first = x.reshape(-1)[0]
-    return jax.lax.cond(jnp.isnan(first), lambda v: v * 1.0, lambda v: v, x)
+    leaf = jax.tree_util.tree_leaves(x)[0]
+    first = leaf.reshape(-1)[0].astype(jnp.float32)
+    # Distinct branches (a NaN-only multiply by one): identical ones are simplified away.
+    scaled = lambda v: jax.tree_util.tree_map(lambda a: a * jnp.ones((), a.dtype), v)
+    return jax.lax.cond(jnp.isnan(first), scaled, lambda v: v, x)
+
+
+@jax.custom_vjp
+def materialised(x):
+    """Identity whose value and cotangent are both materialised (see ``materialise``)."""
+    return materialise(x)
+
+
+def _materialised_fwd(x):
+    return materialise(x), None
+
+
+def _materialised_bwd(_, cotangent):
+    return (materialise(cotangent),)
+
+
+materialised.defvjp(_materialised_fwd, _materialised_bwd)
 
 
 @jax.custom_vjp
@@ -188,7 +209,7 @@ def interpolate_rows(flat, rows, frac):
     """
     weights = corner_weights(frac)
     corner_values = flat[rows]  # (..., 8, F)
-    return materialise(sum(corner_values[..., c, :] * weights[..., c, None] for c in range(rows.shape[-1])))
+    return sum(corner_values[..., c, :] * weights[..., c, None] for c in range(rows.shape[-1]))
 
 
 def _interpolate_fwd(flat, rows, frac):
@@ -198,7 +219,6 @@ def _interpolate_fwd(flat, rows, frac):
 def _interpolate_bwd(saved, cotangent):
     flat, rows, frac = saved
     width = flat.shape[-1]
-    cotangent = materialise(cotangent)
     weights, weights_vjp = jax.vjp(corner_weights, frac)
     per_corner = weights[..., None] * cotangent[..., None, :]  # (..., 8, F)
     grad_flat = jax.ops.segment_sum(per_corner.reshape(-1, width), rows.reshape(-1), num_segments=flat.shape[0])
@@ -214,9 +234,11 @@ def hash_encode_batch(spec: HashGridSpec, table, points) -> jax.Array:
 
     table: (L, T, F), points: (N, 3) -> (N, L * F). Corners are laid out level-major (L, N, 8).
     """
-    rows, frac = jax.vmap(hash_cells, in_axes=(None, 0), out_axes=1)(spec, normalise(spec, points))  # (L, N, 8), (L, N, 3)
+    x01 = materialise(normalise(spec, points))
+    rows, frac = jax.vmap(hash_cells, in_axes=(None, 0), out_axes=1)(spec, x01)  # (L, N, 8), (L, N, 3)
     flat = table.reshape(spec.n_levels * spec.table_size, spec.features)
-    feats = interpolate_rows(flat, rows, frac)  # (L, N, F)
+    # materialised before the transpose: fused into it, the gathers run 4x slower (strided writes)
+    feats = materialise(interpolate_rows(flat, rows, frac))  # (L, N, F)
     return jnp.transpose(feats, (1, 0, 2)).reshape(points.shape[0], spec.out_dim)
 
 
@@ -245,6 +267,7 @@ def oneblob(x01, n_bins: int) -> jax.Array:
     j = jnp.minimum(jnp.floor(t * n_bins), n_bins - 1).astype(jnp.int32)
     c_lo = _quartic_cdf(j.astype(jnp.float32) / n_bins - t, float(n_bins))
     c_hi = _quartic_cdf((j + 1).astype(jnp.float32) / n_bins - t, float(n_bins))
+    j, c_lo, c_hi = materialise((j, c_lo, c_hi))  # per coordinate, not once per bin (see materialise)
     k = jnp.arange(n_bins, dtype=jnp.int32)[None, :]  # (1, n_bins)
     jj = j[:, None]
     out = jnp.where(k == (jj - 1) % n_bins, c_lo[:, None], 0.0)

@@ -61,20 +61,18 @@ def make_uncertainty_grid_spec(bound, voxel: float) -> UncertaintyGridSpec:
 def grid_corners(spec: UncertaintyGridSpec, x) -> tuple[jax.Array, jax.Array]:
     """Trilinear corners of one world point on the grid (clamped to the lattice).
 
-    x: (3,) -> flat vertex indices (8,) int32 (C order), weights (8,) float32.
+    x: (3,) -> flat vertex indices (8,) int32 (C order, CORNER_OFFSETS order), weights (8,) float32.
     """
     shape = jnp.asarray(spec.shape, jnp.float32)
     g = (x - jnp.asarray(spec.origin, jnp.float32)) / spec.voxel
     g = jnp.clip(g, 0.0, shape - 1.0)
     cell = jnp.minimum(jnp.floor(g), shape - 2.0)
     frac = g - cell
-    offsets = jnp.asarray(encoding.CORNER_OFFSETS, jnp.int32)  # (8, 3)
-    ijk = cell.astype(jnp.int32)[None, :] + offsets
-    nx, ny, nz = spec.shape
-    flat = (ijk[:, 0] * ny + ijk[:, 1]) * nz + ijk[:, 2]
-    off = offsets.astype(jnp.float32)
-    weights = jnp.prod(off * frac[None, :] + (1.0 - off) * (1.0 - frac[None, :]), axis=-1)
-    return flat, weights
+    i, j, k = (cell[a].astype(jnp.int32) for a in range(3))
+    _, ny, nz = spec.shape
+    base = (i * ny + j) * nz + k
+    steps = np.array([((c & 1) * ny + ((c >> 1) & 1)) * nz + ((c >> 2) & 1) for c in range(8)], np.int32)
+    return base + jnp.asarray(steps), encoding.corner_weights(frac)
 
 
 def grid_lookup(spec: UncertaintyGridSpec, grid, x) -> jax.Array:
@@ -190,6 +188,7 @@ class Field:
 
     def query_batch(self, params: FieldParams, points) -> tuple[jax.Array, jax.Array, jax.Array]:
         """``query`` over many points with the batched hash encoding. points: (N, 3) -> (N,), (N, 3), (N,)."""
+        points = encoding.materialise(points)  # computed once, not once per corner / bin (see materialise)
         feats = encoding.hash_encode_batch(self.hash_spec, params.table, points)
         blobs = jax.vmap(self.blob)(points)
         sdf, h, rgb = jax.vmap(self.decode, in_axes=(None, 0, 0))(params, feats, blobs)

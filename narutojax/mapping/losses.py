@@ -95,7 +95,8 @@ def smoothness_lattice(key, bound, n: int, spacing: float, margin: float) -> jax
 def smoothness_loss(hash_spec: encoding.HashGridSpec, table, lattice) -> jax.Array:
     """Feature smoothness of the hash grid on a lattice. lattice: (n, n, n, 3) -> ()."""
     n = lattice.shape[0]
-    feats = encoding.hash_encode_batch(hash_spec, table, lattice.reshape(-1, 3)).reshape(n, n, n, -1)
+    # materialised: else XLA recomputes the features (forward) and their cotangent (backward) per use
+    feats = encoding.materialised(encoding.hash_encode_batch(hash_spec, table, lattice.reshape(-1, 3))).reshape(n, n, n, -1)
     tv_x = jnp.sum((feats[1:] - feats[:-1]) ** 2)
     tv_y = jnp.sum((feats[:, 1:] - feats[:, :-1]) ** 2)
     tv_z = jnp.sum((feats[:, :, 1:] - feats[:, :, :-1]) ** 2)
