@@ -1,22 +1,23 @@
-"""Ground-truth signed distance of a triangle mesh (host side, numpy + scipy).
+"""Ground-truth signed distance of a triangle mesh (host side: numpy, scipy, one jitted kernel).
 
-Distance: exact point-triangle closest distance (Ericson, Real-Time Collision Detection 5.1.5).
-Candidate triangles come from a KD-tree over the centroids of the mesh subdivided so that no edge
-is longer than ``max_edge`` (the surface is unchanged). A query takes its k nearest centroids;
-the result is certified exact when the k-th centroid distance minus the largest
-centroid-to-corner radius R is at least the best distance found (no other triangle can be
-closer); uncertified points are retried with 8x more candidates, finally against all triangles.
-Points farther than ``exact_band`` (0.5 m) from every surface stop early with the distance to
-their nearest candidate (an upper bound >= exact_band): the planner's thresholds (5 and 8 cm,
-the trilinear cells around them) only read values well inside the band. The apartment-size
-volume (about 374k voxels) takes a few seconds.
+Distance: exact point-triangle closest distance (Ericson, Real-Time Collision Detection 5.1.5),
+evaluated in float32 by a jitted kernel. Candidate triangles come from a KD-tree over the
+centroids of the mesh subdivided so that no edge is longer than ``max_edge`` (the surface is
+unchanged); R is the largest centroid-to-corner radius. A query first takes its 8 nearest
+centroids (best = the smallest exact distance to their triangles). No other triangle can be
+closer than the 8th centroid distance minus R; where that bound does not settle the answer, every
+triangle whose centroid lies within min(best, exact_band) + R is checked. So the distance is
+EXACT wherever it is below ``exact_band`` (0.5 m); beyond, the value is an upper bound that is
+itself >= exact_band (almost always exact too). The planner's thresholds (5 and 8 cm, the
+trilinear cells around them) read values well inside the band. The procedural apartment's
+0.1 m volume (120 x 87 x 31 voxels, 183k triangles) takes about 10-15 s on 2 busy cores.
 
-Sign: ray parity. A ray from the point in a fixed generic direction (not axis aligned, so that
-rays do not graze the edges of axis-aligned scenes) crosses the mesh an odd number of times
-when the point is enclosed by an odd number of closed surfaces. A scene is a closed room shell
-seen from inside plus closed furniture, so the room's free space (inside the shell, outside all
-furniture) has odd parity and is POSITIVE; inside furniture, inside double-sided walls and
-outside the building are negative.
+Sign: ray parity: a point is POSITIVE when a ray from it crosses the mesh an odd number of times.
+A scene is a closed surface around the free space (a room shell seen from inside, the procedural
+scenes' visible-surface mesh) plus closed furniture, so the room's free space has odd parity;
+inside furniture, walls and outside the building are negative. Arbitrary points use a fixed
+generic ray direction (not axis aligned, so that rays miss the edges of axis-aligned scenes);
+lattice volumes share one +x ray per lattice row, offset by a few 1e-4 m in y and z.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from scipy.spatial import cKDTree
 from .volumes import Volumes, grid_shape, volumes_from_arrays, voxel_centres
 
 _RAY_ROTATION_ANGLES = (0.3179, 0.2113, 0.4271)  # radians about x, y, z: a generic ray direction
+_ROW_OFFSET = (1.377e-4, 2.719e-4)  # metres in y, z: lattice-row rays miss the edges of axis-aligned meshes
 
 
 def closest_point_on_triangles(p, a, b, c):
@@ -106,10 +108,9 @@ def point_triangle_distance_jax(p, tri):
 
 
 @jax.jit
-def _min_distance_to_candidates(points, triangles, ids):
-    """points: (n, 3), triangles: (T, 3, 3), ids: (n, k) -> (n,) min distance over each row's candidates."""
-    per_point = lambda p, row: jnp.min(jax.vmap(lambda t: point_triangle_distance_jax(p, t))(triangles[row]))
-    return jax.vmap(per_point)(points, ids)
+def _pair_distances(points, triangles, ids):
+    """points: (n, 3), triangles: (T, 3, 3), ids: (n,) -> (n,) distance of each point to its triangle."""
+    return jax.vmap(point_triangle_distance_jax)(points, triangles[ids])
 
 
 def _rotation() -> np.ndarray:
@@ -124,11 +125,11 @@ class MeshSDF:
     """Signed distance queries against one triangle mesh (precomputed search structures).
 
     vertices: (V, 3), faces: (F, 3); max_edge: subdivision edge length for the distance
-    candidates (metres); cell: bucket size (metres) of the parity ray test; exact_band: the
+    candidates (metres); cell: bucket size (metres) of the parity ray test (None: twice the median triangle size); exact_band: the
     distance is certified exact below this (metres), an upper bound beyond it.
     """
 
-    def __init__(self, vertices, faces, max_edge: float = 1.0, cell: float = 0.25, exact_band: float = 0.5):
+    def __init__(self, vertices, faces, max_edge: float = 1.0, cell: float | None = None, exact_band: float = 0.5):
         vertices = np.asarray(vertices, np.float64)
         faces = np.asarray(faces, np.int64)
         if vertices.ndim != 2 or vertices.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
@@ -138,6 +139,9 @@ class MeshSDF:
         self.triangles = vertices[faces]  # (F, 3, 3)
         self.exact_band = float(exact_band)
         self._init_distance(vertices, faces, max_edge)
+        if cell is None:  # bucket about two triangles wide
+            edges = np.linalg.norm(self.triangles - np.roll(self.triangles, 1, axis=1), axis=2).max(axis=1)
+            cell = float(np.clip(2.0 * np.median(edges), 0.05, 0.5))
         self._init_parity(cell)
 
     # ------------------------------------------------------------------ distance
@@ -151,44 +155,53 @@ class MeshSDF:
         self._radius = float(np.max(np.linalg.norm(tris - centroids[:, None, :], axis=2)))
         self._tree = cKDTree(centroids)
 
-    def distance(self, points, k: int = 8) -> np.ndarray:
+    def distance(self, points, k: int = 8, chunk: int = 65536) -> np.ndarray:
         """Unsigned distance to the mesh (float32 arithmetic). points: (N, 3) -> (N,) float64.
 
-        Exact (certified) wherever the distance is below ``exact_band``; beyond it, the distance to
-        the nearest of the k candidate triangles (an upper bound of the exact value, itself
-        >= exact_band)."""
+        Exact wherever the distance is below ``exact_band``; beyond it, an upper bound of the
+        exact value that is itself >= exact_band (see the module doc)."""
         points = np.asarray(points, np.float64).reshape(-1, 3)
-        n_tri = len(self._sub)
         out = np.empty(len(points))
-        pending = np.arange(len(points))
-        while len(pending):
-            if k >= n_tri:  # brute force over all triangles
-                ids = np.broadcast_to(np.arange(n_tri), (len(pending), n_tri))
-                out[pending] = self._candidates_min(points[pending], ids)
-                break
-            dc, ic = self._tree.query(points[pending], k=k)
-            best = self._candidates_min(points[pending], ic)
-            lower = dc[:, -1] - self._radius  # no triangle outside the candidates is closer than this
-            certified = (lower >= best) | (lower >= self.exact_band)
-            out[pending[certified]] = best[certified]
-            pending = pending[~certified]
-            k *= 8
+        for start in range(0, len(points), chunk):
+            out[start : start + chunk] = self._distance_chunk(points[start : start + chunk], k)
         return out
 
-    def _candidates_min(self, points, ids, pairs_per_call: int = 1 << 19) -> np.ndarray:
-        """Min exact distance over candidate triangles, in fixed-size padded jax calls (few compiles)."""
+    def _distance_chunk(self, points, k):
+        k = min(k, len(self._sub))
+        dc, ic = self._tree.query(points, k=k)
+        dc, ic = dc.reshape(len(points), k), ic.reshape(len(points), k)
+        best = self._candidates_min(points, ic)
+        # no triangle outside the k candidates is closer than the k-th centroid distance minus R
+        need = dc[:, -1] - self._radius < np.minimum(best, self.exact_band)
+        if np.any(need):
+            # every triangle that can be closer than min(best, band) has its centroid within that + R
+            pts = points[need]
+            balls = self._tree.query_ball_point(pts, np.minimum(best[need], self.exact_band) + self._radius, return_sorted=False)
+            lengths = np.fromiter((len(b) for b in balls), np.int64, len(balls))
+            ids = np.concatenate([np.asarray(b, np.int64) for b in balls]) if lengths.sum() else np.zeros(0, np.int64)
+            owner = np.repeat(np.arange(len(pts)), lengths)
+            d = self._pairs_distance(pts[owner], ids)
+            refined = np.full(len(pts), np.inf)
+            np.minimum.at(refined, owner, d)
+            best[need] = np.minimum(best[need], refined)
+        return best
+
+    def _candidates_min(self, points, ids) -> np.ndarray:
+        """Min exact distance over each row of candidate triangle ids. points: (n, 3), ids: (n, k) -> (n,)."""
         k = ids.shape[1]
-        rows = max(1, pairs_per_call // k)
-        rows = 1 << int(np.ceil(np.log2(min(rows, max(len(points), 1)))))
+        return self._pairs_distance(np.repeat(points, k, axis=0), ids.reshape(-1)).reshape(len(points), k).min(axis=1)
+
+    def _pairs_distance(self, points, ids) -> np.ndarray:
+        """Exact distance of points[i] to triangle ids[i], in padded jax calls of two fixed sizes (two compiles)."""
+        block = 1 << 14 if len(points) <= 1 << 14 else 1 << 18
         out = np.empty(len(points))
-        for start in range(0, len(points), rows):
-            p = points[start : start + rows]
-            i = ids[start : start + rows]
+        for start in range(0, len(points), block):
+            p, i = points[start : start + block], ids[start : start + block]
             n = len(p)
-            if n < rows:
-                p = np.concatenate([p, np.repeat(p[:1], rows - n, axis=0)])
-                i = np.concatenate([i, np.repeat(i[:1], rows - n, axis=0)])
-            d = _min_distance_to_candidates(jnp.asarray(p, jnp.float32), self._sub_jax, jnp.asarray(i, jnp.int32))
+            if n < block:
+                p = np.concatenate([p, np.zeros((block - n, 3))])
+                i = np.concatenate([i, np.zeros(block - n, np.int64)])
+            d = _pair_distances(jnp.asarray(p, jnp.float32), self._sub_jax, jnp.asarray(i, jnp.int32))
             out[start : start + n] = np.asarray(d)[:n]
         return out
 
@@ -259,11 +272,54 @@ class MeshSDF:
         points = np.asarray(points, np.float64).reshape(-1, 3)
         return np.where(self.odd_parity(points), 1.0, -1.0) * self.distance(points)
 
+    def odd_parity_lattice(self, bound, voxel: float) -> np.ndarray:
+        """``odd_parity`` at every voxel centre of a bound, one ray per lattice row. -> (X, Y, Z) bool.
+
+        The points of a row (same y, z) share a ray along +x, offset by a few 1e-4 m in y and z so
+        that it does not run through the edges of axis-aligned meshes; the sign of points that
+        close to a surface is immaterial (|SDF| < 1 mm)."""
+        shape = grid_shape(bound, voxel)
+        b = np.asarray(bound, np.float64)
+        xs, ys, zs = (b[a, 0] + voxel * np.arange(n) for a, n in enumerate(shape))
+        oy, oz = b[1, 0] + _ROW_OFFSET[0], b[2, 0] + _ROW_OFFSET[1]
+        tri = self.triangles
+        y, z = tri[:, :, 1], tri[:, :, 2]
+        area2 = (y[:, 1] - y[:, 0]) * (z[:, 2] - z[:, 0]) - (y[:, 2] - y[:, 0]) * (z[:, 1] - z[:, 0])
+        keep = np.abs(area2) > 1e-14
+        tri, y, z, area2 = tri[keep], y[keep], z[keep], area2[keep]
+        j0 = np.maximum(np.ceil((y.min(axis=1) - oy) / voxel), 0).astype(np.int64)
+        j1 = np.minimum(np.floor((y.max(axis=1) - oy) / voxel), shape[1] - 1).astype(np.int64)
+        k0 = np.maximum(np.ceil((z.min(axis=1) - oz) / voxel), 0).astype(np.int64)
+        k1 = np.minimum(np.floor((z.max(axis=1) - oz) / voxel), shape[2] - 1).astype(np.int64)
+        nj, nk = np.maximum(j1 - j0 + 1, 0), np.maximum(k1 - k0 + 1, 0)
+        count = nj * nk
+        tid = np.repeat(np.arange(len(tri)), count)
+        local = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+        j = j0[tid] + local // np.maximum(nk[tid], 1)
+        k = k0[tid] + local % np.maximum(nk[tid], 1)
+        py, pz = oy + voxel * j, oz + voxel * k
+        ty, tz = y[tid], z[tid]
+        w0 = ((ty[:, 1] - py) * (tz[:, 2] - pz) - (ty[:, 2] - py) * (tz[:, 1] - pz)) / area2[tid]
+        w1 = ((ty[:, 2] - py) * (tz[:, 0] - pz) - (ty[:, 0] - py) * (tz[:, 2] - pz)) / area2[tid]
+        w2 = 1.0 - w0 - w1
+        hit = (w0 > 0) & (w1 > 0) & (w2 > 0)
+        x_hit = (w0 * tri[tid, 0, 0] + w1 * tri[tid, 1, 0] + w2 * tri[tid, 2, 0])[hit]
+        row = (j * shape[2] + k)[hit]
+        bins = np.searchsorted(xs, x_hit, side="left")  # the hit lies beyond the lattice points [0, bins)
+        hist = np.zeros((shape[1] * shape[2], shape[0] + 1), np.int64)
+        np.add.at(hist, (row, bins), 1)
+        beyond = np.cumsum(hist[:, ::-1], axis=1)[:, ::-1][:, 1:]  # hits with x_hit > x_i, for each i
+        return (beyond % 2).astype(bool).reshape(shape[1], shape[2], shape[0]).transpose(2, 0, 1)
+
+    def sdf_lattice(self, bound, voxel: float) -> np.ndarray:
+        """Signed distance at every voxel centre of a bound. -> (X, Y, Z) float64."""
+        dist = self.distance(voxel_centres(bound, voxel).reshape(-1, 3)).reshape(grid_shape(bound, voxel))
+        return np.where(self.odd_parity_lattice(bound, voxel), dist, -dist)
+
 
 def gt_sdf_grid(vertices, faces, bound, voxel: float = 0.1) -> np.ndarray:
     """GT SDF (metres) at the voxel centres of a bound. -> (X, Y, Z) float32."""
-    points = voxel_centres(bound, voxel).reshape(-1, 3)
-    return MeshSDF(vertices, faces).sdf(points).astype(np.float32).reshape(grid_shape(bound, voxel))
+    return MeshSDF(vertices, faces).sdf_lattice(bound, voxel).astype(np.float32)
 
 
 def gt_volumes(scene, voxel: float = 0.1, uncertainty=None) -> Volumes:

@@ -221,6 +221,8 @@ def plan(key, vol: Volumes, start, goal, cfg: PlanningConfig) -> PlanResult:
 @functools.partial(jax.jit, static_argnames=("cfg",))
 def plan_with_retry(key, vol: Volumes, start, goal, cfg: PlanningConfig) -> PlanResult:
     """``plan``, and up to ``plan_retries`` more times with fresh keys while it fails."""
+    start = jnp.asarray(start, jnp.float32)
+    goal = jnp.asarray(goal, jnp.float32)
 
     def cond(c):
         res, _ = c
@@ -232,8 +234,16 @@ def plan_with_retry(key, vol: Volumes, start, goal, cfg: PlanningConfig) -> Plan
         again = plan(sub, vol, start, goal, cfg)
         return again.replace(attempts=res.attempts + 1), key
 
-    key, sub = jax.random.split(key)
-    res, _ = jax.lax.while_loop(cond, body, (plan(sub, vol, start, goal, cfg), key))
+    failed = PlanResult(
+        path=jnp.broadcast_to(start, (cfg.max_path_len, 3)),
+        path_length=jnp.int32(1),
+        success=jnp.bool_(False),
+        n_nodes=jnp.int32(0),
+        iterations=jnp.int32(0),
+        attempts=jnp.int32(0),
+        overflow=jnp.bool_(False),
+    )
+    res, _ = jax.lax.while_loop(cond, body, (failed, key))
     return res
 
 

@@ -1,0 +1,100 @@
+"""Agent motion (paper section 3.3 "Action Execution", supplementary "Rotation Planning").
+
+The agent is a sphere of ``agent_radius``; a step translates by at most ``max_translation`` and
+rotates by at most ``max_rotation_deg``. Poses are camera-to-world (4, 4), OpenCV camera axes,
+z-up world (narutojax.geometry).
+- Move: to the next path point, turning toward the pose that looks at the most uncertain
+  look-at point.
+- Observe: at the goal, visit the look-at points in greedy least-rotation order (the next one is
+  the unvisited point whose look-at rotation is closest to the current rotation), SLERPing
+  toward it by at most the rotation limit per step; a point is visited on the step that reaches
+  its look-at rotation.
+- Stay: the pose does not change.
+Limits are applied with a relative safety factor of 1e-4 so that float32 rounding never
+exceeds them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from narutojax.config import PlanningConfig
+from narutojax.geometry import look_at, pose_from, quat_angle, rotate_toward, rotmat_to_quat
+
+_SAFETY = 1.0 - 1e-4
+
+
+@struct.dataclass
+class ObserveQueue:
+    """points: (L, 3) look-at points; valid: (L,) bool; visited: (L,) bool; current: () int32
+    index being turned to (-1: pick the next one)."""
+
+    points: jax.Array
+    valid: jax.Array
+    visited: jax.Array
+    current: jax.Array
+
+
+def observe_queue(points, valid) -> ObserveQueue:
+    """A fresh queue. points: (L, 3), valid: (L,) bool -> ObserveQueue."""
+    valid = jnp.asarray(valid, bool)
+    return ObserveQueue(
+        points=jnp.asarray(points, jnp.float32), valid=valid, visited=jnp.zeros_like(valid), current=jnp.int32(-1)
+    )
+
+
+def max_rotation(cfg: PlanningConfig) -> float:
+    """The per-step rotation limit in radians, with the safety factor."""
+    return math.radians(cfg.max_rotation_deg) * _SAFETY
+
+
+def limit_translation(p_from, p_to, max_translation):
+    """Move from p_from toward p_to by at most max_translation. (3,), (3,), () -> (3,)."""
+    delta = p_to - p_from
+    dist = jnp.linalg.norm(delta)
+    scale = jnp.where(dist > max_translation, max_translation / jnp.maximum(dist, 1e-12), 1.0)
+    return p_from + delta * scale
+
+
+def facing(rotation, position, target):
+    """The rotation at ``position`` that looks at ``target`` (keeps ``rotation`` when they
+    coincide). rotation: (3, 3), position, target: (3,) -> (3, 3)."""
+    degenerate = jnp.linalg.norm(target - position) < 1e-6
+    return jnp.where(degenerate, rotation, look_at(position, target)[:3, :3])
+
+
+def move_step(pose, waypoint, lookat_point, cfg: PlanningConfig):
+    """One Move step. pose: (4, 4), waypoint: (3,) next path point, lookat_point: (3,) -> (4, 4)."""
+    position = limit_translation(pose[:3, 3], waypoint, cfg.max_translation * (1.0 - 1e-6))
+    goal_rot = facing(pose[:3, :3], position, lookat_point)
+    return pose_from(rotate_toward(pose[:3, :3], goal_rot, max_rotation(cfg)), position)
+
+
+def stay_step(pose):
+    """One Stay step: the same pose. (4, 4) -> (4, 4)."""
+    return pose
+
+
+def observe_step(pose, queue: ObserveQueue, cfg: PlanningConfig):
+    """One Observe step. pose: (4, 4), queue -> (pose (4, 4), queue, done () bool: every valid
+    point visited)."""
+    rot, position = pose[:3, :3], pose[:3, 3]
+    targets = jax.vmap(lambda q: facing(rot, position, q))(queue.points)  # (L, 3, 3)
+    q_now = rotmat_to_quat(rot)
+    angles = jax.vmap(lambda r: quat_angle(q_now, rotmat_to_quat(r)))(targets)
+    pending = queue.valid & ~queue.visited
+    any_pending = jnp.any(pending)
+    keep = (queue.current >= 0) & pending[jnp.maximum(queue.current, 0)]
+    current = jnp.where(keep, queue.current, jnp.argmin(jnp.where(pending, angles, jnp.inf))).astype(jnp.int32)
+    limit = max_rotation(cfg)
+    arrive = angles[current] <= limit
+    new_rot = jnp.where(arrive, targets[current], rotate_toward(rot, targets[current], limit))
+    new_rot = jnp.where(any_pending, new_rot, rot)
+    visited = queue.visited.at[current].set(queue.visited[current] | (arrive & any_pending))
+    queue = queue.replace(visited=visited, current=jnp.where(arrive | ~any_pending, -1, current).astype(jnp.int32))
+    done = ~jnp.any(queue.valid & ~visited)
+    return pose_from(new_rot, position), queue, done

@@ -1,0 +1,169 @@
+"""The planner state machine of the paper's Algorithm 1, one pure jit-able step.
+
+Each step: if a plan is required (and no Stay countdown runs), plan: reachability mask from the
+agent, goal search over the allowed goals, E-RRT to the goal (retried ``plan_retries`` times);
+success -> Move, failure -> the goal is marked unreachable and the agent Stays ``stay_steps``
+steps before planning again; no goal scoring > 0 -> Stay likewise. Then act:
+- Move: to the next path point facing the most uncertain look-at point, unless the segment
+  collides on the CURRENT map (SDF check every ``collision_step``): then Stay and replan;
+  after the last path point the mode becomes Observe.
+- Observe: greedy least-rotation visits of the look-at points; when all are visited, replan.
+- Stay: the pose does not change.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from narutojax.config import PlanningConfig
+
+from .goal_search import goal_search, goal_space
+from .motion import ObserveQueue, move_step, observe_queue, observe_step
+from .reachability import reachability_mask
+from .rrt import PlanResult, plan_with_retry
+from .volumes import Volumes, segment_free, segment_samples
+
+MOVE, OBSERVE, STAY = 0, 1, 2
+ACTION_NAMES = ("move", "observe", "stay")
+
+
+@struct.dataclass
+class PlannerState:
+    """mode: () int32 MOVE/OBSERVE/STAY; plan_required: () bool; stay_countdown: () int32;
+    goal: (3,); goal_index: () int32 (-1: none yet); path: (P, 3); path_length: () int32;
+    path_cursor: () int32 next path point; lookat: ObserveQueue (L points, most uncertain
+    first); unreachable: (G,) bool goals whose plans failed; counters n_plans, n_failed_plans,
+    n_no_goal, n_collisions: () int32; last_nodes, last_iterations: () int32 of the last E-RRT."""
+
+    mode: jax.Array
+    plan_required: jax.Array
+    stay_countdown: jax.Array
+    goal: jax.Array
+    goal_index: jax.Array
+    path: jax.Array
+    path_length: jax.Array
+    path_cursor: jax.Array
+    lookat: ObserveQueue
+    unreachable: jax.Array
+    n_plans: jax.Array
+    n_failed_plans: jax.Array
+    n_no_goal: jax.Array
+    n_collisions: jax.Array
+    last_nodes: jax.Array
+    last_iterations: jax.Array
+
+
+@dataclass(frozen=True)
+class Planner:
+    """goals: (G, 3) goal space; init(pose (4, 4)) -> PlannerState;
+    step(state, key, volumes, pose (4, 4)) -> (state, next_pose (4, 4), action () int32)."""
+
+    goals: np.ndarray
+    init: Callable
+    step: Callable
+
+
+def make_planner(cfg: PlanningConfig, bound) -> Planner:
+    """Build the planner for a bound (3, 2) (concrete; fixes the goal space G)."""
+    goals_np = goal_space(bound, cfg)
+    n_goals = goals_np.shape[0]
+    n_move_check = segment_samples(cfg.max_translation, cfg.collision_step)
+
+    def init(pose) -> PlannerState:
+        position = jnp.asarray(pose, jnp.float32)[:3, 3]
+        return PlannerState(
+            mode=jnp.int32(STAY),
+            plan_required=jnp.bool_(True),
+            stay_countdown=jnp.int32(0),
+            goal=position,
+            goal_index=jnp.int32(-1),
+            path=jnp.broadcast_to(position, (cfg.max_path_len, 3)),
+            path_length=jnp.int32(1),
+            path_cursor=jnp.int32(1),
+            lookat=observe_queue(jnp.zeros((cfg.n_lookat, 3)), jnp.zeros((cfg.n_lookat,), bool)),
+            unreachable=jnp.zeros((n_goals,), bool),
+            n_plans=jnp.int32(0),
+            n_failed_plans=jnp.int32(0),
+            n_no_goal=jnp.int32(0),
+            n_collisions=jnp.int32(0),
+            last_nodes=jnp.int32(0),
+            last_iterations=jnp.int32(0),
+        )
+
+    def plan_now(state: PlannerState, key, vol: Volumes, position) -> PlannerState:
+        k_reach, k_rrt = jax.random.split(key)
+        goals = jnp.asarray(goals_np)
+        reachable = reachability_mask(k_reach, vol, position, cfg)
+        found = goal_search(vol, goals, reachable, ~state.unreachable, cfg)
+        failed = PlanResult(
+            path=jnp.broadcast_to(position, (cfg.max_path_len, 3)),
+            path_length=jnp.int32(1),
+            success=jnp.bool_(False),
+            n_nodes=jnp.int32(0),
+            iterations=jnp.int32(0),
+            attempts=jnp.int32(0),
+            overflow=jnp.bool_(False),
+        )
+        res = jax.lax.cond(found.found, lambda: plan_with_retry(k_rrt, vol, position, found.goal, cfg), lambda: failed)
+        ok = found.found & res.success
+        blocked = found.found & ~res.success
+        queue = observe_queue(found.lookat, found.lookat_valid)
+        pick = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, old)
+        return state.replace(
+            mode=jnp.where(ok, MOVE, STAY).astype(jnp.int32),
+            plan_required=~ok,
+            stay_countdown=jnp.where(ok, 0, cfg.stay_steps).astype(jnp.int32),
+            goal=pick(found.goal, state.goal),
+            goal_index=pick(found.goal_index, state.goal_index),
+            path=pick(res.path, state.path),
+            path_length=pick(res.path_length, state.path_length),
+            path_cursor=jnp.where(ok, 1, state.path_cursor).astype(jnp.int32),
+            lookat=pick(queue, state.lookat),
+            unreachable=state.unreachable.at[found.goal_index].set(state.unreachable[found.goal_index] | blocked),
+            n_plans=state.n_plans + 1,
+            n_failed_plans=state.n_failed_plans + blocked.astype(jnp.int32),
+            n_no_goal=state.n_no_goal + (~found.found).astype(jnp.int32),
+            last_nodes=res.n_nodes,
+            last_iterations=res.iterations,
+        )
+
+    def do_move(state: PlannerState, vol: Volumes, pose):
+        position = pose[:3, 3]
+        waypoint = state.path[jnp.minimum(state.path_cursor, cfg.max_path_len - 1)]
+        collision = ~segment_free(vol, position, waypoint, cfg.agent_radius, n_move_check)
+        moved = move_step(pose, waypoint, state.lookat.points[0], cfg)
+        cursor = state.path_cursor + 1
+        arrived = cursor >= state.path_length
+        new_state = state.replace(
+            path_cursor=jnp.where(collision, state.path_cursor, cursor),
+            mode=jnp.where(collision, STAY, jnp.where(arrived, OBSERVE, MOVE)).astype(jnp.int32),
+            plan_required=state.plan_required | collision,
+            stay_countdown=jnp.int32(0),
+            n_collisions=state.n_collisions + collision.astype(jnp.int32),
+        )
+        return new_state, jnp.where(collision, pose, moved), jnp.where(collision, STAY, MOVE).astype(jnp.int32)
+
+    def do_observe(state: PlannerState, vol: Volumes, pose):
+        new_pose, queue, done = observe_step(pose, state.lookat, cfg)
+        new_state = state.replace(
+            lookat=queue, plan_required=state.plan_required | done, mode=jnp.where(done, STAY, OBSERVE).astype(jnp.int32)
+        )
+        return new_state, new_pose, jnp.int32(OBSERVE)
+
+    def do_stay(state: PlannerState, vol: Volumes, pose):
+        return state.replace(stay_countdown=jnp.maximum(state.stay_countdown - 1, 0).astype(jnp.int32)), pose, jnp.int32(STAY)
+
+    def step(state: PlannerState, key, vol: Volumes, pose):
+        pose = jnp.asarray(pose, jnp.float32)
+        should_plan = state.plan_required & (state.stay_countdown <= 0)
+        state = jax.lax.cond(should_plan, lambda s: plan_now(s, key, vol, pose[:3, 3]), lambda s: s, state)
+        mode = jnp.where((state.mode == MOVE) & (state.path_cursor >= state.path_length), OBSERVE, state.mode)
+        return jax.lax.switch(mode, (do_move, do_observe, do_stay), state, vol, pose)
+
+    return Planner(goals=goals_np, init=init, step=step)

@@ -1,0 +1,143 @@
+"""Goal search against a nested-loop Python reference on a small volume."""
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from narutojax.config import PlanningConfig
+from narutojax.planning.box_scenes import box_room
+from narutojax.planning.goal_search import goal_search, goal_space, select_targets
+from narutojax.planning.gt_sdf import gt_sdf_grid
+from narutojax.planning.volumes import volumes_from_arrays
+
+
+def test_goal_space_office0():
+    cfg = PlanningConfig()
+    goals = goal_space([[-2.2, 2.6], [-3.4, 2.1], [-1.4, 2.0]], cfg)
+    assert goals.shape == (25 * 28 * 3, 3)
+    np.testing.assert_allclose(np.unique(goals[:, 2]), [-0.4, 0.6, 1.6], atol=1e-6)
+    np.testing.assert_allclose(goals[:, 0].min(), -2.2, atol=1e-6)
+    np.testing.assert_allclose(goals[:, 1].max(), 2.0, atol=1e-6)
+
+
+BASE = dataclasses.replace(PlanningConfig(), goal_xy_step=0.4, top_k=30, goal_batch=16)
+
+
+@pytest.fixture(scope="module")
+def small_volume():
+    furniture = [((0.4, 0.3, 0.0), (1.1, 0.9, 0.7)), ((1.9, 1.4, 0.0), (2.4, 2.1, 1.5))]
+    vertices, faces, bound = box_room(size=(3.0, 2.5, 2.0), furniture=furniture)
+    sdf = gt_sdf_grid(vertices + np.float32(0.013), faces, bound)
+    rng = np.random.default_rng(0)
+    unc = rng.uniform(0.01, 3.0, sdf.shape).astype(np.float32)
+    reachable = rng.random(sdf.shape) < 0.9
+    return sdf, unc, reachable, bound
+
+
+def _lookup(grid, u, mode):
+    if mode == "nearest":
+        idx = np.clip(np.round(u).astype(int), 0, np.array(grid.shape) - 1)
+        return grid[tuple(idx)]
+    u = np.clip(u, 0, np.array(grid.shape) - 1)
+    i0 = np.minimum(np.floor(u).astype(int), np.array(grid.shape) - 2)
+    f = u - i0
+    total = 0.0
+    for dx in (0, 1):
+        for dy in (0, 1):
+            for dz in (0, 1):
+                w = (f[0] if dx else 1 - f[0]) * (f[1] if dy else 1 - f[1]) * (f[2] if dz else 1 - f[2])
+                total += w * grid[i0[0] + dx, i0[1] + dy, i0[2] + dz]
+    return total
+
+
+def _reference(sdf, unc, reachable, bound, goals, allowed, cfg):
+    origin, voxel = bound[:, 0].astype(np.float64), 0.1
+    counts = (sdf >= 0) & (sdf < cfg.surface_band) & reachable
+    values = np.where(counts, unc, -np.inf).reshape(-1)
+    order = np.argsort(-values, kind="stable")[: cfg.top_k]
+    targets = origin + np.stack(np.unravel_index(order, sdf.shape), axis=1) * voxel
+    valid = values[order] > -np.inf
+    target_unc = np.where(valid, values[order], 0.0)
+    scores, counted_rows = [], []
+    for g, ok_goal in zip(goals.astype(np.float64), allowed):
+        u = (g - origin) / voxel
+        interior = np.all(u >= 1 - 1e-3) and np.all(u <= np.array(sdf.shape) - 2 + 1e-3)
+        free = interior and all(
+            _lookup(sdf, u + o, "nearest") >= cfg.goal_free_sdf for o in np.concatenate([np.zeros((1, 3)), np.eye(3), -np.eye(3)])
+        )
+        row = []
+        for t, v in zip(targets, valid):
+            d = np.linalg.norm(t - g)
+            ok = bool(ok_goal and free and v and cfg.min_goal_dist < d < cfg.max_goal_dist)
+            if ok:
+                ut = (t - origin) / voxel
+                ok = all(
+                    _lookup(sdf, u + s * (ut - u), cfg.visibility_lookup) > 0
+                    for s in np.linspace(0.0, 1.0, cfg.visibility_samples)
+                )
+            row.append(ok)
+        counted_rows.append(row)
+        scores.append(sum(uu for uu, c in zip(target_unc, row) if c) if ok_goal else -1.0)
+    scores = np.array(scores)
+    best = int(np.argmax(scores))
+    row = np.array(counted_rows[best])
+    look = sorted(np.flatnonzero(row), key=lambda i: -target_unc[i])[: cfg.n_lookat]
+    return scores, best, targets[look], target_unc[look]
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        dict(pair_capacity=0.25),  # compacted visibility batches
+        dict(pair_capacity=0.02),  # some batches overflow: dense fallback
+        dict(visibility_lookup="trilinear", goal_z_offsets=(1.0,)),
+    ],
+)
+def test_goal_search_matches_nested_loops(small_volume, overrides):
+    sdf, unc, reachable, bound = small_volume
+    cfg = dataclasses.replace(BASE, **overrides)
+    goals = goal_space(bound, cfg)
+    allowed = np.random.default_rng(1).random(len(goals)) < 0.95
+    vol = volumes_from_arrays(sdf, unc, bound, 0.1)
+    res = goal_search(vol, jnp.asarray(goals), jnp.asarray(reachable), jnp.asarray(allowed), cfg)
+    scores, best, look, look_unc = _reference(sdf, unc, reachable, bound, goals, allowed, cfg)
+    assert np.sum(scores > 0) > 5
+    np.testing.assert_allclose(res.scores, scores, rtol=1e-5, atol=1e-5)
+    assert int(res.goal_index) == best and bool(res.found)
+    np.testing.assert_allclose(res.goal, goals[best], atol=1e-6)
+    n = len(look)
+    assert int(np.sum(res.lookat_valid)) == n and np.all(res.lookat_valid[:n])
+    np.testing.assert_allclose(res.lookat[:n], look, atol=1e-5)
+    np.testing.assert_allclose(res.lookat_uncertainty[:n], look_unc, rtol=1e-6)
+
+
+def test_targets_are_true_top_k_of_reachable_surface(small_volume):
+    sdf, unc, reachable, bound = small_volume
+    cfg = dataclasses.replace(PlanningConfig(), top_k=25)
+    vol = volumes_from_arrays(sdf, unc, bound, 0.1)
+    targets, values, valid = select_targets(vol, jnp.asarray(reachable), cfg)
+    eligible = np.sort(unc[(sdf >= 0) & (sdf < 0.05) & reachable])[::-1][:25]
+    np.testing.assert_allclose(values, eligible)
+    assert bool(np.all(valid))
+    idx = np.round((np.asarray(targets) - bound[:, 0]) / 0.1).astype(int)
+    assert np.all(reachable[tuple(idx.T)]) and np.all((sdf[tuple(idx.T)] >= 0) & (sdf[tuple(idx.T)] < 0.05))
+
+
+def test_no_target_means_not_found(small_volume):
+    sdf, unc, _, bound = small_volume
+    cfg = dataclasses.replace(BASE, pair_capacity=0.25)
+    goals = goal_space(bound, cfg)
+    vol = volumes_from_arrays(sdf, unc, bound, 0.1)
+    res = goal_search(vol, jnp.asarray(goals), jnp.zeros(sdf.shape, bool), jnp.ones(len(goals), bool), cfg)
+    assert not bool(res.found) and not bool(np.any(res.target_valid)) and not bool(np.any(res.lookat_valid))
+
+
+def test_bad_visibility_lookup_raises(small_volume):
+    sdf, unc, reachable, bound = small_volume
+    cfg = dataclasses.replace(PlanningConfig(), visibility_lookup="cubic")
+    vol = volumes_from_arrays(sdf, unc, bound, 0.1)
+    goals = jnp.asarray(goal_space(bound, cfg))
+    with pytest.raises(ValueError, match="visibility_lookup"):
+        goal_search(vol, goals, jnp.asarray(reachable), jnp.ones(goals.shape[0], bool), cfg)
