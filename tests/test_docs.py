@@ -17,8 +17,7 @@ ROOT = Path(__file__).resolve().parent.parent
 # Modules whose public top-level functions must all have a docstring. An explicit list of the
 # committed modules that pass; a new module is added once it is committed and passes. Left out:
 # narutojax.cli (build_parser, cmd_scene, cmd_bench, main) and narutojax.commands (cmd_map, cmd_run,
-# cmd_demo, cmd_eval) have undocumented functions; narutojax.planning.planner and .motion were not
-# committed yet.
+# cmd_demo, cmd_eval) have undocumented functions.
 DOCUMENTED_MODULES = [
     "narutojax",
     "narutojax.bench",
@@ -51,6 +50,8 @@ DOCUMENTED_MODULES = [
     "narutojax.planning.box_scenes",
     "narutojax.planning.goal_search",
     "narutojax.planning.gt_sdf",
+    "narutojax.planning.motion",
+    "narutojax.planning.planner",
     "narutojax.planning.reachability",
     "narutojax.planning.rrt",
     "narutojax.planning.volumes",
@@ -182,8 +183,6 @@ def test_public_names_resolve_to_their_objects():
     assert set(narutojax.__all__) == set(PUBLIC) | {"__version__"}
     assert set(narutojax.__all__) <= set(dir(narutojax))
     for name, (module_name, attribute) in PUBLIC.items():
-        if module_name == "narutojax.planning.planner" and not module_path(module_name).is_file():
-            continue  # the planner module is not written yet; the lazy name resolves once it is
         module = importlib.import_module(module_name)
         expected = module if attribute is None else getattr(module, attribute)
         assert getattr(narutojax, name) is expected, name
