@@ -68,15 +68,24 @@ class GoalSearchResult:
     target_valid: jax.Array
 
 
-def select_targets(vol: Volumes, reachable, cfg: PlanningConfig):
+def select_targets(vol: Volumes, reachable, cfg: PlanningConfig, agent=None):
     """True top-k (lax.top_k) of the uncertainty that counts, among reachable voxels.
 
-    reachable: (X, Y, Z) bool -> targets (K, 3) voxel centres, uncertainty (K,) (0 where invalid),
-    valid (K,) bool."""
+    reachable: (X, Y, Z) bool; agent: (3,) or None -> targets (K, 3) voxel centres, uncertainty
+    (K,) (0 where invalid), valid (K,) bool. Every never-observed voxel keeps the same initial
+    uncertainty, so ties are common; with ``agent`` given they are broken toward the agent (rank
+    by sigma^2 - 1e-5 * distance in metres, far below any learned difference), else by index,
+    which would pull all targets into one corner of the bound."""
     counts = surface_mask(vol, cfg.surface_band) & reachable
-    flat = jnp.where(counts, vol.uncertainty, -jnp.inf).reshape(-1)
+    rank = vol.uncertainty
+    if agent is not None:
+        grid = jnp.stack(jnp.meshgrid(*(jnp.arange(n, dtype=jnp.float32) for n in vol.sdf.shape), indexing="ij"), axis=-1)
+        centres = vol.origin[None, None, None, :] + grid * vol.voxel
+        rank = rank - 1e-5 * jnp.linalg.norm(centres - jnp.asarray(agent, jnp.float32)[None, None, None, :], axis=-1)
+    flat = jnp.where(counts, rank, -jnp.inf).reshape(-1)
     k = min(cfg.top_k, flat.shape[0])
-    values, index = jax.lax.top_k(flat, k)
+    _, index = jax.lax.top_k(flat, k)
+    values = jnp.where(counts.reshape(-1)[index], vol.uncertainty.reshape(-1)[index], -jnp.inf)
     ijk = jnp.stack(jnp.unravel_index(index, vol.sdf.shape), axis=-1).astype(jnp.float32)
     valid = values > -jnp.inf
     return vol.origin[None, :] + ijk * vol.voxel, jnp.where(valid, values, 0.0), valid
@@ -125,14 +134,15 @@ def _check_config(cfg: PlanningConfig):
 
 
 @functools.partial(jax.jit, static_argnames=("cfg",))
-def goal_search(vol: Volumes, goals, reachable, goal_allowed, cfg: PlanningConfig) -> GoalSearchResult:
+def goal_search(vol: Volumes, goals, reachable, goal_allowed, cfg: PlanningConfig, agent=None) -> GoalSearchResult:
     """One goal search (fixed shapes, jitted).
 
     vol: Volumes; goals: (G, 3) from ``goal_space``; reachable: (X, Y, Z) bool; goal_allowed:
-    (G,) bool (False: e.g. marked unreachable). -> GoalSearchResult.
+    (G,) bool (False: e.g. marked unreachable); agent: (3,) agent position for the target
+    tie-break (see ``select_targets``) or None. -> GoalSearchResult.
     """
     _check_config(cfg)
-    targets, target_unc, target_valid = select_targets(vol, reachable, cfg)
+    targets, target_unc, target_valid = select_targets(vol, reachable, cfg, agent)
     free = jax.vmap(lambda g: goal_is_free(vol, g, cfg))(goals)
     goal_ok = free & goal_allowed
 

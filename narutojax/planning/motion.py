@@ -53,11 +53,12 @@ def max_rotation(cfg: PlanningConfig) -> float:
 
 
 def limit_translation(p_from, p_to, max_translation):
-    """Move from p_from toward p_to by at most max_translation. (3,), (3,), () -> (3,)."""
+    """Move from p_from toward p_to by at most max_translation (p_to itself when it is within
+    max_translation + 1e-7, float32 rounding of path steps). (3,), (3,), () -> (3,)."""
     delta = p_to - p_from
     dist = jnp.linalg.norm(delta)
-    scale = jnp.where(dist > max_translation, max_translation / jnp.maximum(dist, 1e-12), 1.0)
-    return p_from + delta * scale
+    clamped = p_from + delta * (max_translation * (1.0 - 1e-6) / jnp.maximum(dist, 1e-12))
+    return jnp.where(dist > max_translation + 1e-7, clamped, p_to)
 
 
 def facing(rotation, position, target):
@@ -69,7 +70,7 @@ def facing(rotation, position, target):
 
 def move_step(pose, waypoint, lookat_point, cfg: PlanningConfig):
     """One Move step. pose: (4, 4), waypoint: (3,) next path point, lookat_point: (3,) -> (4, 4)."""
-    position = limit_translation(pose[:3, 3], waypoint, cfg.max_translation * (1.0 - 1e-6))
+    position = limit_translation(pose[:3, 3], waypoint, cfg.max_translation)
     goal_rot = facing(pose[:3, :3], position, lookat_point)
     return pose_from(rotate_toward(pose[:3, :3], goal_rot, max_rotation(cfg)), position)
 

@@ -9,6 +9,8 @@ steps before planning again; no goal scoring > 0 -> Stay likewise. Then act:
   after the last path point the mode becomes Observe.
 - Observe: greedy least-rotation visits of the look-at points; when all are visited, replan.
 - Stay: the pose does not change.
+``refused`` reacts to a move the simulator refused (it entered ground-truth geometry although
+the map said free): Stay ``stay_steps`` steps (a map update comes meanwhile), then replan.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ ACTION_NAMES = ("move", "observe", "stay")
 @struct.dataclass
 class PlannerState:
     """mode: () int32 MOVE/OBSERVE/STAY; plan_required: () bool; stay_countdown: () int32;
-    goal: (3,); goal_index: () int32 (-1: none yet); path: (P, 3); path_length: () int32;
+    goal: (3,), goal_index: () int32 the last goal searched (-1: none yet; its plan may have failed); path: (P, 3); path_length: () int32;
     path_cursor: () int32 next path point; lookat: ObserveQueue (L points, most uncertain
     first); unreachable: (G,) bool goals whose plans failed; counters n_plans, n_failed_plans,
     n_no_goal, n_collisions: () int32; last_nodes, last_iterations: () int32 of the last E-RRT."""
@@ -62,11 +64,13 @@ class PlannerState:
 @dataclass(frozen=True)
 class Planner:
     """goals: (G, 3) goal space; init(pose (4, 4)) -> PlannerState;
-    step(state, key, volumes, pose (4, 4)) -> (state, next_pose (4, 4), action () int32)."""
+    step(state, key, volumes, pose (4, 4)) -> (state, next_pose (4, 4), action () int32);
+    refused(state) -> state: the simulator refused the last move (ground-truth collision)."""
 
     goals: np.ndarray
     init: Callable
     step: Callable
+    refused: Callable
 
 
 def make_planner(cfg: PlanningConfig, bound) -> Planner:
@@ -119,8 +123,8 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
             mode=jnp.where(ok, MOVE, STAY).astype(jnp.int32),
             plan_required=~ok,
             stay_countdown=jnp.where(ok, 0, cfg.stay_steps).astype(jnp.int32),
-            goal=pick(found.goal, state.goal),
-            goal_index=pick(found.goal_index, state.goal_index),
+            goal=jnp.where(found.found, found.goal, state.goal),
+            goal_index=jnp.where(found.found, found.goal_index, state.goal_index).astype(jnp.int32),
             path=pick(res.path, state.path),
             path_length=pick(res.path_length, state.path_length),
             path_cursor=jnp.where(ok, 1, state.path_cursor).astype(jnp.int32),
@@ -166,4 +170,8 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
         mode = jnp.where((state.mode == MOVE) & (state.path_cursor >= state.path_length), OBSERVE, state.mode)
         return jax.lax.switch(mode, (do_move, do_observe, do_stay), state, vol, pose)
 
-    return Planner(goals=goals_np, init=init, step=step)
+    def refused(state: PlannerState) -> PlannerState:
+        # the move did not happen: Stay until the map has changed, then replan
+        return state.replace(mode=jnp.int32(STAY), plan_required=jnp.bool_(True), stay_countdown=jnp.int32(cfg.stay_steps))
+
+    return Planner(goals=goals_np, init=init, step=step, refused=refused)

@@ -1,0 +1,100 @@
+"""Motion kernels: per-step limits, facing, greedy least-rotation Observe."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from narutojax.config import PlanningConfig
+from narutojax.geometry import look_at
+from narutojax.planning.motion import limit_translation, move_step, observe_queue, observe_step
+
+CFG = PlanningConfig()
+LIMIT_T = CFG.max_translation + 1e-6
+LIMIT_R = math.radians(CFG.max_rotation_deg) + 1e-6
+
+
+def rotation_angle64(r0, r1):
+    """Angle (radians) of r0^T r1 in float64, accurate for small angles."""
+    r = np.asarray(r0, np.float64).T @ np.asarray(r1, np.float64)
+    s = 0.5 * np.linalg.norm([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    return math.atan2(s, 0.5 * (np.trace(r) - 1.0))
+
+
+def _random_pose(rng):
+    eye = rng.uniform(-1, 1, 3)
+    return look_at(jnp.asarray(eye, jnp.float32), jnp.asarray(eye + rng.normal(size=3), jnp.float32))
+
+
+def test_limit_translation():
+    p = jnp.array([1.0, 2.0, 3.0])
+    np.testing.assert_allclose(limit_translation(p, p + jnp.array([0.3, 0.4, 0.0]), 0.1), [1.06, 2.08, 3.0], atol=1e-6)
+    np.testing.assert_allclose(limit_translation(p, p + jnp.array([0.03, 0.0, 0.04]), 0.1), [1.03, 2.0, 3.04], atol=1e-6)
+
+
+def test_move_steps_respect_limits_and_turn_toward_lookat():
+    rng = np.random.default_rng(0)
+    step = jax.jit(lambda pose, w, q: move_step(pose, w, q, CFG))
+    facing = jax.jit(lambda p, q: look_at(p, q)[:3, :3])
+    for _ in range(15):
+        pose = np.asarray(_random_pose(rng))
+        lookat = rng.uniform(-3, 3, 3).astype(np.float32)
+        for _ in range(20):
+            waypoint = (pose[:3, 3] + rng.normal(size=3) * 0.08).astype(np.float32)
+            new = np.asarray(step(pose, waypoint, lookat))
+            dist = float(np.linalg.norm(new[:3, 3].astype(np.float64) - pose[:3, 3]))
+            assert dist <= LIMIT_T
+            if np.linalg.norm(waypoint - pose[:3, 3]) <= CFG.max_translation:
+                np.testing.assert_allclose(new[:3, 3], waypoint, atol=1e-6)
+            before = rotation_angle64(pose[:3, :3], facing(new[:3, 3], lookat))
+            turned = rotation_angle64(pose[:3, :3], new[:3, :3])
+            assert turned <= LIMIT_R
+            # SLERP toward the facing rotation: the full remaining angle, or exactly the limit
+            np.testing.assert_allclose(turned, min(before, math.radians(CFG.max_rotation_deg)), atol=2e-4)
+            pose = new
+        np.testing.assert_allclose(rotation_angle64(pose[:3, :3], facing(pose[:3, 3], lookat)), 0.0, atol=2e-3)
+
+
+def _greedy_reference(rot, position, points, valid):
+    """Greedy least-rotation visiting order from the start rotation (numpy)."""
+    order, current, left = [], np.asarray(rot, np.float64), [i for i in range(len(points)) if valid[i]]
+    while left:
+        angles = [rotation_angle64(current, look_at(position, points[i])[:3, :3]) for i in left]
+        nxt = left[int(np.argmin(angles))]
+        order.append(nxt)
+        current = np.asarray(look_at(position, points[nxt])[:3, :3], np.float64)
+        left.remove(nxt)
+    return order
+
+
+def test_observe_visits_every_lookat_point_in_greedy_order():
+    rng = np.random.default_rng(1)
+    step = jax.jit(lambda pose, q: observe_step(pose, q, CFG))
+    for trial in range(6):
+        pose = _random_pose(rng)
+        position = pose[:3, 3]
+        points = jnp.asarray(np.asarray(position) + rng.normal(size=(10, 3)), jnp.float32)
+        valid = np.arange(10) < 10 - trial  # trailing invalid slots are never visited
+        queue = observe_queue(points, jnp.asarray(valid))
+        want = _greedy_reference(pose[:3, :3], position, points, valid)
+        order, done = [], False
+        for _ in range(400):
+            before = queue.visited
+            new_pose, queue, done = step(pose, queue)
+            assert rotation_angle64(pose[:3, :3], new_pose[:3, :3]) <= LIMIT_R
+            np.testing.assert_allclose(new_pose[:3, 3], position, atol=0)
+            newly = np.flatnonzero(np.asarray(queue.visited) & ~np.asarray(before))
+            assert len(newly) <= 1
+            if len(newly):
+                i = int(newly[0])
+                order.append(i)
+                forward = np.asarray(new_pose[:3, 2], np.float64)
+                direction = np.asarray(points[i] - position, np.float64)
+                assert np.dot(forward, direction / np.linalg.norm(direction)) > 1 - 1e-5  # it looks at the point
+            pose = new_pose
+            if bool(done):
+                break
+        assert bool(done)
+        np.testing.assert_array_equal(np.asarray(queue.visited), valid)
+        assert order == want
