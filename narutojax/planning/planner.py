@@ -104,7 +104,7 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
         k_reach, k_rrt = jax.random.split(key)
         goals = jnp.asarray(goals_np)
         reachable = reachability_mask(k_reach, vol, position, cfg)
-        found = goal_search(vol, goals, reachable, ~state.unreachable, cfg)
+        found = goal_search(vol, goals, reachable, ~state.unreachable, cfg, position)
         failed = PlanResult(
             path=jnp.broadcast_to(position, (cfg.max_path_len, 3)),
             path_length=jnp.int32(1),
