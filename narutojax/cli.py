@@ -18,6 +18,7 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The argparse parser of every sub-command."""
     parser = argparse.ArgumentParser(prog="narutojax", description="NARUTO neural active reconstruction in JAX")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -52,6 +53,7 @@ def _config_for(args, preset: str = "demo", spec: str | None = None):
 
 
 def cmd_scene(args) -> int:
+    """narutojax scene: write a scene's mesh, top-down preview and one RGB-D pair."""
     import numpy as np
 
     from narutojax import geometry, scenes
@@ -90,6 +92,7 @@ def write_scene_mesh(scene, path) -> None:
 
 
 def cmd_bench(args) -> int:
+    """narutojax bench: print the named speed figures (JSON with --json)."""
     from narutojax import bench
 
     groups = [g for g in args.only.split(",") if g] or list(bench.GROUPS)
@@ -106,6 +109,7 @@ def cmd_bench(args) -> int:
 
 
 def main(argv=None) -> int:
+    """Entry point of the ``narutojax`` console script. -> exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
     from narutojax import commands

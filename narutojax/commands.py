@@ -23,6 +23,7 @@ def register(sub, add_common) -> None:
 
 
 def cmd_map(args) -> int:
+    """narutojax map: passive mapping along a trajectory; prints the metrics."""
     from narutojax.cli import _config_for
     from narutojax.passive import run_passive
 
@@ -65,7 +66,7 @@ def apply_run_args(cfg, args):
     """Fold the run command's flags into a config."""
     import dataclasses
 
-    from narutojax.config import override
+    from narutojax.config import apply_ablation, override
 
     loop = cfg.loop
     if args.steps is not None:
@@ -78,24 +79,11 @@ def apply_run_args(cfg, args):
         loop = dataclasses.replace(loop, ablation=args.ablation)
     cfg = dataclasses.replace(cfg, loop=loop)
     cfg = override(cfg, args.overrides)
-    return with_ablation(cfg)
-
-
-def with_ablation(cfg):
-    """Apply ``loop.ablation`` to the mapping config (no-active-rays, uncertainty-net)."""
-    import dataclasses
-
-    ablation = cfg.loop.ablation
-    if ablation == "":
-        return cfg
-    if ablation == "no-active-rays":
-        return dataclasses.replace(cfg, mapping=dataclasses.replace(cfg.mapping, active_rays=False))
-    if ablation == "uncertainty-net":
-        return dataclasses.replace(cfg, mapping=dataclasses.replace(cfg.mapping, uncertainty="net"))
-    raise ValueError(f"loop.ablation: unknown ablation {ablation!r}; known: no-active-rays, uncertainty-net")
+    return apply_ablation(cfg)
 
 
 def cmd_run(args) -> int:
+    """narutojax run: active reconstruction, one run per trial; prints a summary table."""
     from narutojax.cli import _config_for
 
     preset = args.preset or (args.spec.split(":", 1)[0] if args.spec.split(":", 1)[0] in ("replica", "mp3d") else "demo")
@@ -139,6 +127,7 @@ def summary_table(results) -> str:
 
 
 def cmd_demo(args) -> int:
+    """narutojax demo: the demo preset on its built-in scene; prints the summary and timing."""
     from narutojax import config as C
     from narutojax.runner import run
 
@@ -153,6 +142,7 @@ def cmd_demo(args) -> int:
 
 
 def cmd_eval(args) -> int:
+    """narutojax eval: evaluate a finished run folder; writes eval.json and prints a table."""
     from pathlib import Path
 
     import trimesh

@@ -214,6 +214,20 @@ def debug() -> Config:
 
 
 PRESETS = {"replica": replica, "mp3d": mp3d, "demo": demo, "debug": debug}
+ABLATIONS = ("", "no-active-rays", "uncertainty-net")
+
+
+def apply_ablation(config: Config) -> Config:
+    """Fold ``loop.ablation`` into the mapping config: no-active-rays turns active ray sampling
+    off, uncertainty-net swaps the uncertainty grid for the MLP (the paper's ablation rows)."""
+    ablation = config.loop.ablation
+    if ablation not in ABLATIONS:
+        raise ValueError(f"loop.ablation: unknown ablation {ablation!r}; known: no-active-rays, uncertainty-net")
+    if ablation == "no-active-rays":
+        return dataclasses.replace(config, mapping=dataclasses.replace(config.mapping, active_rays=False))
+    if ablation == "uncertainty-net":
+        return dataclasses.replace(config, mapping=dataclasses.replace(config.mapping, uncertainty="net"))
+    return config
 
 
 # ----------------------------------------------------------------------------- (de)serialisation

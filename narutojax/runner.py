@@ -139,6 +139,7 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
     from tqdm import tqdm
 
     wall_start = time.perf_counter()
+    config = C.apply_ablation(config)
     out = Path(out_dir) if out_dir is not None else None
     if resume:
         if out is None or not (out / "config.json").is_file():

@@ -38,7 +38,6 @@ def make_jobs(scenes: list[str], trials: int, variants: list[str], steps: int, r
 def job_config(job: dict):
     """The Config of a job (preset, scene, steps, seed = trial, variant's ablation, overrides)."""
     from narutojax import config as C
-    from narutojax.commands import with_ablation
 
     cfg = C.PRESETS[job["preset"]]() if job["preset"] not in ("replica", "mp3d") else C.PRESETS[job["preset"]](job["scene"].split(":", 1)[-1])
     cfg = dataclasses.replace(cfg, scene=dataclasses.replace(cfg.scene, spec=job["scene"]))
@@ -47,7 +46,7 @@ def job_config(job: dict):
     cfg = C.override(cfg, job["overrides"])
     if job["variant"] == "passive":
         cfg = dataclasses.replace(cfg, mapping=dataclasses.replace(cfg.mapping, active_rays=False))
-    return with_ablation(cfg)
+    return C.apply_ablation(cfg)
 
 
 def run_job(job: dict) -> dict:
