@@ -117,10 +117,10 @@ def test_encoding_gradients_match_finite_differences():
     def loss_point(t, p):
         return jnp.sum(jnp.sin(jax.vmap(lambda q: encoding.hash_encode(spec, t, q))(p)) * probe)
 
-    for loss in (loss_batch, loss_point):
-        g_table, g_pts = jax.grad(loss, argnums=(0, 1))(table, pts)
+    for loss in (jax.jit(loss_batch), jax.jit(loss_point)):
+        g_table, g_pts = jax.jit(jax.grad(loss, argnums=(0, 1)))(table, pts)
         # table: central differences on entries that a point uses (and one it does not)
-        rows, _ = jax.vmap(encoding.hash_corners, in_axes=(None, 0))(spec, encoding.normalise(spec, pts))
+        rows, _ = jax.jit(jax.vmap(encoding.hash_corners, in_axes=(None, 0)), static_argnums=0)(spec, encoding.normalise(spec, pts))
         flat_rows = np.unique(np.asarray(rows).reshape(-1))[:12].tolist() + [int(np.setdiff1d(np.arange(5 * 1024), np.asarray(rows))[0])]
         eps = 1e-2
         for r in flat_rows:

@@ -72,7 +72,7 @@ def test_smoothness_loss_vs_numpy_lattice():
     assert lat.shape == (4, 4, 4, 3)
     np.testing.assert_allclose(np.diff(lat, axis=0)[..., 0], 0.1, atol=1e-6)
     assert lat.min() >= 0.05 - 1e-6 and lat.max() <= 0.95 + 1e-6
-    feats = np.asarray(jax.vmap(lambda p: encoding.hash_encode(spec, table, p))(lattice.reshape(-1, 3))).reshape(4, 4, 4, -1)
+    feats = np.asarray(jax.jit(jax.vmap(lambda p: encoding.hash_encode(spec, table, p)))(lattice.reshape(-1, 3))).reshape(4, 4, 4, -1)
     want = 0.0
     for i in range(4):
         for j in range(4):
@@ -80,7 +80,7 @@ def test_smoothness_loss_vs_numpy_lattice():
                 for di, dj, dk in ((1, 0, 0), (0, 1, 0), (0, 0, 1)):
                     if i + di < 4 and j + dj < 4 and k + dk < 4:
                         want += np.sum((feats[i + di, j + dj, k + dk] - feats[i, j, k]) ** 2)
-    got = float(losses.smoothness_loss(spec, table, lattice))
+    got = float(jax.jit(lambda t, pts: losses.smoothness_loss(spec, t, pts))(table, lattice))
     assert abs(got - want / 64) < 1e-4 * max(1.0, want / 64)
 
 
