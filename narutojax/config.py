@@ -141,8 +141,8 @@ class PlanningConfig:
     reach_max_iters: int = 8192  # iterations of the full-volume RRT
     reach_radius: float = 0.1  # a voxel farther than this from every full-volume RRT node is unreachable (one step)
     visibility_lookup: str = "nearest"  # SDF lookup along goal-target segments: nearest (the reference) or trilinear
-    goal_batch: int = 128  # goals per lax.map batch of the aggregation (bounds memory)
-    pair_capacity: float = 0.25  # share of a batch's goal-target pairs whose visibility is tested compactly (more: dense)
+    goal_batch: int = 256  # goals per lax.map batch of the aggregation (bounds memory)
+    pair_capacity: float = 0.2  # share of a batch's goal-target pairs whose visibility is tested compactly (more: dense)
     stay_steps: int = 5  # after a failed plan, Stay this many steps before planning again (a map update comes every 5)
 
 

@@ -101,15 +101,19 @@ def goal_is_free(vol: Volumes, goal, cfg: PlanningConfig):
     return interior & jnp.all(values >= cfg.goal_free_sdf)
 
 
-def segment_visible(vol: Volumes, goal, target, cfg: PlanningConfig):
-    """SDF > 0 at visibility_samples points from goal to target (both included). (3,), (3,) -> () bool."""
+def segment_visible(vol: Volumes, goal, target, cfg: PlanningConfig, clip: bool = True):
+    """SDF > 0 at visibility_samples points from goal to target (both included). (3,), (3,) -> () bool.
+
+    clip=False skips clamping the nearest-voxel indices (valid when both ends lie in the lattice)."""
     t = jnp.linspace(0.0, 1.0, cfg.visibility_samples)
     u = ((goal - vol.origin) / vol.voxel)[None, :] + t[:, None] * ((target - goal) / vol.voxel)[None, :]
     if cfg.visibility_lookup == "trilinear":
         return jnp.all(jax.vmap(lambda q: trilinear(vol.sdf, q))(u) > 0.0)
     # nearest voxel: one gather per sample from a flat "SDF > 0" grid
     dims = jnp.array(vol.sdf.shape, jnp.int32)
-    idx = jnp.clip(jnp.round(u).astype(jnp.int32), 0, dims[None, :] - 1)
+    idx = jnp.round(u).astype(jnp.int32)
+    if clip:
+        idx = jnp.clip(idx, 0, dims[None, :] - 1)
     flat = (idx[:, 0] * dims[1] + idx[:, 1]) * dims[2] + idx[:, 2]
     return jnp.all((vol.sdf > 0.0).reshape(-1)[flat])
 
@@ -162,11 +166,11 @@ def goal_search(vol: Volumes, goals, reachable, goal_allowed, cfg: PlanningConfi
         def compact(_):  # visibility only for the pairs that pass the cheap tests
             gi, ti = jnp.nonzero(cheap, size=capacity, fill_value=0)
             slot = jnp.arange(capacity) < jnp.sum(cheap)
-            vis = jax.vmap(lambda a, b: segment_visible(vol, a, b, cfg))(goals_b[gi], targets[ti])
+            vis = jax.vmap(lambda a, b: segment_visible(vol, a, b, cfg, clip=False))(goals_b[gi], targets[ti])
             return jnp.zeros((batch,), jnp.float32).at[gi].add(jnp.where(slot & vis, target_unc[ti], 0.0))
 
         def dense(_):
-            vis = jax.vmap(lambda a: jax.vmap(lambda b: segment_visible(vol, a, b, cfg))(targets))(goals_b)
+            vis = jax.vmap(lambda a: jax.vmap(lambda b: segment_visible(vol, a, b, cfg, clip=False))(targets))(goals_b)
             return jnp.sum(jnp.where(cheap & vis, target_unc[None, :], 0.0), axis=1)
 
         return jax.lax.cond(jnp.sum(cheap) <= capacity, compact, dense, None)
