@@ -3,6 +3,7 @@ w/o fast tree, E-RRT -- time per plan, nodes, iterations, success rate -- over s
 pairs in the free space of procedural presets, planned on their ground-truth SDF volume (0.1 m).
 
     python experiments/rrt_ablation.py --presets room,apartment --pairs 50
+    python experiments/rrt_ablation.py --variants E-RRT --pairs 100 --name errt_validation   # path checks
 
 Every variant gets the same budget (--max-iters, --max-nodes). Time, nodes and iterations are
 means over the successful plans (as the paper's evaluation records only valid plans), the time
@@ -77,7 +78,7 @@ def check_path(vol, mesh: MeshSDF, path: np.ndarray, radius: float) -> tuple[int
     return map_bad, gt_bad, float(gt.min())
 
 
-def run_preset(preset: str, n_pairs: int, seed: int, base: PlanningConfig) -> list[list]:
+def run_preset(preset: str, n_pairs: int, seed: int, base: PlanningConfig, variants: list[str]) -> list[list]:
     scene = scenes.load(f"procedural:{preset}")
     t0 = time.perf_counter()
     vol = gt_volumes(scene, base.voxel)
@@ -86,8 +87,8 @@ def run_preset(preset: str, n_pairs: int, seed: int, base: PlanningConfig) -> li
     points = sample_free_points(scene, 2 * n_pairs, seed=seed, clearance=0.3)
     starts, goals = points[:n_pairs], points[n_pairs:]
     rows = []
-    for name, switches in VARIANTS.items():
-        cfg = dataclasses.replace(base, **switches)
+    for name in variants:
+        cfg = dataclasses.replace(base, **VARIANTS[name])
         jax.block_until_ready(rrt.plan(jax.random.PRNGKey(0), vol, starts[0], goals[0], cfg))  # compile
         ms, nodes, iters, ok, map_bad, gt_bad, clear = [], [], [], [], 0, 0, np.inf
         for i in range(n_pairs):
@@ -127,13 +128,20 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0, help="pair sampling / planning seed")
     p.add_argument("--max-iters", type=int, default=20000, help="iteration budget of every variant")
     p.add_argument("--max-nodes", type=int, default=32768, help="node capacity of every variant")
+    p.add_argument("--variants", default=",".join(VARIANTS), help="comma list of: " + ", ".join(VARIANTS))
+    p.add_argument("--name", default="rrt_ablation", help="table file name")
     p.add_argument("--out", default=str(RESULTS / "rrt_ablation"), help="output folder")
     args = p.parse_args()
+    variants = [v for v in args.variants.split(",") if v]
+    for v in variants:
+        if v not in VARIANTS:
+            raise SystemExit(f"unknown variant {v!r}; choose from {', '.join(VARIANTS)}")
     base = dataclasses.replace(PlanningConfig(), rrt_max_iters=args.max_iters, rrt_max_nodes=args.max_nodes, max_path_len=4096)
     rows = []
     for preset in [s for s in args.presets.split(",") if s]:
-        rows += run_preset(preset, args.pairs, args.seed, base)
-    for name, (t, n, s) in PAPER.items():
+        rows += run_preset(preset, args.pairs, args.seed, base, variants)
+    for name in variants:
+        t, n, s = PAPER[name]
         rows.append(["paper (Replica room0, V100)", name, t, "", n, s, "", "", "", ""])
     header = [
         "scene",
@@ -152,7 +160,7 @@ def main() -> None:
         f"budget {args.max_iters} iterations, {args.max_nodes} nodes for every variant; the GT SDF volume at 0.1 m; "
         "one CPU run on 2 shared cores (jitted, after compile). Paths checked at 1 cm against the planning SDF and the exact GT mesh distance."
     )
-    write_table(Path(args.out), "rrt_ablation", header, rows, notes)
+    write_table(Path(args.out), args.name, header, rows, notes)
 
 
 if __name__ == "__main__":

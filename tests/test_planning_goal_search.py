@@ -92,7 +92,7 @@ def _reference(sdf, unc, reachable, bound, goals, allowed, cfg):
     [
         dict(pair_capacity=0.25),  # compacted visibility batches
         dict(pair_capacity=0.02),  # some batches overflow: dense fallback
-        dict(visibility_lookup="trilinear", goal_z_offsets=(1.0,)),
+        dict(visibility_lookup="trilinear", goal_z_offsets=(1.0,), top_k=15),
     ],
 )
 def test_goal_search_matches_nested_loops(small_volume, overrides):

@@ -56,14 +56,18 @@ def test_move_steps_respect_limits_and_turn_toward_lookat():
         np.testing.assert_allclose(rotation_angle64(pose[:3, :3], facing(pose[:3, 3], lookat)), 0.0, atol=2e-3)
 
 
+_facing_all = jax.jit(lambda p, qs: jax.vmap(lambda q: look_at(p, q)[:3, :3])(qs))
+
+
 def _greedy_reference(rot, position, points, valid):
-    """Greedy least-rotation visiting order from the start rotation (numpy)."""
+    """Greedy least-rotation visiting order from the start rotation (numpy loops)."""
+    facing = np.asarray(_facing_all(jnp.asarray(position), jnp.asarray(points)), np.float64)
     order, current, left = [], np.asarray(rot, np.float64), [i for i in range(len(points)) if valid[i]]
     while left:
-        angles = [rotation_angle64(current, look_at(position, points[i])[:3, :3]) for i in left]
+        angles = [rotation_angle64(current, facing[i]) for i in left]
         nxt = left[int(np.argmin(angles))]
         order.append(nxt)
-        current = np.asarray(look_at(position, points[nxt])[:3, :3], np.float64)
+        current = facing[nxt]
         left.remove(nxt)
     return order
 
@@ -72,9 +76,9 @@ def test_observe_visits_every_lookat_point_in_greedy_order():
     rng = np.random.default_rng(1)
     step = jax.jit(lambda pose, q: observe_step(pose, q, CFG))
     for trial in range(6):
-        pose = _random_pose(rng)
+        pose = np.asarray(_random_pose(rng))
         position = pose[:3, 3]
-        points = jnp.asarray(np.asarray(position) + rng.normal(size=(10, 3)), jnp.float32)
+        points = (position + rng.normal(size=(10, 3))).astype(np.float32)
         valid = np.arange(10) < 10 - trial  # trailing invalid slots are never visited
         queue = observe_queue(points, jnp.asarray(valid))
         want = _greedy_reference(pose[:3, :3], position, points, valid)
@@ -82,6 +86,7 @@ def test_observe_visits_every_lookat_point_in_greedy_order():
         for _ in range(400):
             before = queue.visited
             new_pose, queue, done = step(pose, queue)
+            new_pose = np.asarray(new_pose)
             assert rotation_angle64(pose[:3, :3], new_pose[:3, :3]) <= LIMIT_R
             np.testing.assert_allclose(new_pose[:3, 3], position, atol=0)
             newly = np.flatnonzero(np.asarray(queue.visited) & ~np.asarray(before))
@@ -89,8 +94,8 @@ def test_observe_visits_every_lookat_point_in_greedy_order():
             if len(newly):
                 i = int(newly[0])
                 order.append(i)
-                forward = np.asarray(new_pose[:3, 2], np.float64)
-                direction = np.asarray(points[i] - position, np.float64)
+                forward = new_pose[:3, 2].astype(np.float64)
+                direction = (points[i] - position).astype(np.float64)
                 assert np.dot(forward, direction / np.linalg.norm(direction)) > 1 - 1e-5  # it looks at the point
             pose = new_pose
             if bool(done):

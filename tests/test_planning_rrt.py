@@ -177,3 +177,44 @@ def test_lattice_reachability_matches_flood_fill_reference(scene):
             want[tuple(idx)] = True
     assert want.sum() > 0.5 * free.sum()
     np.testing.assert_array_equal(got, want)
+
+
+def test_procedural_room_paths_are_free_on_the_gt_sdf_and_the_mesh():
+    """20 seeded pairs (the experiment script runs 100 per preset): every segment free at 1 cm on
+    the GT SDF volume, and free of the mesh by the simulator's exact check for a sphere 1 cm
+    smaller than the agent (trilinear interpolation of a 0.1 m SDF lattice overestimates the
+    distance near convex edges by up to about that; measured intrusions are below 1 mm)."""
+    from narutojax import scenes
+    from narutojax.planning.gt_sdf import gt_volumes
+    from narutojax.scenes.procedural import sample_free_points
+    from narutojax.sim import Sensor
+
+    scene = scenes.load("procedural:room")
+    vol = gt_volumes(scene)
+    pts = sample_free_points(scene, 40, seed=3, clearance=0.3)
+    sensor = Sensor(scene, threads=1)
+    cfg = PlanningConfig()
+    successes = 0
+    for i in range(20):
+        res = rrt.plan(jax.random.PRNGKey(i), vol, pts[i], pts[20 + i], cfg)
+        if not bool(res.success):
+            continue
+        successes += 1
+        path = _check_path(vol, res, pts[i], pts[20 + i], cfg)
+        for a, b in zip(path[:-1], path[1:]):
+            assert sensor.segment_free(a, b, radius=cfg.agent_radius - 0.01, spacing=0.01)
+    sensor.close()
+    assert successes == 20
+
+
+def test_full_volume_tree_stops_at_capacity(scene):
+    start = jnp.array([1.5, 0.6, 1.0])
+    tree = rrt.grow_tree(jax.random.PRNGKey(0), scene, start, CFG, 64, 500)
+    count = int(tree.count)
+    assert bool(tree.overflow) and 64 - CFG.rrt_extend_steps < count <= 64
+    nodes, parents = np.asarray(tree.nodes)[:count], np.asarray(tree.parents)[:count]
+    assert parents[0] == -1 and np.all((parents[1:] >= 0) & (parents[1:] < np.arange(1, count)))
+    steps = np.linalg.norm(nodes[1:] - nodes[parents[1:]], axis=1)
+    assert np.all(steps <= CFG.rrt_step + 1e-5)
+    values = jax.jit(jax.vmap(lambda p: sdf_at(scene, p)))(jnp.asarray(nodes))
+    assert float(jnp.min(values)) > CFG.agent_radius

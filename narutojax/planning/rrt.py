@@ -134,7 +134,7 @@ def _search(key, vol: Volumes, start, goal, cfg: PlanningConfig):
     _check(cfg)
     max_steps = cfg.rrt_extend_steps if cfg.rrt_fast_tree else 1
     n_direct = _direct_steps(vol, cfg)
-    block = max(max_steps, n_direct if cfg.rrt_direct_line else 0)
+    block = max_steps + (n_direct if cfg.rrt_direct_line else 0)  # most nodes one iteration adds
     capacity = cfg.rrt_max_nodes
     if capacity < block + 1:
         raise ValueError(f"planning.rrt_max_nodes={capacity} is below one extension ({block} nodes) + the root")
