@@ -149,13 +149,13 @@ def test_lattice_reachability_matches_flood_fill_reference(scene):
     start = np.array([1.5, 0.6, 1.0], np.float32)
     got = np.asarray(reachability.reachability_mask(jax.random.PRNGKey(0), scene, jnp.asarray(start), CFG))
     sdf = np.asarray(scene.sdf)
-    free = sdf > CFG.agent_radius
+    free = sdf > rrt.clearance(CFG)
     origin = np.asarray(scene.origin)
     seeds = []
     for idx in np.argwhere(free):
         c = origin + idx * 0.1
         if np.linalg.norm(c - start) <= 0.1 + 1e-6 and bool(
-            rrt.segment_free(scene, jnp.asarray(start), jnp.asarray(c, jnp.float32), CFG.agent_radius, 6)
+            rrt.segment_free(scene, jnp.asarray(start), jnp.asarray(c, jnp.float32), rrt.clearance(CFG), 6)
         ):
             seeds.append(tuple(idx))
     reached, frontier = set(seeds), list(seeds)

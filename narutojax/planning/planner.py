@@ -28,7 +28,7 @@ from narutojax.config import PlanningConfig
 from .goal_search import goal_search, goal_space
 from .motion import ObserveQueue, move_step, observe_queue, observe_step
 from .reachability import reachability_mask
-from .rrt import PlanResult, plan_with_retry
+from .rrt import PlanResult, clearance, plan_with_retry
 from .volumes import Volumes, segment_free, segment_samples
 
 MOVE, OBSERVE, STAY = 0, 1, 2
@@ -140,7 +140,7 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
     def do_move(state: PlannerState, vol: Volumes, pose):
         position = pose[:3, 3]
         waypoint = state.path[jnp.minimum(state.path_cursor, cfg.max_path_len - 1)]
-        collision = ~segment_free(vol, position, waypoint, cfg.agent_radius, n_move_check)
+        collision = ~segment_free(vol, position, waypoint, clearance(cfg), n_move_check)
         moved = move_step(pose, waypoint, state.lookat.points[0], cfg)
         cursor = state.path_cursor + 1
         arrived = cursor >= state.path_length

@@ -8,7 +8,7 @@ Two definitions (``PlanningConfig.reachability``):
   grows trees of up to one iteration per voxel on a GPU), and the surface voxels that matter lie
   within centimetres of obstacles, where random trees are sparse.
 - ``"lattice"`` (default): the dense limit of that tree on the voxel lattice. Nodes are the free
-  lattice points (SDF > agent_radius) connected to the agent by steps of one voxel (0.1 m = one
+  lattice points (SDF > agent_radius + collision_margin) connected to the agent by steps of one voxel (0.1 m = one
   RRT step) along the axes; on such an edge the trilinear SDF is linear, so the 2 cm segment
   check passes exactly when both ends are free. The seeds are the lattice points within one step
   of the agent with a free segment from it. A voxel is reachable when it lies within
@@ -26,7 +26,7 @@ import jax.numpy as jnp
 
 from narutojax.config import PlanningConfig
 
-from .rrt import Tree, grow_tree
+from .rrt import Tree, clearance, grow_tree
 from .volumes import Volumes, segment_free, segment_samples
 
 
@@ -106,7 +106,7 @@ def rrt_reachability_mask(key, vol: Volumes, start, cfg: PlanningConfig):
 
 def lattice_reachability_mask(vol: Volumes, start, cfg: PlanningConfig, dilations_per_check: int = 8):
     """Flood fill of the free lattice from the agent (see the module doc). start: (3,) -> (X, Y, Z) bool."""
-    free = vol.sdf > cfg.agent_radius
+    free = vol.sdf > clearance(cfg)
     n_check = segment_samples(cfg.rrt_step, cfg.collision_step)
     # seeds: lattice points within one step of the start, reachable by a free segment
     offsets = jnp.array(_box_offsets(cfg.rrt_step, vol.voxel), jnp.int32)
@@ -116,7 +116,7 @@ def lattice_reachability_mask(vol: Volumes, start, cfg: PlanningConfig, dilation
     centre = vol.origin[None, :] + ijk * vol.voxel
     inside = jnp.all((ijk >= 0) & (ijk < dims[None, :]), axis=1)
     close = jnp.linalg.norm(centre - start[None, :], axis=1) <= cfg.rrt_step + 1e-6
-    link = jax.vmap(lambda c: segment_free(vol, start, c, cfg.agent_radius, n_check))(centre)
+    link = jax.vmap(lambda c: segment_free(vol, start, c, clearance(cfg), n_check))(centre)
     flat = jnp.where(inside & close & link, (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2], vol.sdf.size)
     reach = jnp.zeros((vol.sdf.size,), bool).at[flat].set(True, mode="drop").reshape(vol.sdf.shape) & free
 

@@ -4,13 +4,15 @@ Each iteration (one ``lax.while_loop`` step):
 1. ``rrt_direct_line``: extend from the NEWEST node straight toward the goal, adding every
    collision-free step (RRT-Connect's CONNECT); reaching the goal ends the search.
 2. Otherwise sample a free point in the bound (``rrt_sample_tries`` uniform candidates, the
-   first with SDF > agent_radius), find its nearest node (one masked batched distance over all
+   first where the agent is free), find its nearest node (one masked batched distance over all
    nodes) and extend toward it by up to ``rrt_extend_steps`` steps ("fast tree"; off: one
    step), adding every collision-free intermediate node. A new node within one step of the goal
    whose segment to the goal is free ends the search.
-A segment is free when the agent sphere is free (SDF > agent_radius, inside the bound) at
-samples at most ``collision_step`` apart, checked from the tree TOWARD the new node / goal
-(the reference checks them backwards from the goal and lets paths cross walls).
+A segment is free when the agent sphere is free (SDF > agent_radius + collision_margin, inside
+the bound) at samples at most ``collision_step`` apart, checked from the tree TOWARD the new
+node / goal (the reference checks them backwards from the goal and lets paths cross walls).
+The 2 mm default margin covers the dip of the trilinear SDF between two samples 2 cm apart
+inside a cell (|d^2 f / dt^2| <= 4 / voxel for a 1-Lipschitz SDF, so the dip is <= h^2 / (2 voxel)).
 Steps are ``rrt_step`` long, the last one of a line may be shorter.
 """
 
@@ -58,6 +60,11 @@ class PlanResult:
     overflow: jax.Array
 
 
+def clearance(cfg: PlanningConfig) -> float:
+    """The map SDF a free agent position needs: agent_radius + collision_margin (metres)."""
+    return cfg.agent_radius + cfg.collision_margin
+
+
 def init_tree(start, capacity: int) -> Tree:
     """A tree holding only the root. start: (3,) -> Tree with ``capacity`` slots."""
     nodes = jnp.zeros((capacity, 3), jnp.float32).at[0].set(jnp.asarray(start, jnp.float32))
@@ -76,7 +83,7 @@ def sample_free_point(key, vol: Volumes, cfg: PlanningConfig):
     candidates; the last candidate if none is). -> (3,)."""
     lo, hi = vol.bound[:, 0], vol.bound[:, 1]
     cand = lo[None, :] + jax.random.uniform(key, (cfg.rrt_sample_tries, 3)) * (hi - lo)[None, :]
-    free = jax.vmap(lambda p: point_free(vol, p, cfg.agent_radius))(cand)
+    free = jax.vmap(lambda p: point_free(vol, p, clearance(cfg)))(cand)
     return cand[jnp.where(jnp.any(free), jnp.argmax(free), cfg.rrt_sample_tries - 1)]
 
 
@@ -96,7 +103,7 @@ def extend_line(tree: Tree, vol: Volumes, parent, target, max_steps: int, cfg: P
     i = jnp.arange(max_steps)
     pts = q[None, :] + unit[None, :] * jnp.minimum(step * (i + 1), length)[:, None]
     prev = jnp.concatenate([q[None, :], pts[:-1]], axis=0)
-    free = jax.vmap(lambda a, b: segment_free(vol, a, b, cfg.agent_radius, n_check))(prev, pts)
+    free = jax.vmap(lambda a, b: segment_free(vol, a, b, clearance(cfg), n_check))(prev, pts)
     keep = jnp.cumprod((free & (i < n_need)).astype(jnp.int32))
     n_added = jnp.sum(keep).astype(jnp.int32)
     parents = jnp.where(i == 0, parent, tree.count + i - 1).astype(jnp.int32)
@@ -158,7 +165,7 @@ def _search(key, vol: Volumes, start, goal, cfg: PlanningConfig):
             idx = old + jnp.arange(max_steps)
             new = tree.nodes[jnp.clip(idx, 0, capacity - 1)]
             close = (jnp.arange(max_steps) < n_added) & (jnp.linalg.norm(new - goal[None, :], axis=1) <= cfg.rrt_step + 1e-6)
-            link = close & jax.vmap(lambda a: segment_free(vol, a, goal, cfg.agent_radius, n_check))(new)
+            link = close & jax.vmap(lambda a: segment_free(vol, a, goal, clearance(cfg), n_check))(new)
             return tree, jnp.any(link), idx[jnp.argmax(link)].astype(jnp.int32)
 
         tree, success, leaf = jax.lax.cond(success, lambda t: (t, success, leaf.astype(jnp.int32)), random_branch, tree)
@@ -166,7 +173,7 @@ def _search(key, vol: Volumes, start, goal, cfg: PlanningConfig):
 
     tree = init_tree(start, capacity)
     # a start already within one step of the goal, with a free segment, needs no search
-    at_goal = (jnp.linalg.norm(goal - start) <= cfg.rrt_step + 1e-6) & segment_free(vol, start, goal, cfg.agent_radius, n_check)
+    at_goal = (jnp.linalg.norm(goal - start) <= cfg.rrt_step + 1e-6) & segment_free(vol, start, goal, clearance(cfg), n_check)
     state = (tree, key, jnp.int32(0), at_goal, jnp.int32(0))
     tree, _, it, success, leaf = jax.lax.while_loop(cond, body, state)
     tree = tree.replace(overflow=(~success) & (tree.count + block > capacity))
