@@ -36,6 +36,7 @@ from narutojax.planning import rrt  # noqa: E402
 from narutojax.planning.gt_sdf import MeshSDF, gt_volumes  # noqa: E402
 from narutojax.planning.volumes import sdf_at  # noqa: E402
 from narutojax.scenes.procedural import sample_free_points  # noqa: E402
+from narutojax.sim import Sensor  # noqa: E402
 
 VARIANTS = {
     "RRT": dict(rrt_direct_line=False, rrt_fast_tree=False),
@@ -65,8 +66,9 @@ def path_samples(path: np.ndarray, spacing: float = 0.01) -> list[np.ndarray]:
     return out
 
 
-def check_path(vol, mesh: MeshSDF, path: np.ndarray, radius: float) -> tuple[int, int, float]:
-    """(segments colliding on the map, segments closer than radius to the GT mesh, min GT clearance)."""
+def check_path(vol, mesh: MeshSDF, sensor, path: np.ndarray, radius: float) -> tuple[int, int, int, int, float]:
+    """(segments, segments colliding on the map, segments closer than radius to the GT mesh, of
+    those the ones the simulator's segment_free also refuses, min GT clearance) of one path."""
     segs = path_samples(path)
     pts = np.concatenate(segs).astype(np.float32)
     pad = -len(pts) % 4096
@@ -74,8 +76,9 @@ def check_path(vol, mesh: MeshSDF, path: np.ndarray, radius: float) -> tuple[int
     gt = mesh.distance(pts)
     bounds = np.cumsum([0] + [len(s) for s in segs])
     map_bad = sum(int(values[a:b].min() <= radius) for a, b in zip(bounds[:-1], bounds[1:]))
-    gt_bad = sum(int(gt[a:b].min() < radius) for a, b in zip(bounds[:-1], bounds[1:]))
-    return map_bad, gt_bad, float(gt.min())
+    gt_bad = [k for k, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])) if gt[a:b].min() < radius]
+    refused = sum(int(not sensor.segment_free(path[k], path[k + 1], radius=radius)) for k in gt_bad)
+    return len(segs), map_bad, len(gt_bad), refused, float(gt.min())
 
 
 def run_preset(preset: str, n_pairs: int, seed: int, base: PlanningConfig, variants: list[str]) -> list[list]:
@@ -83,6 +86,7 @@ def run_preset(preset: str, n_pairs: int, seed: int, base: PlanningConfig, varia
     t0 = time.perf_counter()
     vol = gt_volumes(scene, base.voxel)
     mesh = MeshSDF(scene.vertices, scene.faces)
+    sensor = Sensor(scene, threads=1)
     print(f"{preset}: GT volume {vol.shape} in {time.perf_counter() - t0:.1f} s", flush=True)
     points = sample_free_points(scene, 2 * n_pairs, seed=seed, clearance=0.3)
     starts, goals = points[:n_pairs], points[n_pairs:]
@@ -90,7 +94,8 @@ def run_preset(preset: str, n_pairs: int, seed: int, base: PlanningConfig, varia
     for name in variants:
         cfg = dataclasses.replace(base, **VARIANTS[name])
         jax.block_until_ready(rrt.plan(jax.random.PRNGKey(0), vol, starts[0], goals[0], cfg))  # compile
-        ms, nodes, iters, ok, map_bad, gt_bad, clear = [], [], [], [], 0, 0, np.inf
+        ms, nodes, iters, ok = [], [], [], []
+        n_seg, map_bad, gt_bad, refused, clear = 0, 0, 0, 0, np.inf
         for i in range(n_pairs):
             t = time.perf_counter()
             res = jax.block_until_ready(rrt.plan(jax.random.PRNGKey(seed * 1000 + i), vol, starts[i], goals[i], cfg))
@@ -99,8 +104,8 @@ def run_preset(preset: str, n_pairs: int, seed: int, base: PlanningConfig, varia
             nodes.append(int(res.n_nodes))
             iters.append(int(res.iterations))
             if ok[-1]:
-                m, g, c = check_path(vol, mesh, np.asarray(res.path)[: int(res.path_length)], cfg.agent_radius)
-                map_bad, gt_bad, clear = map_bad + m, gt_bad + g, min(clear, c)
+                n, m, g, r, c = check_path(vol, mesh, sensor, np.asarray(res.path)[: int(res.path_length)], cfg.agent_radius)
+                n_seg, map_bad, gt_bad, refused, clear = n_seg + n, map_bad + m, gt_bad + g, refused + r, min(clear, c)
         ok_a = np.array(ok)
         mean = lambda v, m=ok_a: float(np.mean(np.asarray(v)[m])) if m.any() else float("nan")
         rows.append(
@@ -112,8 +117,9 @@ def run_preset(preset: str, n_pairs: int, seed: int, base: PlanningConfig, varia
                 mean(nodes),
                 mean(iters),
                 float(100.0 * ok_a.mean()),
+                n_seg,
                 map_bad,
-                gt_bad,
+                f"{gt_bad} ({refused})",
                 100.0 * clear,
             ]
         )
@@ -142,7 +148,7 @@ def main() -> None:
         rows += run_preset(preset, args.pairs, args.seed, base, variants)
     for name in variants:
         t, n, s = PAPER[name]
-        rows.append(["paper (Replica room0, V100)", name, t, "", n, s, "", "", "", ""])
+        rows.append(["paper (Replica room0, V100)", name, t, "", n, s, "", "", "", "", ""])
     header = [
         "scene",
         "method",
@@ -151,14 +157,16 @@ def main() -> None:
         "nodes",
         "iterations",
         "success %",
-        "map-colliding segments",
-        "GT segments < radius",
+        "segments",
+        "map-colliding segments (1 cm)",
+        "GT segments < radius (simulator agrees)",
         "min GT clearance cm",
     ]
     notes = (
         f"{args.pairs} seeded start/goal pairs per preset (procedural sample_free_points, >= 0.3 m from geometry, seed {args.seed}); "
         f"budget {args.max_iters} iterations, {args.max_nodes} nodes for every variant; the GT SDF volume at 0.1 m; "
-        "one CPU run on 2 shared cores (jitted, after compile). Paths checked at 1 cm against the planning SDF and the exact GT mesh distance."
+        "one CPU run on 2 shared cores (jitted, after compile). Paths checked at 1 cm against the planning SDF and the exact GT mesh "
+        "distance; segments closer than the agent radius to the mesh are re-checked with the simulator's Sensor.segment_free."
     )
     write_table(Path(args.out), args.name, header, rows, notes)
 
