@@ -189,7 +189,7 @@ def demo() -> Config:
         camera=CameraConfig(downsample=4),
         scene=SceneConfig(spec="procedural:room"),
         mapping=MappingConfig(first_frame_iters=100, mesh_voxel=0.03),
-        loop=LoopConfig(steps=400, chunk=25, checkpoint_every=200),
+        loop=LoopConfig(steps=300, chunk=25, checkpoint_every=100, snapshot_every=100),
     )
 
 
