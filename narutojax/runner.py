@@ -96,7 +96,10 @@ class _Checkpoints:
 
 
 def _snapshot(loop, state, scene, voxel: float, n_points: int, seed: int):
-    """A coarse mesh of the current map and its completion ratio against the GT (uncropped)."""
+    """A coarse mesh of the current map and its completion ratio against the GT (uncropped).
+
+    Use as many points as the final evaluation: with few, the sample spacing alone
+    (about 0.5 sqrt(area / n)) approaches the 5 cm threshold and the ratio reads low."""
     from narutojax.eval.evaluate import scene_mesh
     from narutojax.eval.metrics import evaluate_meshes
     from narutojax.mapping.mesh import extract_mesh
@@ -195,7 +198,7 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
             bar.update(chunk)
             every = config.loop.snapshot_every
             if out is not None and every and done % every < chunk:
-                mesh, ratio = _snapshot(loop, state, scene, 0.05, 20_000, config.loop.seed)
+                mesh, ratio = _snapshot(loop, state, scene, 0.05, config.loop.eval_points, config.loop.seed)
                 (out / "snapshots").mkdir(exist_ok=True)
                 mesh.export(out / "snapshots" / f"mesh_{done:05d}.ply")
                 snapshots["steps"].append(done)
