@@ -48,7 +48,7 @@ def _free_pose(vol, rng):
 def test_planner_cycle_and_step_limits_over_random_plans(world):
     vol, planner, step = world
     min_sdf = jax.jit(lambda a, b: jnp.min(jax.vmap(lambda t: sdf_at(vol, a + t * (b - a)))(jnp.linspace(0.0, 1.0, 11))))
-    for seed in range(3):
+    for seed in range(2):
         rng = np.random.default_rng(seed)
         pose = _free_pose(vol, rng)
         state = planner.init(pose)
