@@ -9,6 +9,9 @@ import pytest
 from narutojax import config as C
 from narutojax.runner import run, start_pose
 
+# the module fixture's run is shared by these tests: keep them on one xdist worker
+pytestmark = pytest.mark.xdist_group("loop")
+
 
 def tiny(steps: int = 20) -> C.Config:
     cfg = C.debug()

@@ -1,17 +1,19 @@
-"""Run figures: curves over steps and volume slices (matplotlib, Agg backend, PNG files)."""
+"""Run figures: curves over steps and volume slices (PNG files).
+
+Figures are made with ``matplotlib.figure.Figure`` directly, never through pyplot, so writing
+them leaves the caller's backend (e.g. a notebook's inline one) untouched.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
 
-def _pyplot():
-    import matplotlib
+def new_figure(figsize):
+    """A pyplot-free figure. figsize: (width, height) inches."""
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    return Figure(figsize=figsize)
 
 
 def save_curves(path, steps: np.ndarray, uncertainty_sum: np.ndarray, completion: dict | None = None, title: str = "") -> None:
@@ -19,9 +21,9 @@ def save_curves(path, steps: np.ndarray, uncertainty_sum: np.ndarray, completion
 
     steps: (T,); uncertainty_sum: (T,); completion: {"steps": (K,), "ratio": (K,) in %} or None.
     """
-    plt = _pyplot()
     ncols = 2 if completion else 1
-    fig, axes = plt.subplots(1, ncols, figsize=(5.5 * ncols, 3.8), squeeze=False)
+    fig = new_figure((5.5 * ncols, 3.8))
+    axes = fig.subplots(1, ncols, squeeze=False)
     ax = axes[0, 0]
     ax.semilogy(steps, np.maximum(uncertainty_sum, 1e-12), color="tab:purple")
     ax.set_xlabel("step")
@@ -38,7 +40,6 @@ def save_curves(path, steps: np.ndarray, uncertainty_sum: np.ndarray, completion
         fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
 
 
 def save_slices(path, sdf: np.ndarray, uncertainty: np.ndarray, bound, heights=(0.5, 1.2, 2.0), title: str = "") -> None:
@@ -46,10 +47,10 @@ def save_slices(path, sdf: np.ndarray, uncertainty: np.ndarray, bound, heights=(
 
     sdf, uncertainty: (X, Y, Z) voxel volumes over ``bound`` (3, 2).
     """
-    plt = _pyplot()
     bound = np.asarray(bound, np.float64)
     nz = sdf.shape[2]
-    fig, axes = plt.subplots(2, len(heights), figsize=(4.2 * len(heights), 6.5), squeeze=False)
+    fig = new_figure((4.2 * len(heights), 6.5))
+    axes = fig.subplots(2, len(heights), squeeze=False)
     extent = (bound[0, 0], bound[0, 1], bound[1, 0], bound[1, 1])
     for col, h in enumerate(heights):
         k = int(np.clip(round(h / (bound[2, 1] - bound[2, 0]) * nz), 0, nz - 1))
@@ -63,4 +64,3 @@ def save_slices(path, sdf: np.ndarray, uncertainty: np.ndarray, bound, heights=(
         fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
-    plt.close(fig)

@@ -30,12 +30,10 @@ def floor_plan(sensor, resolution: float = 0.02, below_ceiling: float = 0.15) ->
 
 def save_rgbd(path, rgb: np.ndarray, depth: np.ndarray, title: str = "") -> None:
     """Write an RGB (H, W, 3) and depth (H, W) pair side by side as a PNG."""
-    import matplotlib
+    from narutojax.viz.plots import new_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.2))
+    fig = new_figure((10, 3.2))
+    axes = fig.subplots(1, 2)
     axes[0].imshow(np.clip(rgb, 0, 1))
     axes[0].set_title("RGB")
     im = axes[1].imshow(np.where(depth > 0, depth, np.nan), cmap="viridis")
@@ -47,17 +45,14 @@ def save_rgbd(path, rgb: np.ndarray, depth: np.ndarray, title: str = "") -> None
         fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
 
 
 def save_floor_plan(path, image: np.ndarray, extent, title: str = "", trajectory: np.ndarray | None = None) -> None:
     """Write a floor plan PNG, optionally with a trajectory (T, 3) drawn on top."""
-    import matplotlib
+    from narutojax.viz.plots import new_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(8, 8 * (extent[3] - extent[2]) / max(extent[1] - extent[0], 1e-6) + 0.5))
+    fig = new_figure((8, 8 * (extent[3] - extent[2]) / max(extent[1] - extent[0], 1e-6) + 0.5))
+    ax = fig.subplots()
     ax.imshow(image, extent=extent)
     if trajectory is not None and len(trajectory):
         ax.plot(trajectory[:, 0], trajectory[:, 1], "-", color="crimson", lw=1.5, label="trajectory")
@@ -70,4 +65,3 @@ def save_floor_plan(path, image: np.ndarray, extent, title: str = "", trajectory
         ax.set_title(title)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
