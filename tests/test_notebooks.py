@@ -6,6 +6,9 @@ import nbformat
 import pytest
 from nbclient import NotebookClient
 
+# figures each notebook must show: 01 frames, mesh and three run plots; 02 the grid-vs-net figure;
+# 03 the comparison figure and both trajectories
+MIN_FIGURES = {"01_quickstart": 5, "02_grid_vs_net": 1, "03_custom_ablation": 3}
 NOTEBOOKS = sorted((Path(__file__).resolve().parent.parent / "notebooks").glob("*.ipynb"))
 
 
@@ -25,4 +28,4 @@ def test_notebook_executes(path, tmp_path, monkeypatch):
     errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []) if o.get("output_type") == "error"]
     assert not errors
     images = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []) if "image/png" in o.get("data", {})]
-    assert len(images) >= 2  # the figures were drawn
+    assert len(images) >= MIN_FIGURES[path.stem]  # the figures were drawn

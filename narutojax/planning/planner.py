@@ -28,7 +28,7 @@ from narutojax.config import PlanningConfig
 from .goal_search import goal_search, goal_space
 from .motion import ObserveQueue, move_step, observe_queue, observe_step
 from .reachability import reachability_mask
-from .rrt import PlanResult, clearance, plan_with_retry
+from .rrt import clearance, failed_plan, plan_with_retry
 from .volumes import Volumes, segment_free, segment_samples
 
 MOVE, OBSERVE, STAY = 0, 1, 2
@@ -105,16 +105,9 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
         goals = jnp.asarray(goals_np)
         reachable = reachability_mask(k_reach, vol, position, cfg)
         found = goal_search(vol, goals, reachable, ~state.unreachable, cfg, position)
-        failed = PlanResult(
-            path=jnp.broadcast_to(position, (cfg.max_path_len, 3)),
-            path_length=jnp.int32(1),
-            success=jnp.bool_(False),
-            n_nodes=jnp.int32(0),
-            iterations=jnp.int32(0),
-            attempts=jnp.int32(0),
-            overflow=jnp.bool_(False),
+        res = jax.lax.cond(
+            found.found, lambda: plan_with_retry(k_rrt, vol, position, found.goal, cfg), lambda: failed_plan(position, cfg.max_path_len)
         )
-        res = jax.lax.cond(found.found, lambda: plan_with_retry(k_rrt, vol, position, found.goal, cfg), lambda: failed)
         ok = found.found & res.success
         blocked = found.found & ~res.success
         queue = observe_queue(found.lookat, found.lookat_valid)

@@ -65,6 +65,19 @@ def clearance(cfg: PlanningConfig) -> float:
     return cfg.agent_radius + cfg.collision_margin
 
 
+def failed_plan(start, max_path_len: int) -> PlanResult:
+    """A PlanResult with no path (the start repeated), no success and zero counters. start: (3,)."""
+    return PlanResult(
+        path=jnp.broadcast_to(start, (max_path_len, 3)),
+        path_length=jnp.int32(1),
+        success=jnp.bool_(False),
+        n_nodes=jnp.int32(0),
+        iterations=jnp.int32(0),
+        attempts=jnp.int32(0),
+        overflow=jnp.bool_(False),
+    )
+
+
 def init_tree(start, capacity: int) -> Tree:
     """A tree holding only the root. start: (3,) -> Tree with ``capacity`` slots."""
     nodes = jnp.zeros((capacity, 3), jnp.float32).at[0].set(jnp.asarray(start, jnp.float32))
@@ -241,16 +254,7 @@ def plan_with_retry(key, vol: Volumes, start, goal, cfg: PlanningConfig) -> Plan
         again = plan(sub, vol, start, goal, cfg)
         return again.replace(attempts=res.attempts + 1), key
 
-    failed = PlanResult(
-        path=jnp.broadcast_to(start, (cfg.max_path_len, 3)),
-        path_length=jnp.int32(1),
-        success=jnp.bool_(False),
-        n_nodes=jnp.int32(0),
-        iterations=jnp.int32(0),
-        attempts=jnp.int32(0),
-        overflow=jnp.bool_(False),
-    )
-    res, _ = jax.lax.while_loop(cond, body, (failed, key))
+    res, _ = jax.lax.while_loop(cond, body, (failed_plan(start, cfg.max_path_len), key))
     return res
 
 
