@@ -98,13 +98,21 @@ class Sensor:
         face_id = np.full(len(depth), -1, np.int32)
         rgb = np.zeros((len(depth), 3), np.float32)
         if with_color and np.any(hit):
-            face, bary, _ = self.locator.locate(point[hit])
+            face, bary = self._locate(point[hit])
             face_id[hit] = face
             color = self.scene.color_at(face, bary)
             if self.camera.shading:
                 color = color * self._lambert(face, unit[hit])[:, None]
             rgb[hit] = np.clip(color, 0.0, 1.0)
         return RayHits(depth=depth.astype(np.float32), face_id=face_id, rgb=rgb, point=point.astype(np.float32))
+
+    def _locate(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Face and barycentrics of hit points (N, 3), split over the casting threads."""
+        if self._pool is None or len(points) < 8192:
+            face, bary, _ = self.locator.locate(points)
+            return face, bary
+        parts = list(self._pool.map(self.locator.locate, np.array_split(points, self.threads)))
+        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
     def _lambert(self, face: np.ndarray, unit_dirs: np.ndarray) -> np.ndarray:
         """Headlight shading 0.3 + 0.7 |cos| between the face normal and the ray. -> (N,)."""
