@@ -245,7 +245,7 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
         seed=config.loop.seed,
         steps=steps,
         trajectory_length_m=trajectories.path_length(poses),
-        gt_collisions=0,
+        gt_collisions=gt_collisions(sensor, poses, config.planning.agent_radius),
         gt_refused_moves=int(np.sum(records["refused"])),
         actions={name: int(np.sum(records["action"] == i)) for i, name in enumerate(ACTION_NAMES)},
         final_uncertainty_sum=float(records["uncertainty_sum"][-1]),
@@ -274,6 +274,14 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
         (out / "metrics.json").write_text(json.dumps(to_json_ready(metrics), indent=2) + "\n")
         (out / "timing.json").write_text(json.dumps(to_json_ready(timing), indent=2) + "\n")
     return metrics, timing
+
+
+def gt_collisions(sensor, poses: np.ndarray, radius: float) -> int:
+    """Executed moves (between consecutive poses (T, 4, 4)) whose agent sphere entered the GT mesh,
+    re-checked after the run with the simulator (refused moves never execute, so this audits it)."""
+    centres = np.asarray(poses, np.float64)[:, :3, 3]
+    moved = np.nonzero(np.linalg.norm(np.diff(centres, axis=0), axis=1) > 0)[0]
+    return int(sum(not sensor.segment_free(centres[i], centres[i + 1], radius) for i in moved))
 
 
 def module_timing(loop, state, records) -> dict:
