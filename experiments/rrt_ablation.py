@@ -135,6 +135,7 @@ def main() -> None:
     p.add_argument("--max-iters", type=int, default=20000, help="iteration budget of every variant")
     p.add_argument("--max-nodes", type=int, default=32768, help="node capacity of every variant")
     p.add_argument("--variants", default=",".join(VARIANTS), help="comma list of: " + ", ".join(VARIANTS))
+    p.add_argument("--margin", type=float, default=PlanningConfig().collision_margin, help="planning.collision_margin (metres)")
     p.add_argument("--name", default="rrt_ablation", help="table file name")
     p.add_argument("--out", default=str(RESULTS / "rrt_ablation"), help="output folder")
     args = p.parse_args()
@@ -142,7 +143,8 @@ def main() -> None:
     for v in variants:
         if v not in VARIANTS:
             raise SystemExit(f"unknown variant {v!r}; choose from {', '.join(VARIANTS)}")
-    base = dataclasses.replace(PlanningConfig(), rrt_max_iters=args.max_iters, rrt_max_nodes=args.max_nodes, max_path_len=4096)
+    base = dataclasses.replace(
+        PlanningConfig(), collision_margin=args.margin, rrt_max_iters=args.max_iters, rrt_max_nodes=args.max_nodes, max_path_len=4096)
     rows = []
     for preset in [s for s in args.presets.split(",") if s]:
         rows += run_preset(preset, args.pairs, args.seed, base, variants)
@@ -164,7 +166,7 @@ def main() -> None:
     ]
     notes = (
         f"{args.pairs} seeded start/goal pairs per preset (procedural sample_free_points, >= 0.3 m from geometry, seed {args.seed}); "
-        f"budget {args.max_iters} iterations, {args.max_nodes} nodes for every variant; the GT SDF volume at 0.1 m; "
+        f"collision margin {args.margin * 100:g} cm over the {base.agent_radius * 100:g} cm agent radius; budget {args.max_iters} iterations, {args.max_nodes} nodes for every variant; the GT SDF volume at 0.1 m; "
         "one CPU run on 2 shared cores (jitted, after compile). Paths checked at 1 cm against the planning SDF and the exact GT mesh "
         "distance; segments closer than the agent radius to the mesh are re-checked with the simulator's Sensor.segment_free."
     )

@@ -131,7 +131,7 @@ class PlanningConfig:
     rrt_fast_tree: bool = True  # extend up to rrt_extend_steps per sample
     collision_step: float = 0.02  # segment collision check spacing
     agent_radius: float = 0.05  # agent sphere radius; collision where SDF <= this
-    collision_margin: float = 0.002  # map checks need SDF > agent_radius + this: trilinear dips between 2 cm samples stay below 2 mm
+    collision_margin: float = 0.03  # map checks need SDF > agent_radius + this: trilinear lookups of a 0.1 m distance volume overestimate clearance near edges and thin legs (seen up to 2 cm)
     max_translation: float = 0.1  # per-step translation limit (metres)
     max_rotation_deg: float = 10.0  # per-step rotation limit (degrees)
     plan_retries: int = 1  # retries before a goal is marked unreachable

@@ -181,9 +181,9 @@ def test_lattice_reachability_matches_flood_fill_reference(scene):
 
 def test_procedural_room_paths_are_free_on_the_gt_sdf_and_the_mesh():
     """20 seeded pairs (the experiment script runs 100 per preset): every segment free at 1 cm on
-    the GT SDF volume, and free of the mesh by the simulator's exact check for a sphere 1 cm
-    smaller than the agent (trilinear interpolation of a 0.1 m SDF lattice overestimates the
-    distance near convex edges by up to about that; measured intrusions are below 1 mm)."""
+    the GT SDF volume, and free of the mesh for the whole agent sphere by the simulator's exact
+    check (the planning margin covers the trilinear overestimate of a 0.1 m SDF lattice near
+    convex edges and thin legs)."""
     from narutojax import scenes
     from narutojax.planning.gt_sdf import gt_volumes
     from narutojax.scenes.procedural import sample_free_points
@@ -202,7 +202,7 @@ def test_procedural_room_paths_are_free_on_the_gt_sdf_and_the_mesh():
         successes += 1
         path = _check_path(vol, res, pts[i], pts[20 + i], cfg)
         for a, b in zip(path[:-1], path[1:]):
-            assert sensor.segment_free(a, b, radius=cfg.agent_radius - 0.01, spacing=0.01)
+            assert sensor.segment_free(a, b, radius=cfg.agent_radius, spacing=0.01)
     sensor.close()
     assert successes == 20
 
