@@ -76,6 +76,7 @@ def run_passive(config: Config, trajectory: str, steps: int, out_dir, active_ray
     from narutojax import config as C
     from narutojax.eval.evaluate import evaluate
     from narutojax.eval.report import write_metrics_json
+    from narutojax.mapping.mesh import map_queries
     from narutojax.viz.plots import save_slices
 
     if active_rays is not None:
@@ -93,7 +94,7 @@ def run_passive(config: Config, trajectory: str, steps: int, out_dir, active_ray
     mesh, volumes = extract_outputs(mapper, state, config)
     mesh.export(out / "mesh.ply")
     save_slices(out / "slices.png", np.asarray(volumes.sdf), np.asarray(volumes.uncertainty), scene.bound, title=f"{scene.name} passive {trajectory}")
-    sdf_m = jax.jit(lambda p: mapper.field.sdf_and_color_batch(state.params, p)[0] * config.mapping.truncation)
+    _, sdf_m = map_queries(mapper.field, state.params, config.mapping.truncation)
     metrics = evaluate(mesh, scene, poses, config.camera, cull=True, sdf_fn=sdf_m, n_points=config.loop.eval_points, seed=config.loop.seed)
     metrics.update(
         mode="passive",
@@ -112,11 +113,11 @@ def run_passive(config: Config, trajectory: str, steps: int, out_dir, active_ray
 
 def extract_outputs(mapper, state, config: Config, voxel: float | None = None):
     """The final mesh (marching cubes at ``mesh_voxel``) and the planning-resolution volumes."""
-    from narutojax.mapping.mesh import extract_mesh
+    from narutojax.mapping.mesh import extract_mesh, map_queries
     from narutojax.planning.volumes import make_volumes
 
     params = state.params
-    query = jax.jit(lambda p: mapper.field.sdf_and_color_batch(params, p))
+    query, _ = map_queries(mapper.field, params, config.mapping.truncation)
     mesh = extract_mesh(query, mapper.bound, voxel=voxel or config.mapping.mesh_voxel, sdf_clip=config.mapping.mesh_sdf_clip)
     volumes = jax.jit(
         lambda prm: make_volumes(

@@ -102,10 +102,10 @@ def _snapshot(loop, state, scene, voxel: float, n_points: int, seed: int):
     (about 0.5 sqrt(area / n)) approaches the 5 cm threshold and the ratio reads low."""
     from narutojax.eval.evaluate import scene_mesh
     from narutojax.eval.metrics import evaluate_meshes
-    from narutojax.mapping.mesh import extract_mesh
+    from narutojax.mapping.mesh import extract_mesh, map_queries
 
-    params = state.mapper.params
-    mesh = extract_mesh(jax.jit(lambda p: loop.mapper.field.sdf_and_color_batch(params, p)), loop.mapper.bound, voxel=voxel, sdf_clip=loop.config.mapping.mesh_sdf_clip)
+    query, _ = map_queries(loop.mapper.field, state.mapper.params, loop.config.mapping.truncation)
+    mesh = extract_mesh(query, loop.mapper.bound, voxel=voxel, sdf_clip=loop.config.mapping.mesh_sdf_clip)
     metrics = evaluate_meshes(mesh, scene_mesh(scene), n_points=n_points, seed=seed)
     return mesh, float(metrics["completion_ratio"])
 
@@ -226,16 +226,14 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
     """Final mesh, metrics, timing and figures of a finished run of ``config``. -> (metrics, timing)."""
     from narutojax.eval.evaluate import evaluate
     from narutojax.eval.report import to_json_ready
-    from narutojax.mapping.mesh import extract_mesh
+    from narutojax.mapping.mesh import extract_mesh, map_queries
     from narutojax.viz.plots import save_curves, save_slices
     from narutojax.viz.preview import floor_plan, save_floor_plan
 
-    params = state.mapper.params
-    field = loop.mapper.field
+    query, sdf_m = map_queries(loop.mapper.field, state.mapper.params, config.mapping.truncation)
     t0 = time.perf_counter()
-    mesh = extract_mesh(jax.jit(lambda p: field.sdf_and_color_batch(params, p)), loop.mapper.bound, voxel=config.mapping.mesh_voxel, sdf_clip=config.mapping.mesh_sdf_clip)
+    mesh = extract_mesh(query, loop.mapper.bound, voxel=config.mapping.mesh_voxel, sdf_clip=config.mapping.mesh_sdf_clip)
     mesh_seconds = time.perf_counter() - t0
-    sdf_m = jax.jit(lambda p: field.sdf_and_color_batch(params, p)[0] * config.mapping.truncation)
     t0 = time.perf_counter()
     metrics = evaluate(mesh, scene, poses, config.camera, cull=True, sdf_fn=sdf_m, n_points=config.loop.eval_points, seed=config.loop.seed)
     eval_seconds = time.perf_counter() - t0

@@ -20,6 +20,7 @@ from narutojax.planning.volumes import (
     volumes_from_arrays,
     voxel_centres,
 )
+from narutojax.sim.surface import closest_point_on_triangles
 
 
 def test_grid_shape_office0_bound():
@@ -126,9 +127,11 @@ def _closest_point_reference(p, a, b, c):
 def test_closest_point_on_triangles_matches_reference():
     rng = np.random.default_rng(2)
     p, a, b, c = (rng.normal(size=(300, 3)) for _ in range(4))
-    got = gt_sdf.closest_point_on_triangles(p, a, b, c)
+    bary, squared = closest_point_on_triangles(p, np.stack([a, b, c], axis=1))
+    got = bary[:, :1] * a + bary[:, 1:2] * b + bary[:, 2:] * c
     want = np.array([_closest_point_reference(*x) for x in zip(p, a, b, c)])
     np.testing.assert_allclose(got, want, atol=1e-9)
+    np.testing.assert_allclose(gt_sdf.point_triangle_distance(p, a, b, c), np.sqrt(squared), atol=1e-12)
     d_jax = jax.vmap(gt_sdf.point_triangle_distance_jax)(
         jnp.asarray(p, jnp.float32), jnp.asarray(np.stack([a, b, c], axis=1), jnp.float32)
     )

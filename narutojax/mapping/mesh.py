@@ -11,11 +11,26 @@ from __future__ import annotations
 
 from typing import Callable
 
+import jax
 import numpy as np
 import trimesh
 from skimage.measure import marching_cubes
 
 QueryFn = Callable[[np.ndarray], tuple]
+
+
+def map_queries(field, params, truncation: float) -> tuple[QueryFn, Callable]:
+    """Host-side queries of one map for mesh extraction and evaluation.
+
+    field: the mapper's Field; params: its FieldParams; truncation: metres per SDF unit.
+    -> (query for ``extract_mesh``: points (n, 3) -> (sdf (n,) in truncation units, rgb (n, 3)),
+        metric SDF: points (n, 3) -> (n,) metres). The parameters enter the jitted functions as
+        arguments, not as baked-in constants, so the compiled code is shared between maps of one
+        shape (a run's snapshots, its final mesh, the next trial).
+    """
+    query = jax.jit(field.sdf_and_color_batch)
+    metric = jax.jit(lambda prm, p: field.sdf_and_color_batch(prm, p)[0] * truncation)
+    return (lambda p: query(params, p)), (lambda p: metric(params, p))
 
 
 def lattice_shape(bound, voxel: float) -> tuple[int, int, int]:

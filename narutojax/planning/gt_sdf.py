@@ -28,60 +28,18 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
+from narutojax.sim.surface import closest_point_on_triangles
+
 from .volumes import Volumes, grid_shape, volumes_from_arrays, voxel_centres
 
 _RAY_ROTATION_ANGLES = (0.3179, 0.2113, 0.4271)  # radians about x, y, z: a generic ray direction
 _ROW_OFFSET = (1.377e-4, 2.719e-4)  # metres in y, z: lattice-row rays miss the edges of axis-aligned meshes
 
 
-def closest_point_on_triangles(p, a, b, c):
-    """Closest point of each triangle to each point. p, a, b, c: (N, 3) -> (N, 3) float64."""
-    p, a, b, c = (np.asarray(v, np.float64) for v in (p, a, b, c))
-    dot = lambda u, v: np.einsum("ij,ij->i", u, v)
-    ab, ac, ap = b - a, c - a, p - a
-    d1, d2 = dot(ab, ap), dot(ac, ap)
-    bp = p - b
-    d3, d4 = dot(ab, bp), dot(ac, bp)
-    cp = p - c
-    d5, d6 = dot(ab, cp), dot(ac, cp)
-    vc = d1 * d4 - d3 * d2
-    vb = d5 * d2 - d1 * d6
-    va = d3 * d6 - d5 * d4
-    safe = lambda x: np.where(np.abs(x) > 1e-300, x, 1.0)
-    v_ab = d1 / safe(d1 - d3)
-    w_ac = d2 / safe(d2 - d6)
-    w_bc = (d4 - d3) / safe((d4 - d3) + (d5 - d6))
-    denom = safe(va + vb + vc)
-    v_in, w_in = vb / denom, vc / denom
-    candidates = [
-        a,
-        b,
-        a + v_ab[:, None] * ab,
-        c,
-        a + w_ac[:, None] * ac,
-        b + w_bc[:, None] * (c - b),
-        a + v_in[:, None] * ab + w_in[:, None] * ac,
-    ]
-    regions = [
-        (d1 <= 0) & (d2 <= 0),
-        (d3 >= 0) & (d4 <= d3),
-        (vc <= 0) & (d1 >= 0) & (d3 <= 0),
-        (d6 >= 0) & (d5 <= d6),
-        (vb <= 0) & (d2 >= 0) & (d6 <= 0),
-        (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0),
-    ]
-    out = candidates[-1].copy()
-    taken = np.zeros(len(p), bool)
-    for region, cand in zip(regions, candidates[:-1]):
-        use = region & ~taken
-        out[use] = cand[use]
-        taken |= use
-    return out
-
-
 def point_triangle_distance(p, a, b, c):
     """Exact Euclidean distance from points to triangles. (N, 3) x 4 -> (N,) float64."""
-    return np.linalg.norm(np.asarray(p, np.float64) - closest_point_on_triangles(p, a, b, c), axis=1)
+    _, squared = closest_point_on_triangles(np.asarray(p, np.float64), np.stack([a, b, c], axis=1))
+    return np.sqrt(squared)
 
 
 def point_triangle_distance_jax(p, tri):
