@@ -75,10 +75,14 @@ def _free_height(sensor, xy: np.ndarray, z: float, clearance: float) -> float:
     return z
 
 
-def orbit(sensor, n_frames: int, laps: float = 2.0, clearance: float = 0.25) -> np.ndarray:
-    """A passive scan: an ellipse inside the bound at 35 % of its half-extents around the centre,
-    looking outward with a slow yaw lead and a pitch sweeping floor to ceiling (-55 to +31 deg).
+def orbit(sensor, n_frames: int, laps: float = 2.0, turns: float = 7.5, clearance: float = 0.25) -> np.ndarray:
+    """A passive scan: ``laps`` times round an ellipse inside the bound at 35 % of its extents
+    around the centre, the view turning ``turns`` extra times about the vertical over the scan
+    and its pitch sweeping floor to ceiling (-55 to +31 deg).
 
+    The turning view sees the walls from the ellipse and the central furniture from all sides;
+    a view fixed to the orbit (outward) covers two thirds of the room preset. Non-integer
+    ``turns`` make the second lap look where the first did not.
     sensor: the scene's Sensor (for free-space checks) -> poses (n_frames, 4, 4) float32.
     """
     bound = np.asarray(sensor.scene.bound, np.float64)
@@ -87,10 +91,11 @@ def orbit(sensor, n_frames: int, laps: float = 2.0, clearance: float = 0.25) -> 
     floor = float(sensor.scene.vertices[:, 2].min())
     poses = []
     for i in range(n_frames):
-        theta = 2 * np.pi * laps * i / max(n_frames, 1)
+        progress = i / max(n_frames, 1)
+        theta = 2 * np.pi * laps * progress
         xy = centre[:2] + radius * np.array([np.cos(theta), np.sin(theta)])
         z = _free_height(sensor, xy, floor + 1.4 + 0.3 * np.sin(3 * theta), clearance)
-        yaw = theta + 0.6 * np.sin(2.5 * theta)
+        yaw = theta + 2 * np.pi * turns * progress
         pitch = -0.2 - 0.75 * np.sin(5 * theta)  # from 55 deg down (floor) to 31 deg up (ceiling)
         direction = np.array([np.cos(pitch) * np.cos(yaw), np.cos(pitch) * np.sin(yaw), np.sin(pitch)])
         eye = np.array([xy[0], xy[1], z])

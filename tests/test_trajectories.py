@@ -1,0 +1,96 @@
+"""Pose files and the built-in passive scans (orbit, lawn-mower)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial import cKDTree
+
+from narutojax import geometry, scenes, trajectories
+from narutojax.config import CameraConfig
+from narutojax.sim import Sensor
+
+
+@pytest.fixture(scope="module")
+def room_sensor():
+    sensor = Sensor(scenes.load("procedural:room"), CameraConfig(downsample=8))
+    yield sensor
+    sensor.close()
+
+
+def _random_poses(n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    poses = [geometry.look_at(rng.uniform(-2, 2, 3), rng.uniform(-2, 2, 3) + np.array([0.0, 0.0, 0.1])) for _ in range(n)]
+    return np.stack([np.asarray(p) for p in poses]).astype(np.float32)
+
+
+def test_tum_round_trip_and_4x4_files(tmp_path):
+    poses = _random_poses(12, 0)
+    trajectories.write_tum(tmp_path / "t.txt", poses)
+    np.testing.assert_allclose(trajectories.read_poses(tmp_path / "t.txt"), poses, atol=2e-6)
+    np.savetxt(tmp_path / "one_line.txt", poses.reshape(len(poses), 16))
+    np.testing.assert_allclose(trajectories.read_poses(tmp_path / "one_line.txt"), poses, atol=1e-6)
+    np.savetxt(tmp_path / "blocks.txt", poses.reshape(-1, 4))
+    np.testing.assert_allclose(trajectories.read_poses(tmp_path / "blocks.txt"), poses, atol=1e-6)
+    # a straight path of 3 m in 4 steps
+    line = np.stack([np.eye(4, dtype=np.float32)] * 4)
+    line[:, 0, 3] = [0.0, 1.0, 2.0, 3.0]
+    assert trajectories.path_length(line) == pytest.approx(3.0)
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("", "holds no poses"),
+        ("0 1 2 3 0 0 0\n", "expected TUM lines"),
+        ("0 1 2 3 a 0 0 1\n", "line 1: not numbers"),
+        ("1 0 0 0\n0 1 0 0\n0 0 1 0\n", "not a whole number of 4x4 poses"),
+        ("0 1 2 nan 0 0 0 1\n", "non-finite"),
+    ],
+)
+def test_bad_pose_files_name_the_file_and_the_fault(tmp_path, text, message):
+    path = tmp_path / "bad.txt"
+    path.write_text(text)
+    with pytest.raises(ValueError, match=message) as err:
+        trajectories.read_poses(path)
+    assert "bad.txt" in str(err.value)
+    with pytest.raises(FileNotFoundError, match="missing.txt"):
+        trajectories.read_poses(tmp_path / "missing.txt")
+
+
+@pytest.mark.parametrize("scan", [trajectories.orbit, trajectories.lawn_mower])
+def test_scans_are_rigid_and_stay_clear_of_the_geometry(room_sensor, scan):
+    poses = scan(room_sensor, 120)
+    rot = poses[:, :3, :3].astype(np.float64)
+    np.testing.assert_allclose(rot @ np.transpose(rot, (0, 2, 1)), np.broadcast_to(np.eye(3), rot.shape), atol=1e-5)
+    np.testing.assert_allclose(np.linalg.det(rot), 1.0, atol=1e-5)
+    centres = poses[:, :3, 3]
+    bound = np.asarray(room_sensor.scene.bound)
+    assert np.all((centres > bound[:, 0]) & (centres < bound[:, 1]))
+    assert np.all(room_sensor.distance_to_surface(centres, 0.25) > 0.25 - 1e-6)
+
+
+def _surface_coverage(sensor, poses: np.ndarray, n_points: int = 40_000) -> float:
+    """Percent of GT surface samples within 5 cm of a depth point seen from ``poses`` (a slow,
+    obvious back-projection of every pixel)."""
+    observed = []
+    for c2w in poses:
+        _, depth = sensor.render(c2w)
+        d = depth.reshape(-1)
+        hit = d > 0
+        camera_points = sensor._camera_dirs[hit] * d[hit, None]
+        observed.append(camera_points @ c2w[:3, :3].T + c2w[:3, 3])
+    mesh = trimesh.Trimesh(sensor.scene.vertices, sensor.scene.faces, process=False)
+    gt, _ = trimesh.sample.sample_surface(mesh, n_points, seed=0)
+    dist, _ = cKDTree(np.concatenate(observed)).query(gt, distance_upper_bound=0.05)
+    return 100.0 * float(np.mean(dist < 0.05))
+
+
+def test_turning_orbit_sees_the_whole_room(room_sensor):
+    """The 400-frame orbit (every 4th frame rendered here) sees at least 90 % of the room's
+    surface; a view fixed to the orbit does not (that was the first design: 67 % completion)."""
+    turning = _surface_coverage(room_sensor, trajectories.orbit(room_sensor, 400)[::4])
+    fixed = _surface_coverage(room_sensor, trajectories.orbit(room_sensor, 400, turns=0.0)[::4])
+    assert turning >= 92.0
+    assert fixed < 85.0
