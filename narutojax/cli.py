@@ -117,6 +117,10 @@ def main(argv=None) -> int:
 
     handlers = {"scene": cmd_scene, "bench": cmd_bench, **commands.HANDLERS}
     try:
+        if args.command != "bench":  # bench measures compile times
+            from narutojax import compile_cache
+
+            compile_cache.enable()
         return int(handlers[args.command](args) or 0)
     except (SceneError, ValueError, FileNotFoundError) as err:
         print(f"narutojax {args.command}: error: {err}", file=sys.stderr)

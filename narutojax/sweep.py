@@ -56,6 +56,9 @@ def run_job(job: dict) -> dict:
     if done.is_file():
         return {"job": job, "status": "skipped", "metrics": json.loads(done.read_text())}
     try:
+        from narutojax import compile_cache
+
+        compile_cache.enable()  # workers and reruns share the compiled loop
         cfg = job_config(job)
         if job["variant"].startswith("passive"):
             from narutojax.passive import run_passive
