@@ -75,19 +75,54 @@ def _free_height(sensor, xy: np.ndarray, z: float, clearance: float) -> float:
     return z
 
 
-def orbit(sensor, n_frames: int, laps: float = 2.0, turns: float = 7.5, clearance: float = 0.25) -> np.ndarray:
-    """A passive scan: ``laps`` times round an ellipse inside the bound at 35 % of its extents
-    around the centre, the view turning ``turns`` extra times about the vertical over the scan
-    and its pitch sweeping floor to ceiling (-55 to +31 deg).
+def limit_motion(poses: np.ndarray, max_translation: float = 0.1, max_rotation_deg: float = 10.0) -> np.ndarray:
+    """Follow target poses with the agent's motion limits (SPEC section 5: 10 cm, 10 deg a step).
+
+    Frame 0 is the first target; each next frame moves from the previous frame toward its target
+    by the largest fraction f <= 1 that keeps both limits (straight-line translation and SLERP
+    rotation by the same f), so a scan too fast for the agent lags instead of jumping (and cuts
+    its corners: positions keep less than the targets' clearance, in the room preset >= 13 cm).
+    poses: (T, 4, 4) -> (T, 4, 4) float32.
+    """
+    from scipy.spatial.transform import Rotation
+
+    targets = np.asarray(poses, np.float64)
+    out = targets.copy()
+    max_angle = np.radians(max_rotation_deg)
+    for t in range(1, len(targets)):
+        prev_rot, prev_pos = out[t - 1, :3, :3], out[t - 1, :3, 3]
+        relative = Rotation.from_matrix(prev_rot.T @ targets[t, :3, :3]).as_rotvec()
+        move = targets[t, :3, 3] - prev_pos
+        angle, dist = float(np.linalg.norm(relative)), float(np.linalg.norm(move))
+        # 1e-4 below the limits, so float32 storage cannot push a step over them
+        f = min(1.0, (max_angle - 1e-4) / max(angle, 1e-12), (max_translation - 1e-4) / max(dist, 1e-12))
+        out[t, :3, :3] = prev_rot @ Rotation.from_rotvec(f * relative).as_matrix()
+        out[t, :3, 3] = prev_pos + f * move
+    return out.astype(np.float32)
+
+
+def _ellipse_length(radii: np.ndarray) -> float:
+    a, b = float(radii[0]), float(radii[1])
+    return float(np.pi * (3 * (a + b) - np.sqrt((3 * a + b) * (a + 3 * b))))  # Ramanujan
+
+
+def orbit(sensor, n_frames: int, laps: float = 2.0, turns: float | None = None, clearance: float = 0.25) -> np.ndarray:
+    """A passive scan the agent could fly: round an ellipse at 35 % of the bound's extents around
+    its centre, the view turning about the vertical ``turns`` extra times over the scan and its
+    pitch sweeping floor to ceiling (-55 to +31 deg), within the motion limits (``limit_motion``).
 
     The turning view sees the walls from the ellipse and the central furniture from all sides;
-    a view fixed to the orbit (outward) covers two thirds of the room preset. Non-integer
-    ``turns`` make the second lap look where the first did not.
-    sensor: the scene's Sensor (for free-space checks) -> poses (n_frames, 4, 4) float32.
+    a view fixed to the orbit (outward, ``turns=0``) covers two thirds of the room preset.
+    ``laps`` shrinks when the frames cannot cover it at 8 cm a step; ``turns`` (None) is the most
+    that a 9 deg yaw step allows (pitch takes the rest of the 10 deg), a half-integer so the second lap looks where the first
+    did not. sensor: the scene's Sensor (for free-space checks) -> poses (n_frames, 4, 4) float32.
     """
     bound = np.asarray(sensor.scene.bound, np.float64)
     centre = bound.mean(axis=1)
     radius = 0.35 * (bound[:2, 1] - bound[:2, 0])
+    laps = min(laps, 0.08 * n_frames / _ellipse_length(radius))
+    if turns is None:
+        turns = max(0.0, np.floor(n_frames * 9.0 / 360.0 - laps - 0.5) + 0.5)
     floor = float(sensor.scene.vertices[:, 2].min())
     poses = []
     for i in range(n_frames):
@@ -96,16 +131,18 @@ def orbit(sensor, n_frames: int, laps: float = 2.0, turns: float = 7.5, clearanc
         xy = centre[:2] + radius * np.array([np.cos(theta), np.sin(theta)])
         z = _free_height(sensor, xy, floor + 1.4 + 0.3 * np.sin(3 * theta), clearance)
         yaw = theta + 2 * np.pi * turns * progress
-        pitch = -0.2 - 0.75 * np.sin(5 * theta)  # from 55 deg down (floor) to 31 deg up (ceiling)
+        pitch = -0.2 - 0.75 * np.sin(5 * 2 * np.pi * progress)  # 5 sweeps from 55 deg down (floor) to 31 deg up (ceiling)
         direction = np.array([np.cos(pitch) * np.cos(yaw), np.cos(pitch) * np.sin(yaw), np.sin(pitch)])
         eye = np.array([xy[0], xy[1], z])
         poses.append(np.asarray(geometry.look_at(eye, eye + direction)))
-    return np.stack(poses).astype(np.float32)
+    return limit_motion(np.stack(poses))
 
 
 def lawn_mower(sensor, n_frames: int, spacing: float = 1.0, clearance: float = 0.25) -> np.ndarray:
     """A passive scan: back-and-forth rows ``spacing`` apart at 1.5 m, turning the view around
-    a full circle along each row with a pitch sweep. -> poses (n_frames, 4, 4) float32."""
+    a full circle every 2 m along the rows with a pitch sweep, within the motion limits
+    (``limit_motion``: with too few frames for the rows, the scan ends early).
+    -> poses (n_frames, 4, 4) float32."""
     bound = np.asarray(sensor.scene.bound, np.float64)
     lo, hi = bound[:2, 0] + 0.6, bound[:2, 1] - 0.6
     ys = np.arange(lo[1], hi[1] + 1e-9, spacing)
@@ -129,7 +166,7 @@ def lawn_mower(sensor, n_frames: int, spacing: float = 1.0, clearance: float = 0
         direction = np.array([np.cos(pitch) * np.cos(yaw), np.cos(pitch) * np.sin(yaw), np.sin(pitch)])
         eye = np.array([xy[0], xy[1], z])
         poses.append(np.asarray(geometry.look_at(eye, eye + direction)))
-    return np.stack(poses).astype(np.float32)
+    return limit_motion(np.stack(poses))
 
 
 def path_length(poses: np.ndarray) -> float:

@@ -59,16 +59,43 @@ def test_bad_pose_files_name_the_file_and_the_fault(tmp_path, text, message):
         trajectories.read_poses(tmp_path / "missing.txt")
 
 
+def _step_sizes(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(translation metres (T-1,), rotation degrees (T-1,)) between consecutive poses."""
+    rot = poses[:, :3, :3].astype(np.float64)
+    cos = np.clip((np.einsum("nij,nij->n", rot[:-1], rot[1:]) - 1.0) / 2.0, -1.0, 1.0)
+    return np.linalg.norm(np.diff(poses[:, :3, 3].astype(np.float64), axis=0), axis=1), np.degrees(np.arccos(cos))
+
+
+def test_limit_motion_keeps_the_limits_and_catches_up():
+    start = np.eye(4, dtype=np.float32)
+    jump = np.asarray(geometry.look_at(np.array([1.0, 0.0, 0.0]), np.array([1.0, 5.0, 0.0])), np.float32)
+    poses = np.stack([start] + [jump] * 14)
+    followed = trajectories.limit_motion(poses)
+    step, turn = _step_sizes(followed)
+    assert step.max() <= 0.1 + 1e-6 and turn.max() <= 10.0 + 1e-6
+    # 1 m at 10 cm a step: the agent arrives at the 11th frame (a 90+ deg turn alongside)
+    np.testing.assert_allclose(followed[-1], jump, atol=1e-3)
+    assert np.linalg.norm(followed[9, :3, 3] - jump[:3, 3]) > 1e-3
+    slow = np.stack([start, start.copy()])
+    slow[1, 0, 3] = 0.05
+    np.testing.assert_allclose(trajectories.limit_motion(slow), slow, atol=1e-6)  # within limits: unchanged
+
+
 @pytest.mark.parametrize("scan", [trajectories.orbit, trajectories.lawn_mower])
-def test_scans_are_rigid_and_stay_clear_of_the_geometry(room_sensor, scan):
+def test_scans_are_rigid_within_the_motion_limits_and_clear_of_the_geometry(room_sensor, scan):
     poses = scan(room_sensor, 120)
+    step, turn = _step_sizes(poses)
+    assert step.max() <= 0.1 + 1e-6 and turn.max() <= 10.0 + 1e-6
     rot = poses[:, :3, :3].astype(np.float64)
     np.testing.assert_allclose(rot @ np.transpose(rot, (0, 2, 1)), np.broadcast_to(np.eye(3), rot.shape), atol=1e-5)
     np.testing.assert_allclose(np.linalg.det(rot), 1.0, atol=1e-5)
     centres = poses[:, :3, 3]
     bound = np.asarray(room_sensor.scene.bound)
     assert np.all((centres > bound[:, 0]) & (centres < bound[:, 1]))
-    assert np.all(room_sensor.distance_to_surface(centres, 0.25) > 0.25 - 1e-6)
+    # targets keep 25 cm; where the scan is too fast, the lagging follower cuts corners, but never
+    # within the planner's 8 cm (agent radius + collision margin)
+    assert np.all(room_sensor.distance_to_surface(centres, 0.08) > 0.08)
+    assert all(room_sensor.segment_free(a, b, radius=0.05) for a, b in zip(centres[:-1], centres[1:]))
 
 
 def _surface_coverage(sensor, poses: np.ndarray, n_points: int = 40_000) -> float:
