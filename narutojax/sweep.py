@@ -1,8 +1,8 @@
 """Sweeps: a job list (scene x trial x variant) run in parallel worker processes, or on Ray.
 
 A job is a plain dict (JSON-able), so the same list runs locally (``run_local``) or on a cluster
-(``run_ray``, optional extra ``cluster``). A job whose folder already holds ``metrics.json`` is
-skipped on rerun.
+(``run_ray``, optional extra ``cluster``). A job whose folder holds its finished metrics (and the same
+``job.json``) is skipped on rerun.
 
 Variants (the paper's ablation rows): ``full`` (NARUTO), ``no-active-rays``, ``uncertainty-net``,
 ``passive`` (mapping along an orbit, no planning) and ``passive-active-rays``.
@@ -49,12 +49,29 @@ def job_config(job: dict):
     return C.apply_ablation(cfg)
 
 
+def _finished(out: Path, job: dict) -> bool:
+    """Whether ``out`` holds the metrics of this very job (same scene, variant, trial, steps,
+    preset and overrides: the folder name alone does not say the steps or the overrides)."""
+    done, spec = out / "metrics.json", out / "job.json"
+    if not (done.is_file() and spec.is_file()):
+        return False
+    try:
+        return json.loads(spec.read_text()) == job
+    except json.JSONDecodeError:
+        return False
+
+
 def run_job(job: dict) -> dict:
-    """Run one job (skipped when its metrics.json exists). -> {"job", "status", "metrics" | "error"}."""
+    """Run one job, unless its folder holds this job's finished metrics (``job.json`` equal to
+    ``job`` and a ``metrics.json``); a folder of another job (e.g. other steps) is run again.
+    -> {"job", "status": "done" | "skipped" | "failed", "metrics" | "error"}."""
     out = Path(job["out"])
     done = out / "metrics.json"
-    if done.is_file():
+    if _finished(out, job):
         return {"job": job, "status": "skipped", "metrics": json.loads(done.read_text())}
+    done.unlink(missing_ok=True)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "job.json").write_text(json.dumps(job, indent=1, sort_keys=True))
     try:
         from narutojax import compile_cache
 
