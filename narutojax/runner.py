@@ -302,7 +302,32 @@ def module_timing(loop, state, records) -> dict:
     key = jax.random.PRNGKey(1)
     out["mapping_update_ms"] = median_ms(lambda: jax.block_until_ready(update(state.mapper, key, frame, cfg.map_iters)[0].iteration), repeats=3)
     out["volume_refresh_ms"] = median_ms(lambda: jax.block_until_ready(loop.refresh_volumes(state.mapper.params).sdf), repeats=3)
-    out.update(loop.planner.timing(state.planner, state.volumes, state.pose) if hasattr(loop.planner, "timing") else {})
+    out.update(_planning_timing(loop, state))
+    return out
+
+
+def _planning_timing(loop, state) -> dict:
+    """Median ms of the planner's modules on the run's final map and pose: one planner step
+    (a replan: reachability + goal search + E-RRT, then the first move), and each module alone."""
+    from narutojax.bench import median_ms
+    from narutojax.planning.goal_search import goal_search
+    from narutojax.planning.reachability import reachability_mask
+    from narutojax.planning.rrt import plan_with_retry
+
+    cfg = loop.config.planning
+    vol, pose = state.volumes, state.pose
+    position = pose[:3, 3]
+    key = jax.random.PRNGKey(2)
+    goals = jnp.asarray(loop.planner.goals)
+    replanning = state.planner.replace(plan_required=jnp.bool_(True))
+    step = jax.jit(loop.planner.step)
+    out = {"planning_step_ms": median_ms(lambda: jax.block_until_ready(step(replanning, key, vol, pose)[1]), repeats=3)}
+    reachable = reachability_mask(key, vol, position, cfg)
+    found = goal_search(vol, goals, reachable, ~state.planner.unreachable, cfg, position)
+    out["reachability_ms"] = median_ms(lambda: jax.block_until_ready(reachability_mask(key, vol, position, cfg)), repeats=3)
+    out["goal_search_ms"] = median_ms(lambda: jax.block_until_ready(goal_search(vol, goals, reachable, ~state.planner.unreachable, cfg, position).goal), repeats=3)
+    if bool(found.found):
+        out["rrt_ms"] = median_ms(lambda: jax.block_until_ready(plan_with_retry(key, vol, position, found.goal, cfg).path), repeats=3)
     return out
 
 
