@@ -26,6 +26,7 @@ def parser(name: str, default_scenes: str, default_steps: int, default_trials: i
     p.add_argument("--preset", default="demo", help="config preset: demo, debug, replica, mp3d")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="config override (repeatable)")
     p.add_argument("--out", default=str(RESULTS / name), help="output folder")
+    p.add_argument("--report-only", action="store_true", help="write the tables from the finished jobs only; run nothing")
     return p
 
 
@@ -33,6 +34,10 @@ def run_sweep(args, variants: list[str]) -> list[dict]:
     """Run (or reuse) every job of the sweep; failed jobs are printed and left out."""
     scenes = [s for s in args.scenes.split(",") if s]
     jobs = sweep.make_jobs(scenes, args.trials, variants, args.steps, Path(args.out) / "jobs", args.preset, args.overrides)
+    if getattr(args, "report_only", False):
+        done = [r for r in (sweep.finished(job) for job in jobs) if r is not None]
+        print(f"report only: {len(done)} of {len(jobs)} jobs finished", file=sys.stderr)
+        return done
     results = sweep.run_local(jobs, workers=args.workers)
     for res in results:
         if res["status"] == "failed":

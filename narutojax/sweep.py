@@ -61,14 +61,24 @@ def _finished(out: Path, job: dict) -> bool:
         return False
 
 
+def finished(job: dict) -> dict | None:
+    """The result of a job that has finished (as ``run_job`` would report it when skipping),
+    or None. For tables over a sweep still running elsewhere."""
+    out = Path(job["out"])
+    if not _finished(out, job):
+        return None
+    return {"job": job, "status": "skipped", "metrics": json.loads((out / "metrics.json").read_text())}
+
+
 def run_job(job: dict) -> dict:
     """Run one job, unless its folder holds this job's finished metrics (``job.json`` equal to
     ``job`` and a ``metrics.json``); a folder of another job (e.g. other steps) is run again.
     -> {"job", "status": "done" | "skipped" | "failed", "metrics" | "error"}."""
     out = Path(job["out"])
     done = out / "metrics.json"
-    if _finished(out, job):
-        return {"job": job, "status": "skipped", "metrics": json.loads(done.read_text())}
+    result = finished(job)
+    if result is not None:
+        return result
     done.unlink(missing_ok=True)
     out.mkdir(parents=True, exist_ok=True)
     (out / "job.json").write_text(json.dumps(job, indent=1, sort_keys=True))

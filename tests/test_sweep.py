@@ -49,11 +49,13 @@ def test_finished_jobs_are_skipped_and_changed_jobs_rerun(tmp_path, monkeypatch)
     jobs = sweep.make_jobs(["procedural:room"], 2, ["full"], 10, tmp_path, preset="debug")
     first = sweep.run_local(jobs, workers=1)
     assert [r["status"] for r in first] == ["done", "done"] and calls == [(10, 0), (10, 1)]
+    assert sweep.finished(jobs[1])["metrics"]["completion_ratio"] == 60.0
     again = sweep.run_local(jobs, workers=1)
     assert [r["status"] for r in again] == ["skipped", "skipped"] and len(calls) == 2
     assert again[1]["metrics"]["completion_ratio"] == 60.0
     # same folders, other steps: the old metrics must not be reused
     longer = sweep.make_jobs(["procedural:room"], 2, ["full"], 20, tmp_path, preset="debug")
+    assert sweep.finished(longer[0]) is None
     results = sweep.run_local(longer, workers=1)
     assert [r["status"] for r in results] == ["done", "done"] and calls[2:] == [(20, 0), (20, 1)]
     assert results[0]["metrics"]["completion_ratio"] == 70.0
