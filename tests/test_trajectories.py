@@ -115,9 +115,10 @@ def _surface_coverage(sensor, poses: np.ndarray, n_points: int = 40_000) -> floa
 
 
 def test_turning_orbit_sees_the_whole_room(room_sensor):
-    """The 400-frame orbit (every 4th frame rendered here) sees at least 90 % of the room's
-    surface; a view fixed to the orbit does not (that was the first design: 67 % completion)."""
-    turning = _surface_coverage(room_sensor, trajectories.orbit(room_sensor, 400)[::4])
-    fixed = _surface_coverage(room_sensor, trajectories.orbit(room_sensor, 400, turns=0.0)[::4])
+    """The 400-frame orbit (every 8th frame rendered here, 1/8 of the pixels) sees at least 90 % of
+    the room's surface (measured 96.9 %); a view fixed to the orbit does not (59 %; that was the
+    first design: 67 % completion)."""
+    turning = _surface_coverage(room_sensor, trajectories.orbit(room_sensor, 400)[::8])
+    fixed = _surface_coverage(room_sensor, trajectories.orbit(room_sensor, 400, turns=0.0)[::8])
     assert turning >= 92.0
-    assert fixed < 85.0
+    assert fixed < 80.0
