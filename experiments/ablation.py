@@ -1,5 +1,6 @@
 """The paper's ablation table: Full, w/o ActiveRay, Uncertainty Net, passive mapping with and
-without active rays; mean (and std) over trials of Acc / Comp / Comp ratio.
+without active rays; mean (and std) over trials of Acc / Comp / Comp ratio, over all scenes
+and per scene.
 
     python experiments/ablation.py --scenes procedural:room,procedural:office --trials 2 --steps 300
 """
@@ -22,14 +23,16 @@ ROWS = [
 def main() -> None:
     args = parser("ablation", "procedural:room,procedural:office", 300, 2).parse_args()
     results = run_sweep(args, [v for v, _, _ in ROWS])
-    header = ["variant", "Acc (cm)", "Acc std", "Comp (cm)", "Comp std", "Comp ratio (%)", "ratio std", "runs", "paper Acc / Comp / ratio (Replica)"]
+    header = ["scene", "variant", "Acc (cm)", "Acc std", "Comp (cm)", "Comp std", "Comp ratio (%)", "ratio std", "runs", "paper Acc / Comp / ratio (Replica)"]
+    scenes = sorted({r["job"]["scene"] for r in results})
     rows = []
-    for variant, label, paper in ROWS:
-        runs = [r["metrics"] for r in results if r["job"]["variant"] == variant]
-        acc, acc_s = mean_std(m.get("accuracy_cm") for m in runs)
-        comp, comp_s = mean_std(m.get("completion_cm") for m in runs)
-        ratio, ratio_s = mean_std(m.get("completion_ratio") for m in runs)
-        rows.append([label, acc, acc_s, comp, comp_s, ratio, ratio_s, len(runs), " / ".join(f"{p:.2f}" for p in paper)])
+    for scene in ["all scenes", *scenes] if len(scenes) > 1 else scenes:
+        for variant, label, paper in ROWS:
+            runs = [r["metrics"] for r in results if r["job"]["variant"] == variant and scene in ("all scenes", r["job"]["scene"])]
+            acc, acc_s = mean_std(m.get("accuracy_cm") for m in runs)
+            comp, comp_s = mean_std(m.get("completion_cm") for m in runs)
+            ratio, ratio_s = mean_std(m.get("completion_ratio") for m in runs)
+            rows.append([scene, label, acc, acc_s, comp, comp_s, ratio, ratio_s, len(runs), " / ".join(f"{p:.2f}" for p in paper)])
     notes = (
         f"Scenes: {args.scenes}; {args.trials} trial(s) each; {args.steps} steps; preset {args.preset}. "
         "GT: the procedural scene meshes, uncropped (they hold no unobservable faces); reconstructions culled by the run's cameras. "

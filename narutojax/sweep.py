@@ -51,14 +51,16 @@ def job_config(job: dict):
 
 def _finished(out: Path, job: dict) -> bool:
     """Whether ``out`` holds the metrics of this very job (same scene, variant, trial, steps,
-    preset and overrides: the folder name alone does not say the steps or the overrides)."""
+    preset and overrides: the folder name alone does not say the steps or the overrides). The
+    folder itself may have moved: ``out`` is not compared."""
     done, spec = out / "metrics.json", out / "job.json"
     if not (done.is_file() and spec.is_file()):
         return False
     try:
-        return json.loads(spec.read_text()) == job
+        recorded = json.loads(spec.read_text())
     except json.JSONDecodeError:
         return False
+    return {k: v for k, v in recorded.items() if k != "out"} == {k: v for k, v in job.items() if k != "out"}
 
 
 def finished(job: dict) -> dict | None:

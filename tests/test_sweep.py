@@ -59,6 +59,12 @@ def test_finished_jobs_are_skipped_and_changed_jobs_rerun(tmp_path, monkeypatch)
     results = sweep.run_local(longer, workers=1)
     assert [r["status"] for r in results] == ["done", "done"] and calls[2:] == [(20, 0), (20, 1)]
     assert results[0]["metrics"]["completion_ratio"] == 70.0
+    # a moved sweep folder is still finished
+    moved = tmp_path / "moved"
+    (tmp_path / "procedural_room").rename(moved)
+    relocated = [dict(job, out=job["out"].replace(str(tmp_path / "procedural_room"), str(moved))) for job in longer]
+    assert sweep.finished(relocated[0])["metrics"]["completion_ratio"] == 70.0
+    moved.rename(tmp_path / "procedural_room")
     # a metrics file without its job description (an interrupted or foreign folder) is rerun
     (tmp_path / "procedural_room" / "full" / "trial_0" / "job.json").unlink()
     assert sweep.run_job(longer[0])["status"] == "done" and len(calls) == 5
