@@ -67,6 +67,13 @@ def read_poses(path) -> np.ndarray:
     return out.astype(np.float32)
 
 
+def _view_pose(xy, z: float, yaw: float, pitch: float) -> np.ndarray:
+    """Camera-to-world (4, 4) at (x, y, z) looking along yaw (about +z from +x) and pitch (up > 0), radians."""
+    eye = np.array([xy[0], xy[1], z])
+    direction = np.array([np.cos(pitch) * np.cos(yaw), np.cos(pitch) * np.sin(yaw), np.sin(pitch)])
+    return np.asarray(geometry.look_at(eye, eye + direction))
+
+
 def _free_height(sensor, xy: np.ndarray, z: float, clearance: float) -> float:
     """Lift ``z`` in 10 cm steps until the point is ``clearance`` from all geometry."""
     top = float(sensor.scene.bound[2, 1]) - 0.3
@@ -132,9 +139,7 @@ def orbit(sensor, n_frames: int, laps: float = 2.0, turns: float | None = None, 
         z = _free_height(sensor, xy, floor + 1.4 + 0.3 * np.sin(3 * theta), clearance)
         yaw = theta + 2 * np.pi * turns * progress
         pitch = -0.2 - 0.75 * np.sin(5 * 2 * np.pi * progress)  # 5 sweeps from 55 deg down (floor) to 31 deg up (ceiling)
-        direction = np.array([np.cos(pitch) * np.cos(yaw), np.cos(pitch) * np.sin(yaw), np.sin(pitch)])
-        eye = np.array([xy[0], xy[1], z])
-        poses.append(np.asarray(geometry.look_at(eye, eye + direction)))
+        poses.append(_view_pose(xy, z, yaw, pitch))
     return limit_motion(np.stack(poses))
 
 
@@ -163,9 +168,7 @@ def lawn_mower(sensor, n_frames: int, spacing: float = 1.0, clearance: float = 0
         z = _free_height(sensor, xy, floor + 1.5, clearance)
         yaw = 2 * np.pi * s / 2.0
         pitch = -0.3 - 0.35 * np.sin(2 * np.pi * s / 3.1)
-        direction = np.array([np.cos(pitch) * np.cos(yaw), np.cos(pitch) * np.sin(yaw), np.sin(pitch)])
-        eye = np.array([xy[0], xy[1], z])
-        poses.append(np.asarray(geometry.look_at(eye, eye + direction)))
+        poses.append(_view_pose(xy, z, yaw, pitch))
     return limit_motion(np.stack(poses))
 
 

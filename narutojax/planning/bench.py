@@ -27,13 +27,10 @@ from .volumes import volumes_from_arrays
 
 
 def _median_ms(fn, repeats: int) -> float:
-    jax.block_until_ready(fn())
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        jax.block_until_ready(fn())
-        times.append((time.perf_counter() - start) * 1e3)
-    return float(np.median(times))
+    """``narutojax.bench.median_ms`` of a JAX computation, waited for on each call."""
+    from narutojax.bench import median_ms
+
+    return median_ms(lambda: jax.block_until_ready(fn()), repeats)
 
 
 def office_volumes(seed: int = 0):

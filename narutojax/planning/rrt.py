@@ -11,8 +11,10 @@ Each iteration (one ``lax.while_loop`` step):
 A segment is free when the agent sphere is free (SDF > agent_radius + collision_margin, inside
 the bound) at samples at most ``collision_step`` apart, checked from the tree TOWARD the new
 node / goal (the reference checks them backwards from the goal and lets paths cross walls).
-The 2 mm default margin covers the dip of the trilinear SDF between two samples 2 cm apart
-inside a cell (|d^2 f / dt^2| <= 4 / voxel for a 1-Lipschitz SDF, so the dip is <= h^2 / (2 voxel)).
+The 3 cm default margin covers the trilinear SDF of a 0.1 m distance volume overestimating the
+clearance near convex edges and thin legs (up to 2 cm measured over 100 seeded pairs per preset,
+experiments/rrt_ablation.py), and the dip between two samples 2 cm apart inside a cell
+(|d^2 f / dt^2| <= 4 / voxel for a 1-Lipschitz SDF, so the dip is <= h^2 / (2 voxel) = 2 mm).
 Steps are ``rrt_step`` long, the last one of a line may be shorter.
 """
 
