@@ -79,6 +79,7 @@ class MappingConfig:
     w_free: float = 10.0  # free-space loss weight
     w_smooth: float = 1e-6  # feature smoothness loss weight
     w_uncertainty: float = 0.005  # Kendall uncertainty loss weight
+    kendall_geometry: bool = True  # Eq. 8 trains the geometry too (through d_hat and the weights in sigma_hat^2); False: only sigma^2
     smooth_lattice: int = 32  # points per side of the random smoothness lattice
     smooth_spacing: float = 0.1  # lattice spacing in metres
     smooth_margin: float = 0.05  # the smoothness lattice keeps this far inside the bound (metres)

@@ -46,15 +46,15 @@ def test_sdf_and_free_space_losses_by_hand():
     assert abs(got_band - band_sum / 18 * (1 - n_band / total)) < 1e-7
 
 
-def test_uncertainty_loss_per_ray_and_gradient_only_into_sigma():
+def test_uncertainty_loss_per_ray_and_sigma_only_gradient():
     depth_hat = jnp.array([2.1, 1.0, 3.3, 0.7])
     sigma2 = jnp.array([0.04, 0.5, 0.2, 1.0])
     depth = jnp.array([2.0, 0.0, 3.0, 1.0])
     got = float(losses.uncertainty_loss(depth_hat, sigma2, depth))
     want = np.mean([(0.1**2) / (2 * 0.04) + 0.5 * np.log(0.04), (0.3**2) / (2 * 0.2) + 0.5 * np.log(0.2), (0.3**2) / (2 * 1.0) + 0.5 * np.log(1.0)])
     assert abs(got - want) < 1e-5
-    g_depth, g_sigma = jax.grad(losses.uncertainty_loss, argnums=(0, 1))(depth_hat, sigma2, depth)
-    assert np.all(np.asarray(g_depth) == 0.0)  # d_hat under stop_gradient
+    g_depth, g_sigma = jax.grad(lambda a, b, c: losses.uncertainty_loss(a, b, c, train_geometry=False), argnums=(0, 1))(depth_hat, sigma2, depth)
+    assert np.all(np.asarray(g_depth) == 0.0)  # sigma-only form: d_hat under stop_gradient
     # d/dsigma2 of e^2 / (2 s) + log(s) / 2 is (s - e^2) / (2 s^2), over 3 valid rays; ray 1 has none
     e2 = np.array([0.01, 0.0, 0.09, 0.09])
     s = np.asarray(sigma2)
@@ -100,6 +100,7 @@ def test_mapping_losses_uses_rendered_values():
     rendered = Rendered(
         rgb=jnp.full((2, 3), 0.5), depth=jnp.array([1.0, 2.0]), sigma2=jnp.array([0.1, 0.2]),
         z=jnp.array([[0.5, 0.95, 1.05], [1.0, 1.9, 2.5]]), sdf=jnp.zeros((2, 3)), weights=jnp.full((2, 3), 1 / 3),
+        observed=jnp.ones((2, 3), bool),
     )
     from narutojax.mapping.frame import RayBatch
 
@@ -109,3 +110,55 @@ def test_mapping_losses_uses_rendered_values():
     assert abs(float(terms["depth"]) - 0.02) < 1e-6
     want_unc = 0.5 * (0.5 * np.log(0.1) + 0.04 / 0.4 + 0.5 * np.log(0.2))
     assert abs(float(terms["uncertainty"]) - want_unc) < 1e-5
+
+
+def _eq8_setup(kendall_geometry):
+    """A tiny field, three rays (one without depth) and the Eq. 8 term as a function of the geometry MLP's weights."""
+    from narutojax.mapping.field import make_field
+    from narutojax.mapping.frame import RayBatch
+    from narutojax.mapping.render import render_rays
+
+    cfg = MappingConfig(n_levels=4, log2_table_size=10, base_resolution=4, finest_voxel=0.1, n_stratified=8, n_importance=4, kendall_geometry=kendall_geometry)
+    bound = [[-1.0, 1.0], [-1.0, 3.0], [-1.0, 1.0]]
+    field = make_field(cfg, bound)
+    params = field.init(jax.random.PRNGKey(0))
+    params = params.replace(table=params.table * 3e3, uncertainty=params.uncertainty - 6.0)  # non-trivial SDF, sigma^2 ~ 0.01 + 0.05
+    rays = RayBatch(
+        origins=jnp.zeros((3, 3)),
+        directions=jnp.array([[0.0, 1.0, 0.0], [0.1, 1.0, 0.2], [-0.3, 1.0, 0.0]]),
+        rgb=jnp.full((3, 3), 0.5),
+        depth=jnp.array([2.0, 0.0, 1.5]),
+    )
+    key = jax.random.PRNGKey(1)
+
+    def term(geo):
+        p = params.replace(decoders={**params.decoders, "geo": geo})
+        out = render_rays(field, p, key, rays, 5.0, geometry_in_sigma2=cfg.kendall_geometry)
+        return losses.uncertainty_loss(out.depth, out.sigma2, rays.depth, cfg.kendall_geometry)
+
+    return params.decoders["geo"], term
+
+
+def test_eq8_trains_the_geometry_and_matches_finite_differences():
+    geo, term = _eq8_setup(True)
+    grads = jax.jit(jax.grad(term))(geo)
+    f = jax.jit(term)
+    rng = np.random.default_rng(0)
+    for layer in range(2):
+        g = np.asarray(grads[layer])
+        assert np.abs(g).max() > 0
+        for _ in range(3):  # directional central differences over the 20 largest entries (float32 signal)
+            top = np.abs(g) >= np.sort(np.abs(g).ravel())[-20]
+            direction = rng.standard_normal(g.shape).astype(np.float32) * top
+            direction /= np.linalg.norm(direction)
+            h = 1e-3
+            plus = [w + h * direction if i == layer else w for i, w in enumerate(geo)]
+            minus = [w - h * direction if i == layer else w for i, w in enumerate(geo)]
+            fd = (float(f(plus)) - float(f(minus))) / (2 * h)
+            analytic = float(np.sum(g * direction))
+            assert abs(analytic) > 1e-3 and abs(fd - analytic) <= 0.03 * abs(analytic), (layer, fd, analytic)
+
+
+def test_sigma_only_form_leaves_the_geometry_alone():
+    geo, term = _eq8_setup(False)
+    assert all(float(jnp.abs(g).max()) == 0.0 for g in jax.jit(jax.grad(term))(geo))

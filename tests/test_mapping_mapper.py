@@ -1,5 +1,7 @@
 """The map update on a synthetic wall: uncertainty behaviour, finiteness reporting, Uncertainty Net."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -81,6 +83,41 @@ def test_untouched_voxels_keep_their_initial_value_and_observed_ones_drop(traine
     assert np.all(sigma2 < 0.1)
     raw_wall = np.asarray(jax.vmap(lambda p: grid_lookup(spec, state.params.uncertainty, p))(wall))
     assert np.all(raw_wall < CFG.uncertainty_init - 3.0)
+
+
+def _never_observed(spec, slack: float):
+    """Vertices no sample of a clean wall frame can reach: beyond the wall by tr + slack, or farther
+    than ``slack`` from the camera's frustum (|x| <= y / 3, |z| <= y / 4, y >= 0). -> (nx, ny, nz) bool."""
+    ii, jj, kk = np.meshgrid(*[np.arange(n) for n in spec.shape], indexing="ij")
+    x, y, z = (spec.origin[a] + idx * spec.voxel for a, idx in enumerate((ii, jj, kk)))
+    behind = y > WALL_Y + CFG.truncation + slack
+    outside = (y < -slack) | ((np.abs(x) - y / 3) / np.sqrt(1 + 1 / 9) > slack) | ((np.abs(z) - y / 4) / np.sqrt(1 + 1 / 16) > slack)
+    return behind | outside
+
+
+def test_uncertainty_changes_only_where_a_ray_observed_from_the_first_iteration_on():
+    """Paper section 3.2: a clean wall, first frame, 1 then 200 iterations: every vertex that no sample in
+    [0, D + tr] can touch (one voxel diagonal of trilinear support) holds exactly its initial value."""
+    cfg = dataclasses.replace(CFG, first_frame_iters=200)
+    mapper = mapper_lib.make_mapper(cfg, CAMERA, BOUND, capacity=2)
+    key = jax.random.PRNGKey(3)
+    frame = wall_frame(key, mapper, noise=0.0)
+    state = mapper.add_keyframe(mapper.init(key), frame)
+    spec = mapper.field.grid_spec
+    untouchable = _never_observed(spec, np.sqrt(3) * spec.voxel)
+    behind = untouchable & (np.arange(spec.shape[1])[None, :, None] * spec.voxel + spec.origin[1] > WALL_Y)
+    assert behind.sum() > 300 and untouchable.sum() > 1000
+    done = 0
+    for n_iters in (1, cfg.uncertainty_every - 1, 200 - cfg.uncertainty_every):  # the first uncertainty step, then the rest
+        state, metrics = mapper.update(state, jax.random.fold_in(key, done), frame, n_iters)
+        mapper_lib.check_finite(metrics, done)
+        done += n_iters
+        grid = np.asarray(state.params.uncertainty)
+        assert np.all(grid[untouchable] == cfg.uncertainty_init), (done, int((grid[untouchable] != cfg.uncertainty_init).sum()))
+    assert done == 200
+    wall = jnp.array([[0.3, WALL_Y, 0.0], [-0.3, WALL_Y, 0.2], [0.1, WALL_Y, -0.2]])
+    sigma2 = np.asarray(jax.vmap(lambda p: mapper.field.uncertainty(state.params, p))(wall))
+    assert np.all(sigma2 < 0.2)  # observed: down from softplus(3) + 0.01 = 3.06
 
 
 def test_noisy_region_is_more_uncertain(trained):

@@ -47,6 +47,16 @@ def reference_weights(sdf, z, k, tr):
     return np.array([wi / total for wi in w])
 
 
+def reference_sigma2_hat(w, sigma2, z, depth, points, lo, hi, tr):
+    """Loop form of Eq. 8's sigma_hat^2 over the observed samples (valid D, z <= D + tr, inside the bound)."""
+    obs = [depth > 0 and zi <= depth + tr and all(lo[a] <= p[a] <= hi[a] for a in range(3)) for zi, p in zip(z, points)]
+    total = sum(wi for wi, o in zip(w, obs) if o)
+    if total > 1e-6:
+        return sum(wi * si for wi, si, o in zip(w, sigma2, obs) if o) / total
+    chosen = [si for si, o in zip(sigma2, obs) if o]
+    return sum(chosen) / len(chosen) if chosen else 1.0
+
+
 def test_weights_composite_vs_numpy_loop():
     rng = np.random.default_rng(0)
     n, m = 12, 20
@@ -58,35 +68,47 @@ def test_weights_composite_vs_numpy_loop():
     rgb = rng.uniform(0, 1, (n, m, 3)).astype(np.float32)
     sigma2 = rng.uniform(0.01, 3, (n, m)).astype(np.float32)
     w = np.asarray(jax.vmap(lambda s, zz: render.ray_weights(s, zz, 10.0, 0.1))(jnp.asarray(sdf), jnp.asarray(z)))
-    c, d, s2 = (np.asarray(a) for a in jax.vmap(render.composite)(jnp.asarray(w), jnp.asarray(z), jnp.asarray(rgb), jnp.asarray(sigma2)))
+    c, d = (np.asarray(a) for a in jax.vmap(render.composite)(jnp.asarray(w), jnp.asarray(z), jnp.asarray(rgb)))
+    # observed depths: some before the rendered surface (weight beyond D + tr is not observed), one invalid
+    depth = (surface[:, 0] + rng.uniform(-0.4, 0.1, n)).astype(np.float32)
+    depth[2] = 0.0
+    points = np.stack([np.zeros_like(z), z, np.zeros_like(z)], -1)
+    lo, hi = np.array([-1.0, 0.0, -1.0]), np.array([1.0, 4.2, 1.0])  # samples beyond y = 4.2 are outside
+    obs = jax.vmap(lambda zz, dd, pp: render.observed_samples(zz, dd, pp, 0.1, jnp.asarray(lo), jnp.asarray(hi)))(
+        jnp.asarray(z), jnp.asarray(depth), jnp.asarray(points)
+    )
+    s2 = np.asarray(jax.vmap(render.composite_sigma2)(jnp.asarray(w), jnp.asarray(sigma2), obs))
     for i in range(n):
         wr = reference_weights(sdf[i].astype(np.float64), z[i].astype(np.float64), 10.0, 0.1)
         np.testing.assert_allclose(w[i], wr, atol=1e-6)
         np.testing.assert_allclose(c[i], (wr[:, None] * rgb[i]).sum(0), atol=1e-5)
         np.testing.assert_allclose(d[i], (wr * z[i]).sum(), atol=1e-5)
-        want_s2 = (wr * sigma2[i]).sum() / wr.sum() if wr.sum() > 1e-6 else sigma2[i].mean()
+        want_s2 = reference_sigma2_hat(wr, sigma2[i], z[i], depth[i], points[i], lo, hi, 0.1)
         np.testing.assert_allclose(s2[i], want_s2, rtol=1e-5)
+    assert s2[2] == 1.0  # no valid depth: nothing observed
     # weights vanish on ray 1 beyond its early crossing at sample 5 (+ tr)
     assert np.all(w[1][z[1] >= z[1][4] + 0.1] == 0.0)
 
 
-def test_sigma2_hat_falls_back_to_mean_when_weights_vanish():
+def test_sigma2_hat_falls_back_to_mean_of_observed_when_weights_vanish():
     z = jnp.linspace(0.5, 4.5, 20)
     w = render.ray_weights(jnp.full((20,), 30.0), z, 10.0, 0.1)  # sigmoid(-300) underflows
     s2 = jnp.linspace(0.1, 2.0, 20)
-    _, _, s2_hat = render.composite(w, z, jnp.zeros((20, 3)), s2)
+    observed = z <= 2.0
+    s2_hat = render.composite_sigma2(w, s2, observed)
     assert float(jnp.sum(w)) == 0.0
-    np.testing.assert_allclose(float(s2_hat), float(jnp.mean(s2)), rtol=1e-6)
+    np.testing.assert_allclose(float(s2_hat), float(jnp.mean(s2[observed])), rtol=1e-6)
 
 
-def test_sigma2_hat_gradient_is_zero_on_masked_samples():
+def test_sigma2_hat_gradient_is_zero_on_unobserved_and_weightless_samples():
     z = jnp.linspace(0.5, 4.5, 20)
-    sdf = (2.0 - z) / 0.1
+    sdf = (2.2 - z) / 0.1  # the map's surface at 2.2 m, the sensor saw 2.0 m
     w = render.ray_weights(sdf, z, 10.0, 0.1)
-    grad = jax.grad(lambda s2: render.composite(w, z, jnp.zeros((20, 3)), s2)[2])(jnp.ones(20))
-    masked = np.asarray(w) == 0
-    assert masked.any()
-    assert np.all(np.asarray(grad)[masked] == 0.0)
+    observed = render.observed_samples(z, jnp.float32(2.0), jnp.stack([jnp.zeros(20), z, jnp.zeros(20)], -1), 0.1, jnp.full(3, -9.0), jnp.full(3, 9.0))
+    grad = np.asarray(jax.grad(lambda s2: render.composite_sigma2(w, s2, observed))(jnp.ones(20)))
+    assert np.any(np.asarray(w)[~np.asarray(observed)] > 1e-3)  # rendering weight lies beyond D + tr
+    assert np.all(grad[~np.asarray(observed)] == 0.0)
+    assert np.any(grad > 0)
 
 
 def test_render_rays_matches_pointwise_field():
@@ -114,5 +136,6 @@ def test_render_rays_matches_pointwise_field():
         w = reference_weights(np.asarray(sdf, np.float64), np.asarray(z, np.float64), cfg.sharpness, cfg.truncation)
         np.testing.assert_allclose(out.depth[i], (w * np.asarray(z)).sum(), atol=1e-4)
         np.testing.assert_allclose(out.rgb[i], (w[:, None] * np.asarray(rgb)).sum(0), atol=1e-5)
-        want_s2 = (w * np.asarray(s2)).sum() / w.sum() if w.sum() > 1e-6 else np.asarray(s2).mean()
+        lo, hi = np.array(bound)[:, 0], np.array(bound)[:, 1]
+        want_s2 = reference_sigma2_hat(w, np.asarray(s2), np.asarray(z), float(rays.depth[i]), np.asarray(pts), lo, hi, cfg.truncation)
         np.testing.assert_allclose(out.sigma2[i], want_s2, rtol=1e-4)

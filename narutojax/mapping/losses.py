@@ -13,11 +13,14 @@ s the SDF in truncation units:
 - smoothness: squared forward differences of the raw hash features on a random lattice, summed
   and divided by the lattice size (Co-SLAM);
 - uncertainty (Kendall, paper Eq. 8): mean over valid rays of
-  (d_hat - D)^2 / (2 sigma_hat^2) + 0.5 log sigma_hat^2, per ray (not an M x M broadcast).
-  d_hat and the weights inside sigma_hat^2 are under ``stop_gradient``: this term trains only the
-  uncertainty (grid or net), the geometry learns from the depth loss alone. Otherwise the term
-  would also push the geometry to reduce error where sigma is small and ignore it where sigma is
-  large (1 / sigma^2 reweighting), i.e. learn least where the map is worst.
+  (d_hat - D)^2 / (2 sigma_hat^2) + 0.5 log sigma_hat^2, per ray (not an M x M broadcast), with
+  sigma_hat^2 composited over the observed samples only (``render.observed_samples``).
+  ``MappingConfig.kendall_geometry`` (default True, the paper): the term trains the geometry too,
+  through d_hat and the weights inside sigma_hat^2 (Eq. 8 is the paper's depth loss). False: d_hat
+  and those weights are under ``stop_gradient`` and the term trains only the uncertainty (grid or
+  net); the geometry then learns depth from the plain depth loss alone.
+  The plain depth loss (Co-SLAM's, weight ``w_depth``) is kept beside Eq. 8 in both forms
+  (``w_depth=0`` gives the paper's "Eq. 8 replaces it"; docs/DEVIATIONS.md).
 """
 
 from __future__ import annotations
@@ -69,10 +72,14 @@ def sdf_losses(z, sdf, depth, truncation: float) -> tuple[jax.Array, jax.Array]:
     return band_loss, free
 
 
-def uncertainty_loss(depth_hat, sigma2_hat, depth) -> jax.Array:
-    """Kendall depth-uncertainty loss, gradient only into sigma_hat^2. depth_hat, sigma2_hat, depth: (N,) -> ()."""
+def uncertainty_loss(depth_hat, sigma2_hat, depth, train_geometry: bool = True) -> jax.Array:
+    """Kendall depth-uncertainty loss (Eq. 8). depth_hat, sigma2_hat, depth: (N,) -> ().
+
+    train_geometry: gradient flows into depth_hat (Eq. 8 as written); False: only into sigma2_hat.
+    """
     valid = valid_depth(depth)
-    err2 = (jax.lax.stop_gradient(depth_hat) - jnp.where(valid, depth, 0.0)) ** 2
+    d_hat = depth_hat if train_geometry else jax.lax.stop_gradient(depth_hat)
+    err2 = (d_hat - jnp.where(valid, depth, 0.0)) ** 2
     per_ray = err2 / (2.0 * sigma2_hat) + 0.5 * jnp.log(sigma2_hat)
     return _masked_mean(per_ray, valid)
 
@@ -111,7 +118,7 @@ def mapping_losses(cfg, rendered: Rendered, rays) -> dict:
         "depth": depth_loss(rendered.depth, rays.depth),
         "sdf": sdf_loss,
         "free": free_loss,
-        "uncertainty": uncertainty_loss(rendered.depth, rendered.sigma2, rays.depth),
+        "uncertainty": uncertainty_loss(rendered.depth, rendered.sigma2, rays.depth, cfg.kendall_geometry),
     }
 
 

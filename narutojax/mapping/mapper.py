@@ -124,7 +124,7 @@ def make_mapper(mapping_cfg: MappingConfig, camera_cfg: CameraConfig, bound, cap
         return state.replace(keyframes=keyframes.add(state.keyframes, frame))
 
     def loss_fn(params: FieldParams, key, rays, lattice):
-        rendered = render_rays(field, params, key, rays, far)
+        rendered = render_rays(field, params, key, rays, far, geometry_in_sigma2=cfg.kendall_geometry)
         terms = losses.mapping_losses(cfg, rendered, rays)
         terms["smooth"] = losses.smoothness_loss(field.hash_spec, params.table, lattice)
         total = losses.total_loss(cfg, terms)

@@ -11,6 +11,13 @@ both keeps the band samples from sitting at fixed offsets), clamped to z >= 0 an
 Weights (Co-SLAM ``sdf2weights``): w_i = sigmoid(k s_i) sigmoid(-k s_i) with k = sharpness and s
 in truncation units; samples beyond tr past the first sign change of s are dropped (with no sign
 change the "first change" is sample 0, as in Co-SLAM); weights are normalised (+1e-8).
+
+Uncertainty (paper section 3.2: "only the uncertainties in regions that have been observed are
+modified"): sigma_hat^2 of Eq. 8 is composited over the OBSERVED samples only: the ray has a valid
+depth D, the sample lies at z <= D + tr (in front of the surface or in its truncation band) and
+inside the bound. A young SDF puts rendering weight behind the measured surface; without this
+mask that weight would pull sigma^2 down in space no ray has seen, and samples outside the bound
+would be clamped onto the grid's border vertices.
 """
 
 from __future__ import annotations
@@ -47,19 +54,34 @@ def ray_weights(sdf, z, sharpness: float, truncation: float) -> jax.Array:
     return w / (jnp.sum(w) + 1e-8)
 
 
-def composite(weights, z, rgb, sigma2) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """Rendered colour, depth and sigma_hat^2 (paper Eq. 8) of one ray.
+def composite(weights, z, rgb) -> tuple[jax.Array, jax.Array]:
+    """Rendered colour and depth of one ray. weights: (M,) normalised, z: (M,), rgb: (M, 3) -> colour (3,), depth ()."""
+    return jnp.sum(weights[:, None] * rgb, axis=0), jnp.sum(weights * z)
 
-    weights: (M,) normalised, z: (M,), rgb: (M, 3), sigma2: (M,) -> colour (3,), depth (), sigma2_hat ().
-    sigma_hat^2 = sum w sigma^2 / sum w; a ray whose weights all vanish (sum < 1e-6) falls back to
-    the mean sigma^2 of its samples. Samples of weight 0 get exactly zero gradient otherwise.
+
+def observed_samples(z, depth, points, truncation: float, bound_lo, bound_hi) -> jax.Array:
+    """Which samples of one ray observed space. z: (M,), depth: () (<= 0 or non-finite: none),
+    points: (M, 3), bound_lo / bound_hi: (3,) -> (M,) bool: valid depth, z <= D + tr, inside the bound."""
+    valid = jnp.isfinite(depth) & (depth > 0)
+    inside = jnp.all((points >= bound_lo[None, :]) & (points <= bound_hi[None, :]), axis=-1)
+    return valid & (z <= jnp.where(valid, depth, 0.0) + truncation) & inside
+
+
+def composite_sigma2(weights, sigma2, observed) -> jax.Array:
+    """sigma_hat^2 (paper Eq. 8) of one ray over its observed samples.
+
+    weights: (M,) normalised, sigma2: (M,), observed: (M,) bool -> ().
+    sigma_hat^2 = sum w sigma^2 / sum w over the observed samples; when their weights vanish
+    (sum < 1e-6) it is the mean sigma^2 of the observed samples, and a ray with none observed
+    gets the constant 1 (it is masked out of the loss, and no gradient reaches any sigma^2).
     """
-    color = jnp.sum(weights[:, None] * rgb, axis=0)
-    depth = jnp.sum(weights * z)
-    total = jnp.sum(weights)
+    w = jnp.where(observed, weights, 0.0)
+    total = jnp.sum(w)
     some = total > 1e-6
-    sigma2_hat = jnp.where(some, jnp.sum(weights * sigma2) / jnp.where(some, total, 1.0), jnp.mean(sigma2))
-    return color, depth, sigma2_hat
+    n_obs = jnp.sum(observed)
+    weighted = jnp.sum(w * sigma2) / jnp.where(some, total, 1.0)
+    mean_obs = jnp.sum(jnp.where(observed, sigma2, 0.0)) / jnp.maximum(n_obs, 1)
+    return jnp.where(some, weighted, jnp.where(n_obs > 0, mean_obs, 1.0))
 
 
 @struct.dataclass
@@ -68,27 +90,35 @@ class Rendered:
 
     rgb: jax.Array  # (N, 3) rendered colour
     depth: jax.Array  # (N,) rendered z-depth
-    sigma2: jax.Array  # (N,) sigma_hat^2, weights under stop_gradient (trains only the uncertainty)
+    sigma2: jax.Array  # (N,) sigma_hat^2 over the observed samples (Eq. 8)
     z: jax.Array  # (N, M) sample depths
     sdf: jax.Array  # (N, M) SDF at the samples, truncation units
     weights: jax.Array  # (N, M) normalised weights
+    observed: jax.Array  # (N, M) bool samples that may train the uncertainty (``observed_samples``)
 
 
-def render_rays(field, params, key, rays, far: float) -> Rendered:
+def render_rays(field, params, key, rays, far: float, geometry_in_sigma2: bool = True) -> Rendered:
     """Sample, query and composite a batch of rays.
 
     field: ``Field``, params: ``FieldParams``, rays: ``RayBatch`` of N rays, far: metres.
+    geometry_in_sigma2: the weights inside sigma_hat^2 carry gradient to the geometry (Eq. 8 as
+    written); False puts them under ``stop_gradient`` (sigma_hat^2 then trains only sigma^2).
     """
     cfg = field.cfg
     n = rays.depth.shape[0]
     keys = jax.random.split(key, n)
+    depth = jnp.where(jnp.isfinite(rays.depth), rays.depth, 0.0)
     sample = lambda k, d: sample_depths(k, d, far, cfg.n_stratified, cfg.n_importance, cfg.truncation)
-    z = jax.vmap(sample)(keys, jnp.where(jnp.isfinite(rays.depth), rays.depth, 0.0))  # (N, M)
+    z = jax.vmap(sample)(keys, depth)  # (N, M)
     m = z.shape[1]
     points = rays.origins[:, None, :] + z[:, :, None] * rays.directions[:, None, :]  # (N, M, 3)
     sdf, rgb, sigma2 = field.query_batch(params, points.reshape(n * m, 3))
     sdf, rgb, sigma2 = sdf.reshape(n, m), rgb.reshape(n, m, 3), sigma2.reshape(n, m)
     weights = jax.vmap(lambda s, zz: ray_weights(s, zz, cfg.sharpness, cfg.truncation))(sdf, z)
-    color, depth, _ = jax.vmap(composite)(weights, z, rgb, sigma2)
-    _, _, sigma2_hat = jax.vmap(composite)(jax.lax.stop_gradient(weights), z, jax.lax.stop_gradient(rgb), sigma2)
-    return Rendered(rgb=color, depth=depth, sigma2=sigma2_hat, z=z, sdf=sdf, weights=weights)
+    color, rendered_depth = jax.vmap(composite)(weights, z, rgb)
+    lo = jnp.asarray(field.hash_spec.bound_min, jnp.float32)
+    hi = lo + jnp.asarray(field.hash_spec.bound_extent, jnp.float32)
+    observed = jax.vmap(lambda zz, d, p: observed_samples(zz, d, p, cfg.truncation, lo, hi))(z, depth, points)
+    sigma_weights = weights if geometry_in_sigma2 else jax.lax.stop_gradient(weights)
+    sigma2_hat = jax.vmap(composite_sigma2)(sigma_weights, sigma2, observed)
+    return Rendered(rgb=color, depth=rendered_depth, sigma2=sigma2_hat, z=z, sdf=sdf, weights=weights, observed=observed)
