@@ -146,6 +146,9 @@ class PlanningConfig:
     goal_batch: int = 256  # goals per lax.map batch of the aggregation (bounds memory)
     pair_capacity: float = 0.2  # share of a batch's goal-target pairs whose visibility is tested compactly (more: dense)
     stay_steps: int = 5  # after a failed plan, Stay this many steps before planning again (a map update comes every 5)
+    escape: bool = True  # when the map puts the agent in its collision zone, first move to the nearest free lattice point (ours; False: plan anyway, the paper)
+    escape_max_dist: float = 1.0  # the escape target lies within this distance (metres); none there: Stay
+    ban_map_updates: int = 10  # a goal whose plan failed from a free start is banned for this many map updates (0: for good, the paper)
 
 
 @dataclass(frozen=True)

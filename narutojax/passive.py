@@ -69,13 +69,14 @@ def map_frames(config: Config, sensor, poses: np.ndarray, key, progress=None):
 
 
 def run_passive(config: Config, trajectory: str, steps: int, out_dir, active_rays: bool | None = None) -> dict:
-    """Passive mapping end to end; writes mesh.ply, metrics.json, trajectory.txt, slices.png to out_dir.
+    """Passive mapping end to end; writes mesh.ply, uncertainty.npz, metrics.json, trajectory.txt, slices.png to out_dir.
 
     -> the metrics dict (Acc / Comp / Comp ratio / MAD and timing).
     """
     from narutojax import config as C
     from narutojax.eval.evaluate import evaluate
     from narutojax.eval.report import write_metrics_json
+    from narutojax.mapping import uncertainty_file
     from narutojax.mapping.mesh import map_queries
     from narutojax.viz.plots import save_slices
 
@@ -93,6 +94,7 @@ def run_passive(config: Config, trajectory: str, steps: int, out_dir, active_ray
     map_seconds = time.perf_counter() - start
     mesh, volumes = extract_outputs(mapper, state, config)
     mesh.export(out / "mesh.ply")
+    uncertainty_file.save(out / "uncertainty.npz", mapper.field, state.params)
     save_slices(out / "slices.png", np.asarray(volumes.sdf), np.asarray(volumes.uncertainty), scene.bound, title=f"{scene.name} passive {trajectory}")
     _, sdf_m = map_queries(mapper.field, state.params, config.mapping.truncation)
     metrics = evaluate(mesh, scene, poses, config.camera, cull=True, sdf_fn=sdf_m, n_points=config.loop.eval_points, seed=config.loop.seed)

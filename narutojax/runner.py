@@ -3,7 +3,7 @@
 ``run(config)`` is the Python API behind ``narutojax run`` and ``make demo``. It owns all I/O:
 a tqdm progress bar, orbax checkpoints every ``loop.checkpoint_every`` steps, on Ctrl-C and at the
 end, exact resume from a run folder, mesh snapshots, and the run's files:
-config.json, mesh.ply, trajectory.txt (TUM), trajectory.png, curves.png, slices.png,
+config.json, mesh.ply, uncertainty.npz, trajectory.txt (TUM), trajectory.png, curves.png, slices.png,
 metrics.json and timing.json.
 """
 
@@ -226,6 +226,7 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
     """Final mesh, metrics, timing and figures of a finished run of ``config``. -> (metrics, timing)."""
     from narutojax.eval.evaluate import evaluate
     from narutojax.eval.report import to_json_ready
+    from narutojax.mapping import uncertainty_file
     from narutojax.mapping.mesh import extract_mesh, map_queries
     from narutojax.viz.plots import save_curves, save_slices
     from narutojax.viz.preview import floor_plan, save_floor_plan
@@ -262,6 +263,7 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
     if out is not None:
         mesh.export(out / "mesh.ply")
         np.savez(out / "records.npz", **records)
+        uncertainty_file.save(out / "uncertainty.npz", loop.mapper.field, state.mapper.params)
         trajectories.write_tum(out / "trajectory.txt", poses)
         image, extent = floor_plan(sensor, resolution=0.03)
         save_floor_plan(out / "trajectory.png", image, extent, title=f"{scene.name}: {steps} steps, {metrics['trajectory_length_m']:.1f} m", trajectory=poses[:, :3, 3])
@@ -323,9 +325,9 @@ def _planning_timing(loop, state) -> dict:
     step = jax.jit(loop.planner.step)
     out = {"planning_step_ms": median_ms(lambda: jax.block_until_ready(step(replanning, key, vol, pose)[1]), repeats=3)}
     reachable = reachability_mask(key, vol, position, cfg)
-    found = goal_search(vol, goals, reachable, ~state.planner.unreachable, cfg, position)
+    found = goal_search(vol, goals, reachable, loop.planner.allowed_goals(state.planner), cfg, position)
     out["reachability_ms"] = median_ms(lambda: jax.block_until_ready(reachability_mask(key, vol, position, cfg)), repeats=3)
-    out["goal_search_ms"] = median_ms(lambda: jax.block_until_ready(goal_search(vol, goals, reachable, ~state.planner.unreachable, cfg, position).goal), repeats=3)
+    out["goal_search_ms"] = median_ms(lambda: jax.block_until_ready(goal_search(vol, goals, reachable, loop.planner.allowed_goals(state.planner), cfg, position).goal), repeats=3)
     if bool(found.found):
         out["rrt_ms"] = median_ms(lambda: jax.block_until_ready(plan_with_retry(key, vol, position, found.goal, cfg).path), repeats=3)
     return out

@@ -26,7 +26,7 @@ def uninterrupted(tmp_path_factory):
 
 def test_run_writes_every_output(uninterrupted):
     out, result = uninterrupted
-    for name in ("config.json", "mesh.ply", "trajectory.txt", "trajectory.png", "curves.png", "slices.png", "metrics.json", "timing.json", "records.npz"):
+    for name in ("config.json", "mesh.ply", "trajectory.txt", "trajectory.png", "curves.png", "slices.png", "metrics.json", "timing.json", "records.npz", "uncertainty.npz"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["steps"] == 20 and metrics["gt_collisions"] == 0
@@ -38,6 +38,30 @@ def test_run_writes_every_output(uninterrupted):
     timing = json.loads((out / "timing.json").read_text())
     assert timing["sim_ms_per_frame"] > 0 and timing["mapping_update_ms"] > 0
     assert timing["planning_step_ms"] > 0 and timing["goal_search_ms"] > 0 and timing["reachability_ms"] > 0
+
+
+def test_uncertainty_file_holds_the_grid(uninterrupted):
+    from narutojax.mapping import uncertainty_file
+
+    out, _ = uninterrupted
+    data = uncertainty_file.load(out / "uncertainty.npz")
+    cfg = C.load(out / "config.json")
+    sigma2, origin, voxel = data["sigma2"], data["origin"], float(data["voxel"])
+    assert sigma2.dtype == np.float32 and sigma2.ndim == 3
+    assert float(data["initial_sigma2"]) == pytest.approx(np.log1p(np.exp(cfg.mapping.uncertainty_init)) + cfg.mapping.uncertainty_min, rel=1e-6)
+    assert voxel == pytest.approx(cfg.mapping.uncertainty_voxel)
+    # vertex (0, 0, 0) at the bound's minimum, the last vertex at or just past its maximum
+    from narutojax import scenes
+
+    bound = np.asarray(scenes.load(cfg.scene.spec, cfg.scene).bound)
+    np.testing.assert_allclose(origin, bound[:, 0], atol=1e-6)
+    far_corner = origin + (np.array(sigma2.shape) - 1) * voxel
+    assert np.all(far_corner >= bound[:, 1] - 1e-5) and np.all(far_corner < bound[:, 1] + voxel)
+    # observed vertices dropped, most of the grid (never seen in 20 steps) holds its start value
+    assert sigma2.min() < 0.5 * float(data["initial_sigma2"])
+    assert np.mean(sigma2 == data["initial_sigma2"]) > 0.3
+    with pytest.raises(FileNotFoundError, match="nowhere.npz"):
+        uncertainty_file.load(out / "nowhere.npz")
 
 
 def test_resume_gives_the_same_run(uninterrupted, tmp_path):

@@ -97,29 +97,76 @@ def test_collision_on_the_map_stays_and_replans(world):
     assert int(action2) == STAY and int(state2.n_collisions) == 1 and bool(state2.plan_required)
     np.testing.assert_array_equal(pose2, pose)
     state3, _, _ = step(state2, jax.random.PRNGKey(101), blocked, pose2)
-    assert int(state3.n_plans) == plans + 1
+    # it replans, or (when the new obstacle's band reaches the agent) escapes first
+    assert int(state3.n_plans) + int(state3.n_escapes) == plans + int(state2.n_escapes) + 1
 
 
-def test_failed_plan_marks_goal_unreachable_and_stays(world):
-    vol, planner, step = world
-    pose = _free_pose(vol, np.random.default_rng(3))
+def _plant_dip(vol, pose, half: int = 2, value: float = 0.03):
+    """The map claims geometry (SDF = value) in a (2 half + 1)^3 voxel block around the agent."""
     idx = np.round((np.asarray(pose[:3, 3]) - np.asarray(vol.origin)) / 0.1).astype(int)
     sdf = np.array(vol.sdf)
-    sdf[idx[0] - 2 : idx[0] + 3, idx[1] - 2 : idx[1] + 3, idx[2] - 2 : idx[2] + 3] = 0.03  # the agent sits in "collision"
-    stuck = vol.replace(sdf=jnp.asarray(sdf))
+    sdf[idx[0] - half : idx[0] + half + 1, idx[1] - half : idx[1] + half + 1, idx[2] - half : idx[2] + half + 1] = value
+    return vol.replace(sdf=jnp.asarray(sdf))
+
+
+def test_planted_dip_at_the_agent_is_escaped_and_the_next_plan_succeeds(world):
+    vol, planner, step = world
+    pose = _free_pose(vol, np.random.default_rng(3))
+    stuck = _plant_dip(vol, pose)
+    free_at = jax.jit(lambda p: sdf_at(stuck, p))
+    assert float(free_at(pose[:3, 3])) <= CFG.agent_radius + CFG.collision_margin
     state = planner.init(pose)
     state, pose2, action = step(state, jax.random.PRNGKey(0), stuck, pose)
-    assert int(action) == STAY and int(state.n_plans) == 1 and int(state.n_failed_plans) == 1
-    first = int(state.goal_index)
-    assert bool(state.unreachable[first]) and int(np.sum(state.unreachable)) == 1
-    # the failing step is the first of stay_steps Stay steps
-    assert int(state.stay_countdown) == CFG.stay_steps - 1 and bool(state.plan_required)
-    for i in range(CFG.stay_steps - 1):
+    assert int(action) == MOVE and int(state.n_escapes) == 1 and bool(state.escaping)
+    assert int(state.n_plans) == 0 and int(state.n_failed_plans) == 0 and not np.any(np.asarray(state.unreachable))
+    poses = [pose, pose2]
+    for i in range(20):
+        if int(state.n_plans) >= 1:
+            break
         state, pose2, action = step(state, jax.random.PRNGKey(1 + i), stuck, pose2)
-        assert int(action) == STAY and int(state.n_plans) == 1
-    state, pose2, action = step(state, jax.random.PRNGKey(50), stuck, pose2)
-    assert int(state.n_plans) == 2 and int(state.n_failed_plans) == 2
-    assert int(state.goal_index) != first and int(np.sum(state.unreachable)) == 2
+        poses.append(pose2)
+    assert int(state.n_plans) == 1 and int(state.n_failed_plans) == 0 and int(state.n_escapes) == 1
+    assert int(state.mode) == MOVE and not bool(state.escaping)  # the plan from the free point succeeded
+    positions = np.asarray([np.asarray(p[:3, 3]) for p in poses])
+    assert np.all(np.linalg.norm(np.diff(positions, axis=0), axis=1) <= CFG.max_translation + 1e-5)
+    assert float(free_at(jnp.asarray(positions[-1]))) > CFG.agent_radius + CFG.collision_margin
+
+
+def test_escape_off_plans_from_the_dip_and_bans_the_goal(world):
+    vol, _, _ = world
+    cfg = dataclasses.replace(CFG, escape=False)
+    planner = make_planner(cfg, np.asarray(vol.bound))
+    step = jax.jit(planner.step)
+    pose = _free_pose(vol, np.random.default_rng(3))
+    stuck = _plant_dip(vol, pose)
+    state, _, action = step(planner.init(pose), jax.random.PRNGKey(0), stuck, pose)
+    assert int(action) == STAY and int(state.n_failed_plans) == 1 and int(np.sum(state.unreachable)) == 1
+
+
+def test_failed_plan_bans_its_goal_until_the_map_changed_often_enough(world):
+    vol, _, _ = world
+    cfg = dataclasses.replace(CFG, rrt_max_iters=1, rrt_direct_line=False, plan_retries=0, ban_map_updates=3)  # plans fail from a free start
+    planner = make_planner(cfg, np.asarray(vol.bound))
+    step = jax.jit(planner.step)
+    pose = _free_pose(vol, np.random.default_rng(5))
+    state, pose, action = step(planner.init(pose), jax.random.PRNGKey(0), vol, pose)
+    assert int(action) == STAY and int(state.n_failed_plans) == 1
+    first = int(state.goal_index)
+    assert bool(state.unreachable[first]) and not bool(planner.allowed_goals(state)[first])
+    # the failing step is the first of stay_steps Stay steps; the same map is no map update
+    assert int(state.stay_countdown) == cfg.stay_steps - 1 and bool(state.plan_required)
+    for i in range(cfg.stay_steps - 1):
+        state, pose, action = step(state, jax.random.PRNGKey(1 + i), vol, pose)
+        assert int(action) == STAY and int(state.n_plans) == 1 and int(state.map_updates) == 1
+    # map updates (a changed SDF volume) count toward the ban's expiry
+    allowed = []
+    for i in range(1, 4):
+        updated = vol.replace(sdf=vol.sdf + 1e-4 * i)
+        state, pose, _ = step(state.replace(plan_required=jnp.bool_(False)), jax.random.PRNGKey(20 + i), updated, pose)
+        allowed.append(bool(planner.allowed_goals(state)[first]))
+    assert int(state.map_updates) == 4 and allowed == [False, False, True]
+    forever = make_planner(dataclasses.replace(cfg, ban_map_updates=0), np.asarray(vol.bound))
+    assert not bool(forever.allowed_goals(state.replace(map_updates=jnp.int32(10**6)))[first])
 
 
 def test_refused_move_stays_then_replans(world):

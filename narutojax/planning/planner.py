@@ -2,8 +2,11 @@
 
 Each step: if a plan is required (and no Stay countdown runs), plan: reachability mask from the
 agent, goal search over the allowed goals, E-RRT to the goal (retried ``plan_retries`` times);
-success -> Move, failure -> the goal is marked unreachable and the agent Stays ``stay_steps``
-steps before planning again; no goal scoring > 0 -> Stay likewise. Then act:
+success -> Move, failure -> the goal is banned and the agent Stays ``stay_steps`` steps before
+planning again; no goal scoring > 0 -> Stay likewise. Ours (docs/DEVIATIONS.md): when the map puts
+the agent itself in its collision zone, the plan is an escape line to the nearest free lattice point
+instead (``escape``; no goal is banned for a plan that could not start); a ban expires after
+``ban_map_updates`` map updates (a map update is seen as a change of the SDF volume). Then act:
 - Move: to the next path point facing the most uncertain look-at point, unless the segment
   collides on the CURRENT map (SDF check every ``collision_step``): then Stay and replan;
   after the last path point the mode becomes Observe.
@@ -25,11 +28,12 @@ from flax import struct
 
 from narutojax.config import PlanningConfig
 
+from .escape import escape_path, nearest_free_point
 from .goal_search import goal_search, goal_space
 from .motion import ObserveQueue, move_step, observe_queue, observe_step
 from .reachability import reachability_mask
 from .rrt import clearance, failed_plan, plan_with_retry
-from .volumes import Volumes, segment_free, segment_samples
+from .volumes import Volumes, point_free, segment_free, segment_samples
 
 MOVE, OBSERVE, STAY = 0, 1, 2
 ACTION_NAMES = ("move", "observe", "stay")
@@ -40,8 +44,11 @@ class PlannerState:
     """mode: () int32 MOVE/OBSERVE/STAY; plan_required: () bool; stay_countdown: () int32;
     goal: (3,), goal_index: () int32 the last goal searched (-1: none yet; its plan may have failed); path: (P, 3); path_length: () int32;
     path_cursor: () int32 next path point; lookat: ObserveQueue (L points, most uncertain
-    first); unreachable: (G,) bool goals whose plans failed; counters n_plans, n_failed_plans,
-    n_no_goal, n_collisions: () int32; last_nodes, last_iterations: () int32 of the last E-RRT."""
+    first); unreachable: (G,) bool goals banned (their plans failed from a free start); banned_at: (G,)
+    int32 map-update count of each ban; map_updates: () int32 map updates seen; map_sum: () float32
+    checksum of the last SDF volume (a change = a map update); escaping: () bool the current path is
+    an escape line (not checked on the map); counters n_plans, n_failed_plans, n_no_goal,
+    n_collisions, n_escapes: () int32; last_nodes, last_iterations: () int32 of the last E-RRT."""
 
     mode: jax.Array
     plan_required: jax.Array
@@ -53,6 +60,11 @@ class PlannerState:
     path_cursor: jax.Array
     lookat: ObserveQueue
     unreachable: jax.Array
+    banned_at: jax.Array
+    map_updates: jax.Array
+    map_sum: jax.Array
+    escaping: jax.Array
+    n_escapes: jax.Array
     n_plans: jax.Array
     n_failed_plans: jax.Array
     n_no_goal: jax.Array
@@ -65,12 +77,14 @@ class PlannerState:
 class Planner:
     """goals: (G, 3) goal space; init(pose (4, 4)) -> PlannerState;
     step(state, key, volumes, pose (4, 4)) -> (state, next_pose (4, 4), action () int32);
-    refused(state) -> state: the simulator refused the last move (ground-truth collision)."""
+    refused(state) -> state: the simulator refused the last move (ground-truth collision);
+    allowed_goals(state) -> (G,) bool goals not under a ban."""
 
     goals: np.ndarray
     init: Callable
     step: Callable
     refused: Callable
+    allowed_goals: Callable
 
 
 def make_planner(cfg: PlanningConfig, bound) -> Planner:
@@ -92,6 +106,11 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
             path_cursor=jnp.int32(1),
             lookat=observe_queue(jnp.zeros((cfg.n_lookat, 3)), jnp.zeros((cfg.n_lookat,), bool)),
             unreachable=jnp.zeros((n_goals,), bool),
+            banned_at=jnp.zeros((n_goals,), jnp.int32),
+            map_updates=jnp.int32(0),
+            map_sum=jnp.float32(jnp.nan),
+            escaping=jnp.bool_(False),
+            n_escapes=jnp.int32(0),
             n_plans=jnp.int32(0),
             n_failed_plans=jnp.int32(0),
             n_no_goal=jnp.int32(0),
@@ -100,11 +119,16 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
             last_iterations=jnp.int32(0),
         )
 
+    def allowed_goals(state: PlannerState):
+        expired = (cfg.ban_map_updates > 0) & (state.map_updates - state.banned_at >= cfg.ban_map_updates)
+        return ~state.unreachable | expired
+
     def plan_now(state: PlannerState, key, vol: Volumes, position) -> PlannerState:
         k_reach, k_rrt = jax.random.split(key)
         goals = jnp.asarray(goals_np)
         reachable = reachability_mask(k_reach, vol, position, cfg)
-        found = goal_search(vol, goals, reachable, ~state.unreachable, cfg, position)
+        allowed = allowed_goals(state)
+        found = goal_search(vol, goals, reachable, allowed, cfg, position)
         res = jax.lax.cond(
             found.found, lambda: plan_with_retry(k_rrt, vol, position, found.goal, cfg), lambda: failed_plan(position, cfg.max_path_len)
         )
@@ -122,7 +146,9 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
             path_length=pick(res.path_length, state.path_length),
             path_cursor=jnp.where(ok, 1, state.path_cursor).astype(jnp.int32),
             lookat=pick(queue, state.lookat),
-            unreachable=state.unreachable.at[found.goal_index].set(state.unreachable[found.goal_index] | blocked),
+            unreachable=(state.unreachable & ~allowed).at[found.goal_index].set(blocked | (state.unreachable[found.goal_index] & ~allowed[found.goal_index])),
+            banned_at=state.banned_at.at[found.goal_index].set(jnp.where(blocked, state.map_updates, state.banned_at[found.goal_index])),
+            escaping=jnp.bool_(False),
             n_plans=state.n_plans + 1,
             n_failed_plans=state.n_failed_plans + blocked.astype(jnp.int32),
             n_no_goal=state.n_no_goal + (~found.found).astype(jnp.int32),
@@ -130,10 +156,36 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
             last_iterations=res.iterations,
         )
 
+    def escape_now(state: PlannerState, vol: Volumes, pose) -> PlannerState:
+        position = pose[:3, 3]
+        target, found = nearest_free_point(vol, position, clearance(cfg), cfg.escape_max_dist)
+        path, length = escape_path(position, target, cfg, cfg.max_path_len)
+        ahead = position + pose[:3, 2]  # keep looking where the camera looks while escaping
+        queue = observe_queue(jnp.zeros((cfg.n_lookat, 3)).at[0].set(ahead), jnp.zeros((cfg.n_lookat,), bool))
+        pick = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(found, a, b), new, old)
+        return state.replace(
+            mode=jnp.where(found, MOVE, STAY).astype(jnp.int32),
+            plan_required=~found,
+            stay_countdown=jnp.where(found, 0, cfg.stay_steps).astype(jnp.int32),
+            path=pick(path, state.path),
+            path_length=pick(length, state.path_length),
+            path_cursor=jnp.where(found, 1, state.path_cursor).astype(jnp.int32),
+            lookat=pick(queue, state.lookat),
+            escaping=found,
+            n_escapes=state.n_escapes + found.astype(jnp.int32),
+        )
+
+    def plan_or_escape(state: PlannerState, key, vol: Volumes, pose) -> PlannerState:
+        position = pose[:3, 3]
+        if not cfg.escape:
+            return plan_now(state, key, vol, position)
+        start_free = point_free(vol, position, clearance(cfg))
+        return jax.lax.cond(start_free, lambda s: plan_now(s, key, vol, position), lambda s: escape_now(s, vol, pose), state)
+
     def do_move(state: PlannerState, vol: Volumes, pose):
         position = pose[:3, 3]
         waypoint = state.path[jnp.minimum(state.path_cursor, cfg.max_path_len - 1)]
-        collision = ~segment_free(vol, position, waypoint, clearance(cfg), n_move_check)
+        collision = ~segment_free(vol, position, waypoint, clearance(cfg), n_move_check) & ~state.escaping
         moved = move_step(pose, waypoint, state.lookat.points[0], cfg)
         cursor = state.path_cursor + 1
         arrived = cursor >= state.path_length
@@ -158,13 +210,15 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
 
     def step(state: PlannerState, key, vol: Volumes, pose):
         pose = jnp.asarray(pose, jnp.float32)
+        map_sum = jnp.sum(vol.sdf)
+        state = state.replace(map_updates=state.map_updates + (map_sum != state.map_sum).astype(jnp.int32), map_sum=map_sum)
         should_plan = state.plan_required & (state.stay_countdown <= 0)
-        state = jax.lax.cond(should_plan, lambda s: plan_now(s, key, vol, pose[:3, 3]), lambda s: s, state)
+        state = jax.lax.cond(should_plan, lambda s: plan_or_escape(s, key, vol, pose), lambda s: s, state)
         mode = jnp.where((state.mode == MOVE) & (state.path_cursor >= state.path_length), OBSERVE, state.mode)
         return jax.lax.switch(mode, (do_move, do_observe, do_stay), state, vol, pose)
 
     def refused(state: PlannerState) -> PlannerState:
         # the move did not happen: Stay until the map has changed, then replan
-        return state.replace(mode=jnp.int32(STAY), plan_required=jnp.bool_(True), stay_countdown=jnp.int32(cfg.stay_steps))
+        return state.replace(mode=jnp.int32(STAY), plan_required=jnp.bool_(True), stay_countdown=jnp.int32(cfg.stay_steps), escaping=jnp.bool_(False))
 
-    return Planner(goals=goals_np, init=init, step=step, refused=refused)
+    return Planner(goals=goals_np, init=init, step=step, refused=refused, allowed_goals=allowed_goals)
