@@ -47,9 +47,9 @@ def reference_weights(sdf, z, k, tr):
     return np.array([wi / total for wi in w])
 
 
-def reference_sigma2_hat(w, sigma2, z, depth, points, lo, hi, tr):
-    """Loop form of Eq. 8's sigma_hat^2 over the observed samples (valid D, z <= D + tr, inside the bound)."""
-    obs = [depth > 0 and zi <= depth + tr and all(lo[a] <= p[a] <= hi[a] for a in range(3)) for zi, p in zip(z, points)]
+def reference_sigma2_hat(w, sigma2, z, depth, points, lo, hi, tr, far=5.0):
+    """Loop form of Eq. 8's sigma_hat^2 over the observed samples (valid D, z <= min(D + tr, far), inside the bound)."""
+    obs = [depth > 0 and zi <= depth + tr and zi <= far and all(lo[a] <= p[a] <= hi[a] for a in range(3)) for zi, p in zip(z, points)]
     total = sum(wi for wi, o in zip(w, obs) if o)
     if total > 1e-6:
         return sum(wi * si for wi, si, o in zip(w, sigma2, obs) if o) / total
@@ -74,7 +74,7 @@ def test_weights_composite_vs_numpy_loop():
     depth[2] = 0.0
     points = np.stack([np.zeros_like(z), z, np.zeros_like(z)], -1)
     lo, hi = np.array([-1.0, 0.0, -1.0]), np.array([1.0, 4.2, 1.0])  # samples beyond y = 4.2 are outside
-    obs = jax.vmap(lambda zz, dd, pp: render.observed_samples(zz, dd, pp, 0.1, jnp.asarray(lo), jnp.asarray(hi)))(
+    obs = jax.vmap(lambda zz, dd, pp: render.observed_samples(zz, dd, pp, 0.1, 4.0, jnp.asarray(lo), jnp.asarray(hi)))(
         jnp.asarray(z), jnp.asarray(depth), jnp.asarray(points)
     )
     s2 = np.asarray(jax.vmap(render.composite_sigma2)(jnp.asarray(w), jnp.asarray(sigma2), obs))
@@ -83,7 +83,7 @@ def test_weights_composite_vs_numpy_loop():
         np.testing.assert_allclose(w[i], wr, atol=1e-6)
         np.testing.assert_allclose(c[i], (wr[:, None] * rgb[i]).sum(0), atol=1e-5)
         np.testing.assert_allclose(d[i], (wr * z[i]).sum(), atol=1e-5)
-        want_s2 = reference_sigma2_hat(wr, sigma2[i], z[i], depth[i], points[i], lo, hi, 0.1)
+        want_s2 = reference_sigma2_hat(wr, sigma2[i], z[i], depth[i], points[i], lo, hi, 0.1, far=4.0)
         np.testing.assert_allclose(s2[i], want_s2, rtol=1e-5)
     assert s2[2] == 1.0  # no valid depth: nothing observed
     # weights vanish on ray 1 beyond its early crossing at sample 5 (+ tr)
@@ -104,7 +104,7 @@ def test_sigma2_hat_gradient_is_zero_on_unobserved_and_weightless_samples():
     z = jnp.linspace(0.5, 4.5, 20)
     sdf = (2.2 - z) / 0.1  # the map's surface at 2.2 m, the sensor saw 2.0 m
     w = render.ray_weights(sdf, z, 10.0, 0.1)
-    observed = render.observed_samples(z, jnp.float32(2.0), jnp.stack([jnp.zeros(20), z, jnp.zeros(20)], -1), 0.1, jnp.full(3, -9.0), jnp.full(3, 9.0))
+    observed = render.observed_samples(z, jnp.float32(2.0), jnp.stack([jnp.zeros(20), z, jnp.zeros(20)], -1), 0.1, 5.0, jnp.full(3, -9.0), jnp.full(3, 9.0))
     grad = np.asarray(jax.grad(lambda s2: render.composite_sigma2(w, s2, observed))(jnp.ones(20)))
     assert np.any(np.asarray(w)[~np.asarray(observed)] > 1e-3)  # rendering weight lies beyond D + tr
     assert np.all(grad[~np.asarray(observed)] == 0.0)

@@ -14,8 +14,8 @@ change the "first change" is sample 0, as in Co-SLAM); weights are normalised (+
 
 Uncertainty (paper section 3.2: "only the uncertainties in regions that have been observed are
 modified"): sigma_hat^2 of Eq. 8 is composited over the OBSERVED samples only: the ray has a valid
-depth D, the sample lies at z <= D + tr (in front of the surface or in its truncation band) and
-inside the bound. A young SDF puts rendering weight behind the measured surface; without this
+depth D, the sample lies at z <= min(D + tr, far) (in front of the surface or in its truncation band,
+within the sampling range) and inside the bound. A young SDF puts rendering weight behind the measured surface; without this
 mask that weight would pull sigma^2 down in space no ray has seen, and samples outside the bound
 would be clamped onto the grid's border vertices.
 """
@@ -59,12 +59,13 @@ def composite(weights, z, rgb) -> tuple[jax.Array, jax.Array]:
     return jnp.sum(weights[:, None] * rgb, axis=0), jnp.sum(weights * z)
 
 
-def observed_samples(z, depth, points, truncation: float, bound_lo, bound_hi) -> jax.Array:
+def observed_samples(z, depth, points, truncation: float, far: float, bound_lo, bound_hi) -> jax.Array:
     """Which samples of one ray observed space. z: (M,), depth: () (<= 0 or non-finite: none),
-    points: (M, 3), bound_lo / bound_hi: (3,) -> (M,) bool: valid depth, z <= D + tr, inside the bound."""
+    points: (M, 3), bound_lo / bound_hi: (3,) -> (M,) bool: valid depth, z <= min(D + tr, far)
+    (the sampling range; a return beyond far still trains the geometry's band), inside the bound."""
     valid = jnp.isfinite(depth) & (depth > 0)
     inside = jnp.all((points >= bound_lo[None, :]) & (points <= bound_hi[None, :]), axis=-1)
-    return valid & (z <= jnp.where(valid, depth, 0.0) + truncation) & inside
+    return valid & (z <= jnp.minimum(jnp.where(valid, depth, 0.0) + truncation, far)) & inside
 
 
 def composite_sigma2(weights, sigma2, observed) -> jax.Array:
@@ -118,7 +119,7 @@ def render_rays(field, params, key, rays, far: float, geometry_in_sigma2: bool =
     color, rendered_depth = jax.vmap(composite)(weights, z, rgb)
     lo = jnp.asarray(field.hash_spec.bound_min, jnp.float32)
     hi = lo + jnp.asarray(field.hash_spec.bound_extent, jnp.float32)
-    observed = jax.vmap(lambda zz, d, p: observed_samples(zz, d, p, cfg.truncation, lo, hi))(z, depth, points)
+    observed = jax.vmap(lambda zz, d, p: observed_samples(zz, d, p, cfg.truncation, far, lo, hi))(z, depth, points)
     sigma_weights = weights if geometry_in_sigma2 else jax.lax.stop_gradient(weights)
     sigma2_hat = jax.vmap(composite_sigma2)(sigma_weights, sigma2, observed)
     return Rendered(rgb=color, depth=rendered_depth, sigma2=sigma2_hat, z=z, sdf=sdf, weights=weights, observed=observed)
