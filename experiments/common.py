@@ -6,6 +6,7 @@ import argparse
 import csv
 import math
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent
@@ -45,13 +46,65 @@ def run_sweep(args, variants: list[str]) -> list[dict]:
     return [r for r in results if r["status"] != "failed"]
 
 
+@dataclass(frozen=True)
+class Summary:
+    """Mean, sample std (ddof 1), two-sided 95 % t confidence interval of the mean, and count."""
+
+    mean: float
+    std: float
+    lo: float
+    hi: float
+    n: int
+
+    def cell(self, digits: int = 2) -> str:
+        """'mean ± std [lo, hi]' for a Markdown table (n < 2: the mean alone)."""
+        if self.n == 0:
+            return "n/a"
+        if self.n < 2:
+            return f"{self.mean:.{digits}f}"
+        return f"{self.mean:.{digits}f} ± {self.std:.{digits}f} [{self.lo:.{digits}f}, {self.hi:.{digits}f}]"
+
+
+def _finite(values) -> list[float]:
+    return [float(v) for v in values if v is not None and math.isfinite(float(v))]
+
+
+def summarise(values, level: float = 0.95) -> Summary:
+    """The statistics every table reports: finite values -> Summary (t interval; n < 2: no interval)."""
+    vals = _finite(values)
+    n = len(vals)
+    if n == 0:
+        return Summary(math.nan, math.nan, math.nan, math.nan, 0)
+    mean = sum(vals) / n
+    if n < 2:
+        return Summary(mean, math.nan, math.nan, math.nan, 1)
+    std = math.sqrt(sum((v - mean) ** 2 for v in vals) / (n - 1))
+    from scipy import stats
+
+    half = float(stats.t.ppf(0.5 + level / 2, n - 1)) * std / math.sqrt(n)
+    return Summary(mean, std, mean - half, mean + half, n)
+
+
+def paired(a, b, level: float = 0.95) -> Summary:
+    """Summary of the per-pair differences a_i - b_i (pairs where both are finite)."""
+    return summarise([x - y for x, y in zip(a, b) if x is not None and y is not None and math.isfinite(x) and math.isfinite(y)], level)
+
+
+def compare(a: Summary, b: Summary) -> str:
+    """'higher' / 'lower' (a against b) only where the 95 % intervals do not overlap, else 'inconclusive'."""
+    if a.n < 2 or b.n < 2:
+        return "inconclusive"
+    if a.lo > b.hi:
+        return "higher"
+    if a.hi < b.lo:
+        return "lower"
+    return "inconclusive"
+
+
 def mean_std(values) -> tuple[float, float]:
-    """Mean and population variance-free standard deviation of finite values."""
-    vals = [float(v) for v in values if v is not None and math.isfinite(float(v))]
-    if not vals:
-        return math.nan, math.nan
-    mean = sum(vals) / len(vals)
-    return mean, math.sqrt(sum((v - mean) ** 2 for v in vals) / len(vals))
+    """Mean and sample standard deviation (ddof 1; 0 for one value) of the finite values (``summarise``)."""
+    s = summarise(values)
+    return s.mean, (0.0 if s.n == 1 else s.std)
 
 
 def write_table(out: Path, name: str, header: list[str], rows: list[list], notes: str = "") -> Path:

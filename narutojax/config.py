@@ -142,6 +142,7 @@ class PlanningConfig:
     reach_max_nodes: int = 16384  # node capacity of the full-volume RRT behind the reachability mask
     reach_max_iters: int = 8192  # iterations of the full-volume RRT
     reach_radius: float = 0.1  # a voxel farther than this from every full-volume RRT node is unreachable (one step)
+    target_ties: str = "nearest"  # equal-sigma^2 targets (never observed) ranked: nearest (toward the agent, ours) or index (the reference's flat order)
     visibility_lookup: str = "nearest"  # SDF lookup along goal-target segments: nearest (the reference) or trilinear
     goal_batch: int = 256  # goals per lax.map batch of the aggregation (bounds memory)
     pair_capacity: float = 0.2  # share of a batch's goal-target pairs whose visibility is tested compactly (more: dense)

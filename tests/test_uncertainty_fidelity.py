@@ -23,7 +23,6 @@ pytestmark = pytest.mark.xdist_group("fidelity")
 
 def supported_vertices(sensor, poses, camera, truncation, shape, origin, voxel, step=0.02):
     """(nx, ny, nz) bool: vertices of every lattice cell some ray segment of ``poses`` passes through."""
-    cam = sensor.camera_model if hasattr(sensor, "camera_model") else None
     w, h = camera.image_width, camera.image_height
     uv = np.stack(np.meshgrid(np.arange(w), np.arange(h)), -1).reshape(-1, 2).astype(np.float32)
     dirs_cam = np.asarray(geometry.pixel_directions(uv, camera.intrinsics))  # (N, 3), z = 1

@@ -89,6 +89,8 @@ class Planner:
 
 def make_planner(cfg: PlanningConfig, bound) -> Planner:
     """Build the planner for a bound (3, 2) (concrete; fixes the goal space G)."""
+    if cfg.target_ties not in ("nearest", "index"):
+        raise ValueError(f"PlanningConfig.target_ties must be 'nearest' or 'index', got {cfg.target_ties!r}")
     goals_np = goal_space(bound, cfg)
     n_goals = goals_np.shape[0]
     n_move_check = segment_samples(cfg.max_translation, cfg.collision_step)
@@ -128,7 +130,7 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
         goals = jnp.asarray(goals_np)
         reachable = reachability_mask(k_reach, vol, position, cfg)
         allowed = allowed_goals(state)
-        found = goal_search(vol, goals, reachable, allowed, cfg, position)
+        found = goal_search(vol, goals, reachable, allowed, cfg, position if cfg.target_ties == "nearest" else None)
         res = jax.lax.cond(
             found.found, lambda: plan_with_retry(k_rrt, vol, position, found.goal, cfg), lambda: failed_plan(position, cfg.max_path_len)
         )

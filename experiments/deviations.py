@@ -1,0 +1,81 @@
+"""The measured effect of each deviation from the paper / reference code (docs/DEVIATIONS.md).
+
+Each row runs NARUTO with one switch set back to the paper's (or the reference code's) value;
+the first row is ours as shipped. Mean, std and 95 % interval over seeds of Comp ratio, Acc,
+Comp, and the paired per-seed difference of Comp ratio against ours.
+
+    python experiments/deviations.py --trials 3 --steps 300            # procedural:room, demo preset
+    python experiments/deviations.py --rows ours,eq8-sigma-only --trials 3
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from common import paired, parser, summarise, write_table
+
+from narutojax import sweep
+
+# (name, what is set back, overrides); order = priority when a sweep runs across sessions
+ROWS = [
+    ("ours", "as shipped", []),
+    ("eq8-sigma-only", "Eq. 8 trains only sigma^2 (stop-gradient on d_hat and the weights)", ["mapping.kendall_geometry=false"]),
+    ("paper-planner-fallback", "no escape move, bans for good", ["planning.escape=false", "planning.ban_map_updates=0"]),
+    ("paper-collision", "collision where SDF <= 5 cm (no 3 cm margin)", ["planning.collision_margin=0.0"]),
+    ("reference-uncertainty-lr", "uncertainty Adam lr 1 (reference)", ["mapping.uncertainty_lr=1.0"]),
+    ("paper-reachability", "reachability by a full-volume RRT", ["planning.reachability=rrt"]),
+    ("coslam-rgb-no-depth", "colour weight 0.0025 on rays without depth (Co-SLAM's effective)", ["mapping.w_rgb_no_depth=0.0025"]),
+    ("eq8-replaces-depth", "no plain depth loss beside Eq. 8", ["mapping.w_depth=0.0"]),
+    ("reference-target-ties", "never-observed ties by index (reference)", ["planning.target_ties=index"]),
+]
+
+
+def main() -> None:
+    p = parser("deviations", "procedural:room", 300, 3)
+    p.add_argument("--rows", default=",".join(r[0] for r in ROWS), help="comma list of row names")
+    args = p.parse_args()
+    chosen = [r for r in ROWS if r[0] in args.rows.split(",")]
+    unknown = set(args.rows.split(",")) - {r[0] for r in ROWS}
+    if unknown:
+        raise SystemExit(f"unknown row(s) {', '.join(sorted(unknown))}; known: {', '.join(r[0] for r in ROWS)}")
+    scenes = [s for s in args.scenes.split(",") if s]
+    by_row = {}
+    for name, _, overrides in chosen:
+        jobs = sweep.make_jobs(scenes, args.trials, ["full"], args.steps, Path(args.out) / "jobs" / name, args.preset, [*args.overrides, *overrides])
+        if args.report_only:
+            results = [r for r in (sweep.finished(j) for j in jobs) if r is not None]
+        else:
+            results = sweep.run_local(jobs, workers=args.workers)
+            for res in results:
+                if res["status"] == "failed":
+                    print(f"job failed: {name} trial {res['job']['trial']}: {res['error']}", file=sys.stderr)
+            results = [r for r in results if r["status"] != "failed"]
+        by_row[name] = {(r["job"]["scene"], r["job"]["trial"]): r["metrics"] for r in results}
+    ours = by_row.get("ours", {})
+    header = ["row", "set back", "runs", "Comp ratio (%)", "Acc (cm)", "Comp (cm)", "GT collisions", "ratio - ours (paired)", "call"]
+    rows = []
+    for name, what, _ in chosen:
+        runs = by_row[name]
+        keys = sorted(runs)
+        ratio = summarise(runs[k].get("completion_ratio") for k in keys)
+        diff = paired([runs[k].get("completion_ratio") for k in keys if k in ours], [ours[k].get("completion_ratio") for k in keys if k in ours])
+        call = "" if name == "ours" else {"higher": "better than ours", "lower": "worse than ours", "inconclusive": "inconclusive"}[
+            "inconclusive" if diff.n < 2 else ("higher" if diff.lo > 0 else "lower" if diff.hi < 0 else "inconclusive")
+        ]
+        collisions = sum(int(runs[k].get("gt_collisions", 0)) for k in keys)
+        rows.append([
+            name, what, len(keys), ratio.cell(), summarise(runs[k].get("accuracy_cm") for k in keys).cell(),
+            summarise(runs[k].get("completion_cm") for k in keys).cell(), collisions,
+            "" if name == "ours" or diff.n == 0 else diff.cell(), call,
+        ])
+    notes = (
+        f"Scenes: {args.scenes}; {args.trials} seed(s) per row; {args.steps} steps; preset {args.preset}. "
+        "Cells: mean ± sample std [95 % t interval of the mean]. 'call' reads the paired per-seed difference "
+        "of Comp ratio against ours: a difference is called only where its 95 % interval excludes 0."
+    )
+    write_table(Path(args.out), "deviations", header, rows, notes)
+
+
+if __name__ == "__main__":
+    main()
