@@ -1,23 +1,15 @@
-"""``narutojax bench``: named speed figures, medians after compile, for the README and notes."""
+"""``narutojax bench``: named speed figures, medians after compile, for the README and notes.
+
+``median_ms`` lives in ``narutojax.timing`` (importable from here too); the groups' figures come from
+``bench_render`` here, ``narutojax.mapping.bench`` and ``narutojax.planning.bench``."""
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
+from narutojax.timing import median_ms
+
 GROUPS = ("render", "map", "plan")
-
-
-def median_ms(fn, repeats: int = 5) -> float:
-    """Median wall time of ``fn()`` in milliseconds over ``repeats`` calls (after one warm-up)."""
-    fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - start) * 1e3)
-    return float(np.median(times))
 
 
 def bench_render(preset: str = "office") -> dict:

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from narutojax.config import PlanningConfig
+from narutojax.timing import median_ms
 
 from .box_scenes import office_like_room
 from .goal_search import goal_search, goal_space
@@ -27,9 +28,7 @@ from .volumes import volumes_from_arrays
 
 
 def _median_ms(fn, repeats: int) -> float:
-    """``narutojax.bench.median_ms`` of a JAX computation, waited for on each call."""
-    from narutojax.bench import median_ms
-
+    """``narutojax.timing.median_ms`` of a JAX computation, waited for on each call."""
     return median_ms(lambda: jax.block_until_ready(fn()), repeats)
 
 
