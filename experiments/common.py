@@ -35,6 +35,8 @@ def run_sweep(args, variants: list[str]) -> list[dict]:
     """Run (or reuse) every job of the sweep; failed jobs are printed and left out."""
     scenes = [s for s in args.scenes.split(",") if s]
     jobs = sweep.make_jobs(scenes, args.trials, variants, args.steps, Path(args.out) / "jobs", args.preset, args.overrides)
+    for job in jobs:  # config.assemble (through sweep.job_config): a bad --preset / --set stops here, not in every worker
+        sweep.job_config(job)
     if getattr(args, "report_only", False):
         done = [r for r in (sweep.finished(job) for job in jobs) if r is not None]
         print(f"report only: {len(done)} of {len(jobs)} jobs finished", file=sys.stderr)

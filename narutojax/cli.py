@@ -37,31 +37,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _config_for(args, preset: str = "demo", spec: str | None = None):
-    from narutojax import config as C
-
-    cfg = C.PRESETS[preset]() if preset not in ("replica", "mp3d") else C.PRESETS[preset](spec.split(":", 1)[-1] if spec else "office0")
-    cfg = C.override(cfg, args.overrides)
-    import dataclasses
-
-    scene_cfg = cfg.scene
-    if spec:
-        scene_cfg = dataclasses.replace(scene_cfg, spec=spec)
-    if getattr(args, "data_root", ""):
-        scene_cfg = dataclasses.replace(scene_cfg, data_root=args.data_root)
-    return dataclasses.replace(cfg, scene=scene_cfg)
-
-
 def cmd_scene(args) -> int:
     """narutojax scene: write a scene's mesh, top-down preview and one RGB-D pair."""
     import numpy as np
 
     from narutojax import geometry, scenes
+    from narutojax.commands import config_from_args
     from narutojax.sim import Sensor
     from narutojax.sim.free_space import sample_free_points
     from narutojax.viz.preview import floor_plan, save_floor_plan, save_rgbd
 
-    cfg = _config_for(args, "demo", args.spec)
+    cfg = config_from_args(args, args.spec, "demo")
     scene = scenes.load(cfg.scene.spec, cfg.scene)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

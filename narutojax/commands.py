@@ -22,14 +22,24 @@ def register(sub, add_common) -> None:
     _add_run_parser(sub, add_common)
 
 
+def config_from_args(args, spec: str | None, preset: str | None, **loop_fields):
+    """A command's Config: ``config.assemble`` of the spec and preset, the ``loop_fields`` flags and
+    the ``--set`` overrides, after ``--data-root`` (as ``scene.data_root``, so an explicit
+    ``--set scene.data_root=...`` wins)."""
+    from narutojax.config import assemble
+
+    data_root = getattr(args, "data_root", "")
+    overrides = [*([f"scene.data_root={data_root}"] if data_root else []), *getattr(args, "overrides", [])]
+    return assemble(spec, preset, overrides, **loop_fields)
+
+
 def cmd_map(args) -> int:
     """narutojax map: passive mapping along a trajectory; prints the metrics."""
-    from narutojax.cli import _config_for
     from narutojax.passive import run_passive
 
     if args.steps < 1:
         raise ValueError(f"--steps must be >= 1, got {args.steps}")
-    cfg = _config_for(args, args.preset, args.spec)
+    cfg = config_from_args(args, args.spec, args.preset)
     metrics = run_passive(cfg, args.trajectory, args.steps, args.out, active_rays=args.active_rays)
     keys = ("accuracy_cm", "completion_cm", "completion_ratio", "mad_cm", "trajectory_length_m", "mapping_wall_s")
     print(json.dumps({k: metrics.get(k) for k in keys}, indent=2))
@@ -62,32 +72,9 @@ def _add_run_parser(sub, add_common) -> None:
     HANDLERS.update(run=cmd_run, demo=cmd_demo, eval=cmd_eval)
 
 
-def apply_run_args(cfg, args):
-    """Fold the run command's flags into a config."""
-    import dataclasses
-
-    from narutojax.config import apply_ablation, override
-
-    loop = cfg.loop
-    if args.steps is not None:
-        loop = dataclasses.replace(loop, steps=args.steps)
-    if args.seed is not None:
-        loop = dataclasses.replace(loop, seed=args.seed)
-    if args.trials is not None:
-        loop = dataclasses.replace(loop, trials=args.trials)
-    if args.ablation is not None:
-        loop = dataclasses.replace(loop, ablation=args.ablation)
-    cfg = dataclasses.replace(cfg, loop=loop)
-    cfg = override(cfg, args.overrides)
-    return apply_ablation(cfg)
-
-
 def cmd_run(args) -> int:
     """narutojax run: active reconstruction, one run per trial; prints a summary table."""
-    from narutojax.cli import _config_for
-
-    preset = args.preset or (args.spec.split(":", 1)[0] if args.spec.split(":", 1)[0] in ("replica", "mp3d") else "demo")
-    cfg = apply_run_args(_config_for(args, preset, args.spec), args)
+    cfg = config_from_args(args, args.spec, args.preset, ablation=args.ablation, steps=args.steps, seed=args.seed, trials=args.trials)
     out = args.out or f"runs/{args.spec.replace(':', '_').replace('/', '_')}"
     results = run_trials(cfg, out, resume=args.resume, progress=not args.no_progress)
     print(summary_table(results))
@@ -128,10 +115,9 @@ def summary_table(results) -> str:
 
 def cmd_demo(args) -> int:
     """narutojax demo: the demo preset on its built-in scene; prints the summary and timing."""
-    from narutojax import config as C
     from narutojax.runner import run
 
-    cfg = C.override(C.demo(), args.overrides)
+    cfg = config_from_args(args, None, "demo")
     result = run(cfg, args.out, progress=not args.no_progress)
     print(summary_table([result]))
     timing = result.timing

@@ -346,3 +346,40 @@ def _set_path(obj, parts: list[str], raw: str, full: str):
     if not dataclasses.is_dataclass(current):
         raise ValueError(f"config field {'.'.join(full.split('.')[:1])!r} has no sub-fields")
     return dataclasses.replace(obj, **{name: _set_path(current, parts[1:], raw, full)})
+
+# ----------------------------------------------------------------------------- assembly
+
+
+def assemble(spec: str | None, preset: str | None = None, overrides: typing.Iterable[str] = (), ablation: str | None = None, **loop_fields) -> Config:
+    """The one way a run's Config is put together (CLI, sweep, experiments, notebooks).
+
+    In this order: the preset (None: ``replica`` / ``mp3d`` for ``replica:`` / ``mp3d:`` specs, else
+    ``demo``; ``replica`` and ``mp3d`` take the scene name after the colon), the scene ``spec``
+    (None or "": the preset's own scene), ``loop_fields`` (``LoopConfig`` fields, e.g. ``steps=50``,
+    ``seed=1``; None values are skipped, so absent command-line flags can be passed through),
+    ``ablation`` (None: keep ``loop.ablation``), then the ``--set`` ``overrides``
+    (``section.field=value``; they come last, so they win), and ``apply_ablation`` folds
+    ``loop.ablation`` into the mapping fields. -> Config; ValueError names an unknown preset,
+    loop field, override or ablation.
+    """
+    kind = spec.split(":", 1)[0] if spec else ""
+    preset = preset or (kind if kind in ("replica", "mp3d") else "demo")
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; known: {', '.join(PRESETS)}")
+    if preset in ("replica", "mp3d"):
+        if not spec and preset == "mp3d":
+            raise ValueError("the mp3d preset needs a scene: give a spec such as mp3d:<id>")
+        config = PRESETS[preset](spec.split(":", 1)[-1]) if spec else PRESETS[preset]()
+    else:
+        config = PRESETS[preset]()
+    if spec:
+        config = dataclasses.replace(config, scene=dataclasses.replace(config.scene, spec=spec))
+    known = {f.name for f in dataclasses.fields(LoopConfig)}
+    unknown = sorted(set(loop_fields) - known)
+    if unknown:
+        raise ValueError(f"unknown loop field(s) {', '.join(unknown)}; LoopConfig has: {', '.join(sorted(known))}")
+    loop = dataclasses.replace(config.loop, **{k: v for k, v in loop_fields.items() if v is not None})
+    if ablation is not None:
+        loop = dataclasses.replace(loop, ablation=ablation)
+    config = override(dataclasses.replace(config, loop=loop), overrides)
+    return apply_ablation(config)

@@ -36,17 +36,15 @@ def make_jobs(scenes: list[str], trials: int, variants: list[str], steps: int, r
 
 
 def job_config(job: dict):
-    """The Config of a job (preset, scene, steps, seed = trial, variant's ablation, overrides)."""
+    """The Config of a job: ``config.assemble`` of its scene, preset, overrides, the variant's
+    ablation, steps, seed = trial and one trial; ``passive`` also turns active rays off."""
     from narutojax import config as C
 
-    cfg = C.PRESETS[job["preset"]]() if job["preset"] not in ("replica", "mp3d") else C.PRESETS[job["preset"]](job["scene"].split(":", 1)[-1])
-    cfg = dataclasses.replace(cfg, scene=dataclasses.replace(cfg.scene, spec=job["scene"]))
-    ablation = {"no-active-rays": "no-active-rays", "uncertainty-net": "uncertainty-net"}.get(job["variant"], "")
-    cfg = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, steps=job["steps"], seed=job["trial"], ablation=ablation, trials=1))
-    cfg = C.override(cfg, job["overrides"])
+    ablation = job["variant"] if job["variant"] in ("no-active-rays", "uncertainty-net") else ""
+    cfg = C.assemble(job["scene"], job["preset"], job["overrides"], ablation=ablation, steps=job["steps"], seed=job["trial"], trials=1)
     if job["variant"] == "passive":
         cfg = dataclasses.replace(cfg, mapping=dataclasses.replace(cfg.mapping, active_rays=False))
-    return C.apply_ablation(cfg)
+    return cfg
 
 
 def _finished(out: Path, job: dict) -> bool:
