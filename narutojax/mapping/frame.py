@@ -13,7 +13,6 @@ from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from flax import struct
 
 from narutojax import geometry
@@ -82,26 +81,6 @@ def random_pixels(key, camera: CameraModel, n: int) -> jax.Array:
     if n > total:
         raise ValueError(f"cannot take {n} distinct pixels from a {camera.width} x {camera.height} image")
     return jax.random.choice(key, total, (n,), replace=False).astype(jnp.int32)
-
-
-def frame_from_image(c2w, rgb_image, depth_image, pixel_index) -> Frame:
-    """A Frame from full images. rgb_image: (H, W, 3) in [0, 1], depth_image: (H, W), pixel_index: (P,)."""
-    rgb_image = np.asarray(rgb_image, np.float32)
-    depth_image = np.asarray(depth_image, np.float32)
-    idx = np.asarray(pixel_index, np.int32)
-    if rgb_image.ndim != 3 or rgb_image.shape[2] != 3 or depth_image.shape != rgb_image.shape[:2]:
-        raise ValueError(f"frame_from_image: rgb {rgb_image.shape} and depth {depth_image.shape} must be (H, W, 3) and (H, W)")
-    return Frame(
-        c2w=jnp.asarray(c2w, jnp.float32),
-        pixel_index=jnp.asarray(idx),
-        rgb=jnp.asarray(rgb_image.reshape(-1, 3)[idx]),
-        depth=jnp.asarray(depth_image.reshape(-1)[idx]),
-    )
-
-
-def concat_rays(a: RayBatch, b: RayBatch) -> RayBatch:
-    """Two batches end to end."""
-    return jax.tree_util.tree_map(lambda x, y: jnp.concatenate([x, y], axis=0), a, b)
 
 
 def take_rays(rays: RayBatch, index) -> RayBatch:
