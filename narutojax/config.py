@@ -26,6 +26,7 @@ class CameraConfig:
     downsample: int = 1  # integer factor dividing width, height and intrinsics (CPU runs)
     far: float = 5.0  # far plane of ray sampling in metres
     max_depth: float = 10.0  # the sensor reads nothing beyond this range (depth 0)
+    min_depth: float = 0.0  # returns closer than this are invalid (depth 0, no evidence; a real sensor's dead zone)
     depth_noise_std: float = 0.0  # std of additive Gaussian depth noise in metres (0: none)
     shading: bool = False  # multiply colour by a simple headlight Lambert term
 
@@ -77,6 +78,7 @@ class MappingConfig:
     w_depth: float = 0.1  # depth loss weight
     w_sdf: float = 1000.0  # SDF (band) loss weight
     w_free: float = 10.0  # free-space loss weight
+    miss_free_space: bool = True  # a ray with no return within max_depth is free space up to min(far, the bound) (ours); False: no evidence (paper)
     w_smooth: float = 1e-6  # feature smoothness loss weight
     w_uncertainty: float = 0.005  # Kendall uncertainty loss weight
     kendall_geometry: bool = True  # Eq. 8 trains the geometry too (through d_hat and the weights in sigma_hat^2); False: only sigma^2
@@ -346,6 +348,7 @@ def _set_path(obj, parts: list[str], raw: str, full: str):
     if not dataclasses.is_dataclass(current):
         raise ValueError(f"config field {'.'.join(full.split('.')[:1])!r} has no sub-fields")
     return dataclasses.replace(obj, **{name: _set_path(current, parts[1:], raw, full)})
+
 
 # ----------------------------------------------------------------------------- assembly
 

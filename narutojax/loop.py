@@ -1,6 +1,7 @@
 """The active loop (paper Algorithm 1) as one jitted step threaded through ``lax.scan``.
 
-One step: observe the current pose (host callback, only the pixels the mapper uses); every
+One step: observe the current pose through the simulator (``observation.Simulator``; a host
+callback, only the pixels the mapper uses); every
 ``keyframe_every`` steps store a keyframe; every ``map_every`` steps run a map update of
 ``map_iters`` iterations and refresh the planning volumes; then the planner moves the agent
 (goal search and E-RRT when a plan is required, Move / Observe / Stay otherwise). The simulator
@@ -21,7 +22,7 @@ from flax import struct
 from narutojax.config import Config
 from narutojax.mapping.frame import Frame
 from narutojax.mapping.mapper import METRIC_KEYS, Mapper, MapperState, make_mapper
-from narutojax.observation import HostSimulator, gt_move_free, observe, stratified_pixels
+from narutojax.observation import HostSimulator, Simulator, gt_move_free, observe_frame, stratified_pixels
 from narutojax.planning.volumes import Volumes, make_volumes, target_uncertainty
 
 
@@ -58,7 +59,7 @@ class ActiveLoop:
     config: Config
     mapper: Mapper
     planner: Any
-    host: HostSimulator
+    host: Simulator  # the simulator observed through (``HostSimulator`` on a MuJoCo sensor)
     refresh_volumes: Callable  # (field params) -> Volumes
     init: Callable  # (key, start_pose) -> (LoopState, first-frame metrics)
     state_template: Callable  # (key, start_pose) -> LoopState of ShapeDtypeStructs
@@ -66,9 +67,22 @@ class ActiveLoop:
     run_chunk: Callable  # (LoopState, n_steps static) -> (LoopState, StepRecord stacked)  [jitted]
 
 
-def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -> ActiveLoop:
-    """Build the active loop of ``config`` on a simulator ``sensor``.
+def simulator_for(config: Config, sensor) -> Simulator:
+    """The loop's simulator: ``sensor`` itself when it implements ``Simulator``, else a
+    ``HostSimulator`` on it (a MuJoCo ``Sensor``). Its camera must be ``config.camera``."""
+    from narutojax.mapping.frame import MISS_DEPTH
 
+    sim = sensor if isinstance(sensor, Simulator) else HostSimulator(sensor, config.planning.agent_radius, MISS_DEPTH if config.mapping.miss_free_space else 0.0)
+    if sim.camera != config.camera:
+        raise ValueError(f"make_loop: the simulator's camera {sim.camera} differs from config.camera {config.camera}; build the sensor with config.camera")
+    return sim
+
+
+def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -> ActiveLoop:
+    """Build the active loop of ``config`` on a simulator.
+
+    sensor: a ``narutojax.sim.Sensor`` (wrapped in ``HostSimulator``) or any ``observation.Simulator``;
+    the bound comes from it, its camera must equal ``config.camera``.
     planner_factory: (planning_cfg, bound) -> planner with pure ``init(pose) -> state``,
     ``step(state, key, volumes, pose) -> (state, next_pose (4, 4), action ())`` and
     ``refused(state) -> state``; None: the NARUTO planner.
@@ -76,14 +90,13 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
     from narutojax.planning.planner import make_planner
 
     cfg = config.mapping
-    bound = np.asarray(sensor.scene.bound, np.float64)
+    host = simulator_for(config, sensor)
+    bound = np.asarray(host.bound, np.float64)
     capacity = cfg.keyframe_capacity or config.loop.steps // cfg.keyframe_every + 1
     mapper = make_mapper(cfg, config.camera, bound, capacity=capacity)
     planner = (planner_factory or make_planner)(config.planning, bound)
     refused = getattr(planner, "refused", None) or _replan_after_refusal
-    host = HostSimulator(sensor, seed=config.loop.seed)
     n_total = mapper.camera.width * mapper.camera.height
-    radius = config.planning.agent_radius
 
     def refresh_volumes(params) -> Volumes:
         return make_volumes(
@@ -96,8 +109,9 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
 
     refresh_jit = jax.jit(refresh_volumes)
 
-    def frame_at(key, pose, step):
-        return observe(host, pose, stratified_pixels(key, n_total, mapper.n_pixels), step)
+    def frame_at(key, pose):
+        k_pix, k_noise = jax.random.split(key)
+        return observe_frame(host, pose, stratified_pixels(k_pix, n_total, mapper.n_pixels), k_noise)
 
     def first_pixels(key):
         return stratified_pixels(jax.random.split(key, 4)[1], n_total, mapper.n_pixels)
@@ -122,7 +136,7 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
         # ``mapper.update`` the timing report reuses), so no separate fused program compiles
         start_pose = jnp.asarray(start_pose, jnp.float32)
         pixel_index = first_pixels(key)
-        rgb, depth = host.render(start_pose, pixel_index, 0)
+        rgb, depth = host.observe(np.asarray(start_pose), np.asarray(pixel_index), np.asarray(jax.random.fold_in(key, 7)))
         frame = Frame(c2w=start_pose, pixel_index=pixel_index, rgb=jnp.asarray(rgb), depth=jnp.asarray(depth))
         return init_from_frame(key, start_pose, frame)
 
@@ -136,7 +150,7 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
     def step(state: LoopState):
         key, k_pix, k_map, k_plan = jax.random.split(state.key, 4)
         t = state.step
-        frame = frame_at(k_pix, state.pose, t)
+        frame = frame_at(k_pix, state.pose)
         mapper_state = jax.lax.cond(t % cfg.keyframe_every == 0, lambda s: mapper.add_keyframe(s, frame), lambda s: s, state.mapper)
         do_map = t % cfg.map_every == 0
 
@@ -149,7 +163,7 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
 
         mapper_state, volumes, loss, finite = jax.lax.cond(do_map, mapped, unmapped, mapper_state)
         planner_state, next_pose, action = planner.step(state.planner, k_plan, volumes, state.pose)
-        free = gt_move_free(host, state.pose[:3, 3], next_pose[:3, 3], radius)
+        free = gt_move_free(host, state.pose[:3, 3], next_pose[:3, 3])
         next_pose = jnp.where(free, next_pose, state.pose)
         planner_state = jax.lax.cond(free, lambda p: p, refused, planner_state)
         new_state = LoopState(

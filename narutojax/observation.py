@@ -1,17 +1,45 @@
-"""Observations from the simulator inside jitted code: host callbacks for RGB-D and GT moves.
+"""The simulator protocol and its host callbacks inside jitted code (RGB-D pixels, GT moves).
 
-The jitted loop never syncs to the host by itself; the only crossings are these two
-``jax.pure_callback``s (deterministic: the same pose, pixels and step give the same result, so a
-resumed run sees the same frames). Under ``vmap`` they run sequentially.
+A simulator (``Simulator``) is what the active loop observes the world through:
+
+- ``bound`` (3, 2) and ``camera`` (``CameraConfig``): the one place that pairs the scene's bound
+  with the camera the frames come from (``make_loop`` takes both from here);
+- ``observe(pose (4, 4), pixel_index (P,), key) -> (rgb (P, 3) float32, depth (P,) float32)``: the
+  given pixels of the downsampled image, depth as in ``mapping.frame`` (> 0 return, 0 invalid,
+  ``MISS_DEPTH`` no return); sensor noise is drawn from ``key`` (a raw uint32 key), so the same pose,
+  pixels and key give the same frame and a resumed run sees the same frames;
+- ``move_free(p0 (3,), p1 (3,)) -> bool``: the agent sphere moves p0 -> p1 without entering
+  ground-truth geometry (the loop refuses a move otherwise).
+
+``HostSimulator`` implements it on a MuJoCo ``Sensor``. The jitted loop crosses to the host only
+through ``observe_frame`` and ``gt_move_free`` (``jax.experimental.io_callback``, unordered: they
+keep their place in the program and are never dropped or repeated; under ``vmap`` they run
+sequentially). Their wall-clock time is recorded on the host object (``seconds``) for timing.json.
 """
 
 from __future__ import annotations
 
+import time
+from typing import Protocol, runtime_checkable
+
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.experimental import io_callback
 
-from narutojax.mapping.frame import Frame
+from narutojax.mapping.frame import MISS_DEPTH, Frame
+
+
+@runtime_checkable
+class Simulator(Protocol):
+    """What the active loop needs of a simulator (see the module docstring)."""
+
+    bound: np.ndarray
+    camera: object
+
+    def observe(self, pose, pixel_index, key) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def move_free(self, p0, p1) -> bool: ...
 
 
 def stratified_pixels(key, n_total: int, n: int) -> jax.Array:
@@ -28,42 +56,61 @@ def stratified_pixels(key, n_total: int, n: int) -> jax.Array:
     return (starts + offsets).astype(jnp.int32)
 
 
-class HostSimulator:
-    """Host side of the callbacks: renders pixels and checks moves against ground truth.
+def noise_seed(key) -> list[int]:
+    """A numpy seed from raw key data (uint32 array) or a typed key. -> list of ints."""
+    data = key
+    if hasattr(key, "dtype") and jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key):
+        data = jax.random.key_data(key)
+    return [int(v) for v in np.asarray(data, np.uint32).ravel()]
 
-    sensor: a ``narutojax.sim.Sensor``; seed: base seed of the depth noise (per step).
-    Keeps wall-clock totals per query for the run's timing report.
+
+class HostSimulator:
+    """The ``Simulator`` on a ``narutojax.sim.Sensor``: renders pixels and checks moves against ground truth.
+
+    sensor: the MuJoCo sensor (its scene's bound and its camera are this simulator's);
+    agent_radius: the sphere ``move_free`` checks (metres); miss_depth: the depth of a ray without a
+    return (``MISS_DEPTH``: free-space evidence; 0: indistinguishable from an invalid return).
     """
 
-    def __init__(self, sensor, seed: int = 0):
-        import time
-
-        self._time = time.perf_counter
+    def __init__(self, sensor, agent_radius: float = 0.05, miss_depth: float = MISS_DEPTH):
         self.sensor = sensor
-        self.seed = int(seed)
+        self.agent_radius = float(agent_radius)
+        self.miss_depth = float(miss_depth)
         self.seconds = {"sim": [], "gt_collision": []}
 
-    def render(self, c2w, pixel_index, step):
-        start = self._time()
-        rgb, depth = self.sensor.render_pixels(np.asarray(c2w), np.asarray(pixel_index), noise_seed=self.seed * 1_000_003 + int(step))
-        self.seconds["sim"].append(self._time() - start)
+    @property
+    def bound(self) -> np.ndarray:
+        """(3, 2) the scene's axis-aligned bound."""
+        return np.asarray(self.sensor.scene.bound, np.float64)
+
+    @property
+    def camera(self):
+        """The ``CameraConfig`` the frames come from."""
+        return self.sensor.camera
+
+    def observe(self, pose, pixel_index, key):
+        start = time.perf_counter()
+        seed = noise_seed(key)
+        rgb, depth = self.sensor.render_pixels(np.asarray(pose), np.asarray(pixel_index), noise_seed=seed, miss_depth=self.miss_depth)
+        self.seconds["sim"].append(time.perf_counter() - start)
         return rgb.astype(np.float32), depth.astype(np.float32)
 
-    def move_free(self, p0, p1, radius):
-        start = self._time()
-        free = self.sensor.segment_free(np.asarray(p0), np.asarray(p1), float(radius))
-        self.seconds["gt_collision"].append(self._time() - start)
+    def move_free(self, p0, p1):
+        start = time.perf_counter()
+        free = self.sensor.segment_free(np.asarray(p0), np.asarray(p1), self.agent_radius)
+        self.seconds["gt_collision"].append(time.perf_counter() - start)
         return np.asarray(free, np.bool_)
 
 
-def observe(host: HostSimulator, c2w, pixel_index, step) -> Frame:
-    """Render the given pixels of pose c2w (4, 4) through the host. pixel_index: (P,) -> Frame."""
+def observe_frame(sim: Simulator, c2w, pixel_index, key) -> Frame:
+    """Observe the given pixels of pose c2w (4, 4) through the host. pixel_index: (P,), key: PRNG key -> Frame."""
     n = pixel_index.shape[0]
     shapes = (jax.ShapeDtypeStruct((n, 3), jnp.float32), jax.ShapeDtypeStruct((n,), jnp.float32))
-    rgb, depth = jax.pure_callback(host.render, shapes, c2w, pixel_index, step, vmap_method="sequential")
+    data = jax.random.key_data(key) if jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key) else key
+    rgb, depth = io_callback(lambda p, i, k: sim.observe(p, i, k), shapes, c2w, pixel_index, data, ordered=False)
     return Frame(c2w=c2w, pixel_index=pixel_index, rgb=rgb, depth=depth)
 
 
-def gt_move_free(host: HostSimulator, p0, p1, radius: float) -> jax.Array:
-    """Whether the agent sphere moves p0 -> p1 (3,) without entering GT geometry. -> () bool."""
-    return jax.pure_callback(lambda a, b: host.move_free(a, b, radius), jax.ShapeDtypeStruct((), jnp.bool_), p0, p1, vmap_method="sequential")
+def gt_move_free(sim: Simulator, p0, p1) -> jax.Array:
+    """Whether the agent moves p0 -> p1 (3,) without entering GT geometry (the simulator's check). -> () bool."""
+    return io_callback(lambda a, b: np.asarray(sim.move_free(a, b), np.bool_), jax.ShapeDtypeStruct((), jnp.bool_), p0, p1, ordered=False)

@@ -19,7 +19,7 @@ import numpy as np
 
 from narutojax import scenes, trajectories
 from narutojax.config import Config
-from narutojax.mapping.frame import Frame
+from narutojax.mapping.frame import MISS_DEPTH, Frame
 from narutojax.mapping.mapper import check_finite, make_mapper
 from narutojax.observation import stratified_pixels
 from narutojax.sim import Sensor
@@ -50,7 +50,7 @@ def map_frames(config: Config, sensor, poses: np.ndarray, key, progress=None):
     losses = []
     for t in range(steps):
         pixel_index = np.asarray(stratified_pixels(jax.random.fold_in(k_pix, t), n_total, mapper.n_pixels))
-        rgb, depth = sensor.render_pixels(poses[t], pixel_index, noise_seed=config.loop.seed * 1_000_003 + t)
+        rgb, depth = sensor.render_pixels(poses[t], pixel_index, noise_seed=config.loop.seed * 1_000_003 + t, miss_depth=MISS_DEPTH if cfg.miss_free_space else 0.0)
         frame = Frame(c2w=jnp.asarray(poses[t]), pixel_index=jnp.asarray(pixel_index), rgb=jnp.asarray(rgb), depth=jnp.asarray(depth))
         k_t = jax.random.fold_in(k_map, t)
         if t == 0:

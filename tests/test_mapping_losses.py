@@ -100,7 +100,7 @@ def test_mapping_losses_uses_rendered_values():
     rendered = Rendered(
         rgb=jnp.full((2, 3), 0.5), depth=jnp.array([1.0, 2.0]), sigma2=jnp.array([0.1, 0.2]),
         z=jnp.array([[0.5, 0.95, 1.05], [1.0, 1.9, 2.5]]), sdf=jnp.zeros((2, 3)), weights=jnp.full((2, 3), 1 / 3),
-        observed=jnp.ones((2, 3), bool),
+        observed=jnp.ones((2, 3), bool), miss_free=jnp.zeros((2, 3), bool),
     )
     from narutojax.mapping.frame import RayBatch
 
@@ -162,3 +162,24 @@ def test_eq8_trains_the_geometry_and_matches_finite_differences():
 def test_sigma_only_form_leaves_the_geometry_alone():
     geo, term = _eq8_setup(False)
     assert all(float(jnp.abs(g).max()) == 0.0 for g in jax.jit(jax.grad(term))(geo))
+
+
+def test_missed_rays_are_free_space_samples():
+    z = jnp.array([[0.5, 1.0, 1.5], [0.5, 1.0, 1.5]])
+    sdf = jnp.array([[0.2, -0.5, 0.9], [1.0, 0.0, 1.0]])
+    depth = jnp.array([-1.0, 0.0])  # a miss and an invalid return
+    miss_free = jnp.array([[True, True, False], [False, False, False]])  # sample 2 of the miss is outside the bound
+    band, free = losses.sdf_losses(z, sdf, depth, 0.1, miss_free)
+    assert float(band) == 0.0 and float(free) == 0.0  # only front samples: the Co-SLAM balance 1 - N_front / N_all is 0
+    # with a valid ray beside them the balance is non-trivial
+    z2 = jnp.concatenate([z, jnp.array([[0.5, 1.95, 2.05]])])
+    sdf2 = jnp.concatenate([sdf, jnp.array([[0.7, 0.3, -0.4]])])
+    depth2 = jnp.concatenate([depth, jnp.array([2.0])])
+    mf2 = jnp.concatenate([miss_free, jnp.zeros((1, 3), bool)])
+    band, free = losses.sdf_losses(z2, sdf2, depth2, 0.1, mf2)
+    n_front, n_band = 3, 2  # miss samples 0, 1 and the valid ray's 0.5; band: 1.95, 2.05
+    want_free = ((0.2 - 1) ** 2 + (-0.5 - 1) ** 2 + (0.7 - 1) ** 2) / 9 * (1 - n_front / 5)
+    want_band = ((1.95 + 0.3 * 0.1 - 2.0) ** 2 + (2.05 - 0.4 * 0.1 - 2.0) ** 2) / 9 * (1 - n_band / 5)
+    assert abs(float(free) - want_free) < 1e-6 and abs(float(band) - want_band) < 1e-7
+    _, free_off = losses.sdf_losses(z2, sdf2, depth2, 0.1, None)
+    assert abs(float(free_off) - (0.7 - 1) ** 2 / 9 * (1 - 1 / 3)) < 1e-6  # the paper: misses are no evidence

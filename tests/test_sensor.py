@@ -127,3 +127,30 @@ def test_equirect_depth_closed_and_open(tmp_path):
     opened = scenes.make_scene(room.vertices, room.faces[~up], "open")
     pano = Sensor(opened, CameraConfig(downsample=10)).equirect_depth([0.0, 0.0, 0.0], 64, 32)
     assert np.all(pano[0] == 0) and np.all(pano[-1] > 0)
+
+
+def test_misses_and_invalid_returns_are_told_apart(tmp_path):
+    """A room without its +x wall: rays out of the opening are misses, returns closer than min_depth invalid."""
+    from narutojax.mapping.frame import MISS_DEPTH
+
+    room = trimesh.creation.box((4.0, 3.0, 2.5)).subdivide().subdivide()
+    room.invert()
+    keep = ~(room.triangles_center[:, 0] > 1.99)  # drop the +x wall
+    room.update_faces(keep)
+    room.export(tmp_path / "open.ply")
+    scene = scenes.load(str(tmp_path / "open.ply"))
+    camera = CameraConfig(width=40, height=30, fx=20.0, fy=20.0, cx=19.5, cy=14.5, min_depth=0.6)
+    sensor = Sensor(scene, camera)
+    pixels = np.arange(40 * 30)
+    toward_opening = np.asarray(geometry.look_at([0.0, 0.0, 0.0], [1.0, 0.0, 0.0]))
+    _, depth = sensor.render_pixels(toward_opening, pixels, miss_depth=MISS_DEPTH)
+    _, habitat = sensor.render_pixels(toward_opening, pixels)
+    centre = 15 * 40 + 20
+    assert depth[centre] == MISS_DEPTH and habitat[centre] == 0.0  # out of the opening: no return
+    np.testing.assert_array_equal(habitat, np.where(depth == MISS_DEPTH, 0.0, depth))
+    near_wall = np.asarray(geometry.look_at([-1.6, 0.0, 0.0], [-3.0, 0.0, 0.0]))  # the -x wall 0.4 m ahead
+    _, depth = sensor.render_pixels(near_wall, pixels, miss_depth=MISS_DEPTH)
+    assert depth[centre] == 0.0  # a return at 0.4 m < min_depth: invalid, not a miss
+    far_corner = np.asarray(geometry.look_at([-1.6, 0.0, 0.0], [-2.0, 1.5, -1.25]))
+    _, depth = sensor.render_pixels(far_corner, pixels, miss_depth=MISS_DEPTH)
+    assert np.any(depth >= 0.6) and not np.any((depth > 0) & (depth < 0.6))

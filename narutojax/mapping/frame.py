@@ -4,6 +4,10 @@ A ``Frame`` is a posed subset of P pixels of the (downsampled) image: the loop r
 pixels the mapper will use. Pixel index p is row-major: u = p % width (column), v = p // width.
 A ``RayBatch`` is what the losses consume: world rays (direction with camera z = 1, so depth
 stays z-depth) with their observed colour and depth.
+
+Depth values: > 0 a return (z-depth, metres); 0 invalid (closer than ``camera.min_depth``, a dropout,
+or a sensor that does not tell misses apart: no evidence); ``MISS_DEPTH`` (-1) a miss, no return
+within ``camera.max_depth``: evidence of free space along the ray (SPEC section 8).
 """
 
 from __future__ import annotations
@@ -18,6 +22,8 @@ from flax import struct
 from narutojax import geometry
 from narutojax.config import CameraConfig, MappingConfig
 
+MISS_DEPTH = -1.0  # depth of a ray that returned nothing within camera.max_depth (free-space evidence)
+
 
 @struct.dataclass
 class Frame:
@@ -26,7 +32,7 @@ class Frame:
     c2w: jax.Array  # (4, 4) camera-to-world pose
     pixel_index: jax.Array  # (P,) int32 row-major index into the downsampled image
     rgb: jax.Array  # (P, 3) float32 colour in [0, 1]
-    depth: jax.Array  # (P,) float32 z-depth in metres, 0 = invalid
+    depth: jax.Array  # (P,) float32 z-depth in metres, 0 = invalid, MISS_DEPTH = no return
 
 
 @struct.dataclass
@@ -36,7 +42,7 @@ class RayBatch:
     origins: jax.Array  # (N, 3)
     directions: jax.Array  # (N, 3), camera-frame z = 1 (point at depth D: o + D d)
     rgb: jax.Array  # (N, 3) float32 in [0, 1]
-    depth: jax.Array  # (N,) float32, 0 = invalid
+    depth: jax.Array  # (N,) float32, 0 = invalid, MISS_DEPTH = no return
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,9 @@ s the SDF in truncation units:
 - band samples |z - D| <= tr of valid rays: sdf = sum (z + s tr - D)^2 / (N M), times
   1 - N_band / (N_front + N_band);
 - front samples z < D - tr: free-space = sum (s - 1)^2 / (N M), times 1 - N_front / (N_front + N_band)
-  (Co-SLAM divides both by all N M samples, masked ones included);
+  (Co-SLAM divides both by all N M samples, masked ones included); with ``miss_free_space`` (ours)
+  the samples of missed rays inside the bound count as front samples too (no surface where a ray
+  returned nothing; rays without any return stay out of the depth, band and uncertainty terms);
 - smoothness: squared forward differences of the raw hash features on a random lattice, summed
   and divided by the lattice size (Co-SLAM);
 - uncertainty (Kendall, paper Eq. 8): mean over valid rays of
@@ -54,14 +56,17 @@ def depth_loss(depth_hat, depth) -> jax.Array:
     return _masked_mean((depth_hat - safe) ** 2, valid)
 
 
-def sdf_losses(z, sdf, depth, truncation: float) -> tuple[jax.Array, jax.Array]:
+def sdf_losses(z, sdf, depth, truncation: float, miss_free=None) -> tuple[jax.Array, jax.Array]:
     """Band SDF and free-space losses (already weighted by the sample-count balance).
 
-    z: (N, M), sdf: (N, M) truncation units, depth: (N,) -> (sdf_loss (), free_loss ()).
+    z: (N, M), sdf: (N, M) truncation units, depth: (N,); miss_free: (N, M) bool or None, samples
+    of missed rays that count as free space (front samples) -> (sdf_loss (), free_loss ()).
     """
     valid = valid_depth(depth)
     d = jnp.where(valid, depth, 0.0)[:, None]
     front = (z < d - truncation) & valid[:, None]
+    if miss_free is not None:
+        front = front | miss_free
     band = (jnp.abs(z - d) <= truncation) & valid[:, None]
     n_front = jnp.sum(front).astype(jnp.float32)
     n_band = jnp.sum(band).astype(jnp.float32)
@@ -112,7 +117,7 @@ def smoothness_loss(hash_spec: encoding.HashGridSpec, table, lattice) -> jax.Arr
 
 def mapping_losses(cfg, rendered: Rendered, rays) -> dict:
     """All per-batch terms but smoothness. cfg: MappingConfig, rays: RayBatch -> dict of ()."""
-    sdf_loss, free_loss = sdf_losses(rendered.z, rendered.sdf, rays.depth, cfg.truncation)
+    sdf_loss, free_loss = sdf_losses(rendered.z, rendered.sdf, rays.depth, cfg.truncation, rendered.miss_free if cfg.miss_free_space else None)
     return {
         "rgb": rgb_loss(rendered.rgb, rays.rgb, rays.depth, cfg.w_rgb_no_depth),
         "depth": depth_loss(rendered.depth, rays.depth),

@@ -12,6 +12,9 @@ Weights (Co-SLAM ``sdf2weights``): w_i = sigmoid(k s_i) sigmoid(-k s_i) with k =
 in truncation units; samples beyond tr past the first sign change of s are dropped (with no sign
 change the "first change" is sample 0, as in Co-SLAM); weights are normalised (+1e-8).
 
+Missed rays (depth ``MISS_DEPTH`` < 0, no return within the sensor's range) sample like rays
+without depth; their samples inside the bound are free space (``miss_free``; the free-space loss).
+
 Uncertainty (paper section 3.2: "only the uncertainties in regions that have been observed are
 modified"): sigma_hat^2 of Eq. 8 is composited over the OBSERVED samples only: the ray has a valid
 depth D, the sample lies at z <= min(D + tr, far) (in front of the surface or in its truncation band,
@@ -96,6 +99,7 @@ class Rendered:
     sdf: jax.Array  # (N, M) SDF at the samples, truncation units
     weights: jax.Array  # (N, M) normalised weights
     observed: jax.Array  # (N, M) bool samples that may train the uncertainty (``observed_samples``)
+    miss_free: jax.Array  # (N, M) bool samples of missed rays (no return) inside the bound: free space
 
 
 def render_rays(field, params, key, rays, far: float, geometry_in_sigma2: bool = True) -> Rendered:
@@ -122,4 +126,6 @@ def render_rays(field, params, key, rays, far: float, geometry_in_sigma2: bool =
     observed = jax.vmap(lambda zz, d, p: observed_samples(zz, d, p, cfg.truncation, far, lo, hi))(z, depth, points)
     sigma_weights = weights if geometry_in_sigma2 else jax.lax.stop_gradient(weights)
     sigma2_hat = jax.vmap(composite_sigma2)(sigma_weights, sigma2, observed)
-    return Rendered(rgb=color, depth=rendered_depth, sigma2=sigma2_hat, z=z, sdf=sdf, weights=weights, observed=observed)
+    inside = jnp.all((points >= lo[None, None, :]) & (points <= hi[None, None, :]), axis=-1)
+    miss_free = (rays.depth < 0)[:, None] & (z <= far) & inside
+    return Rendered(rgb=color, depth=rendered_depth, sigma2=sigma2_hat, z=z, sdf=sdf, weights=weights, observed=observed, miss_free=miss_free)

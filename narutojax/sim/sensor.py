@@ -123,10 +123,13 @@ class Sensor:
 
     # ------------------------------------------------------------------ camera
 
-    def render_pixels(self, c2w, pixel_index: np.ndarray, noise_seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def render_pixels(self, c2w, pixel_index: np.ndarray, noise_seed: int | None = None, miss_depth: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Render a subset of pixels. c2w: (4, 4); pixel_index: (P,) row-major indices into the
-        (height, width) image -> rgb (P, 3) float32 in [0, 1], depth (P,) float32 metres (0 invalid).
-        ``noise_seed`` seeds the optional depth noise (same seed, same noise)."""
+        (height, width) image -> rgb (P, 3) float32 in [0, 1], depth (P,) float32 metres.
+
+        Depth 0: invalid (a return closer than ``camera.min_depth``); ``miss_depth`` (default 0, as in
+        Habitat; the mapper asks for ``mapping.frame.MISS_DEPTH``): no return within ``camera.max_depth``.
+        ``noise_seed`` seeds the optional depth noise of the returns (same seed, same noise)."""
         c2w = np.asarray(c2w, np.float64)
         if c2w.shape != (4, 4) or not np.all(np.isfinite(c2w)):
             raise ValueError(f"Sensor.render: c2w must be a finite 4x4 pose, got shape {c2w.shape}")
@@ -136,10 +139,13 @@ class Sensor:
         dirs_cam = self._camera_dirs[pixel_index]
         hits = self.cast(c2w[:3, 3], dirs_cam @ c2w[:3, :3].T)
         depth = hits.depth
+        miss = depth <= 0
         if self.camera.depth_noise_std > 0:
             rng = np.random.default_rng(noise_seed)
             noisy = depth + rng.normal(0.0, self.camera.depth_noise_std, depth.shape).astype(np.float32)
             depth = np.where(depth > 0, np.maximum(noisy, 1e-3), 0.0).astype(np.float32)
+        depth = np.where(~miss & (depth < self.camera.min_depth), 0.0, depth)
+        depth = np.where(miss, np.float32(miss_depth), depth).astype(np.float32)
         return hits.rgb, depth
 
     def render(self, c2w, noise_seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
