@@ -164,6 +164,10 @@ class LoopConfig:
     snapshot_every: int = 0  # mesh snapshot (5 cm) every this many steps (0: never)
     ablation: str = ""  # "", no-active-rays or uncertainty-net
     eval_points: int = 200_000  # points sampled per mesh for the metrics
+    start: tuple = ()  # start pose (x, y, z) or (x, y, z, yaw_deg) in metres / degrees (yaw about +z from +x; level view); empty: sampled from the seed
+    start_clearance: float = 0.3  # a sampled start keeps this far from every face (metres)
+    start_hit_ratio: float = 0.9  # a sampled start needs this share of its horizontal panorama's rays (+-30 deg) to hit (open scans: lower it)
+    egress_max_escape: float = 0.5  # GT egress guard: a move may not end where more than this share of the horizontal panorama's rays escape, or outside the bound (1: bound only)
 
 
 @dataclass(frozen=True)

@@ -72,7 +72,8 @@ def simulator_for(config: Config, sensor) -> Simulator:
     ``HostSimulator`` on it (a MuJoCo ``Sensor``). Its camera must be ``config.camera``."""
     from narutojax.mapping.frame import MISS_DEPTH
 
-    sim = sensor if isinstance(sensor, Simulator) else HostSimulator(sensor, config.planning.agent_radius, MISS_DEPTH if config.mapping.miss_free_space else 0.0)
+    miss = MISS_DEPTH if config.mapping.miss_free_space else 0.0
+    sim = sensor if isinstance(sensor, Simulator) else HostSimulator(sensor, config.planning.agent_radius, miss, config.loop.egress_max_escape)
     if sim.camera != config.camera:
         raise ValueError(f"make_loop: the simulator's camera {sim.camera} differs from config.camera {config.camera}; build the sensor with config.camera")
     return sim

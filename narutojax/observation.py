@@ -9,7 +9,7 @@ A simulator (``Simulator``) is what the active loop observes the world through:
   ``MISS_DEPTH`` no return); sensor noise is drawn from ``key`` (a raw uint32 key), so the same pose,
   pixels and key give the same frame and a resumed run sees the same frames;
 - ``move_free(p0 (3,), p1 (3,)) -> bool``: the agent sphere moves p0 -> p1 without entering
-  ground-truth geometry (the loop refuses a move otherwise).
+  ground-truth geometry and without leaving the scene (egress guard); the loop refuses it otherwise.
 
 ``HostSimulator`` implements it on a MuJoCo ``Sensor``. The jitted loop crosses to the host only
 through ``observe_frame`` and ``gt_move_free`` (``jax.experimental.io_callback``, unordered: they
@@ -28,6 +28,7 @@ import numpy as np
 from jax.experimental import io_callback
 
 from narutojax.mapping.frame import MISS_DEPTH, Frame
+from narutojax.sim.free_space import egress_ok
 
 
 @runtime_checkable
@@ -69,13 +70,16 @@ class HostSimulator:
 
     sensor: the MuJoCo sensor (its scene's bound and its camera are this simulator's);
     agent_radius: the sphere ``move_free`` checks (metres); miss_depth: the depth of a ray without a
-    return (``MISS_DEPTH``: free-space evidence; 0: indistinguishable from an invalid return).
+    return (``MISS_DEPTH``: free-space evidence; 0: indistinguishable from an invalid return);
+    max_escape: the egress guard (``sim.free_space.egress_ok``): a move may not end outside the bound
+    or where more than this share of the horizontal panorama's rays escape (1: bound only).
     """
 
-    def __init__(self, sensor, agent_radius: float = 0.05, miss_depth: float = MISS_DEPTH):
+    def __init__(self, sensor, agent_radius: float = 0.05, miss_depth: float = MISS_DEPTH, max_escape: float = 1.0):
         self.sensor = sensor
         self.agent_radius = float(agent_radius)
         self.miss_depth = float(miss_depth)
+        self.max_escape = float(max_escape)
         self.seconds = {"sim": [], "gt_collision": []}
 
     @property
@@ -97,7 +101,10 @@ class HostSimulator:
 
     def move_free(self, p0, p1):
         start = time.perf_counter()
-        free = self.sensor.segment_free(np.asarray(p0), np.asarray(p1), self.agent_radius)
+        p0, p1 = np.asarray(p0, np.float64), np.asarray(p1, np.float64)
+        free = self.sensor.segment_free(p0, p1, self.agent_radius)
+        if free and np.any(p1 != p0):  # a turn in place is never an egress
+            free = egress_ok(self.sensor, p1, self.max_escape)
         self.seconds["gt_collision"].append(time.perf_counter() - start)
         return np.asarray(free, np.bool_)
 

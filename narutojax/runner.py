@@ -25,8 +25,7 @@ from narutojax import config as C
 from narutojax import geometry, scenes, trajectories
 from narutojax.loop import make_loop
 from narutojax.mapping.mapper import check_finite
-
-ACTION_NAMES = ("move", "observe", "stay")
+from narutojax.planning.protocol import ACTION_NAMES, action_name
 
 
 @dataclass(frozen=True)
@@ -40,14 +39,52 @@ class RunResult:
     records: dict  # name -> (T, ...) arrays of the StepRecord fields
 
 
-def start_pose(sensor, seed: int) -> np.ndarray:
-    """A seeded random free start pose: a free point (0.3 m clearance) looking level in a random yaw."""
+def start_pose(sensor, seed: int, loop_cfg: C.LoopConfig | None = None, agent_radius: float = 0.05) -> np.ndarray:
+    """The run's start pose (4, 4): ``loop_cfg.start`` when given (checked), else a seeded random
+    free point (``start_clearance`` from every face, ``start_hit_ratio`` of its horizontal panorama
+    hitting) looking level in a seeded random yaw."""
     from narutojax.sim.free_space import sample_free_points
 
-    point = sample_free_points(sensor, 1, seed=seed, clearance=0.3)[0].astype(np.float64)
+    loop_cfg = loop_cfg or C.LoopConfig()
+    if loop_cfg.start:
+        return given_start_pose(sensor, loop_cfg.start, agent_radius)
+    point = sample_free_points(sensor, 1, seed=seed, clearance=loop_cfg.start_clearance, min_hit_ratio=loop_cfg.start_hit_ratio, band_deg=30.0)[0].astype(np.float64)
     yaw = np.random.default_rng(seed).uniform(-np.pi, np.pi)
     target = point + np.array([np.cos(yaw), np.sin(yaw), 0.0])
     return np.asarray(geometry.look_at(point, target), np.float32)
+
+
+def given_start_pose(sensor, start, agent_radius: float) -> np.ndarray:
+    """A user's start (x, y, z[, yaw_deg]) as a level pose (4, 4); a clear error names the value when
+    it has the wrong length, lies outside the scene bound or within ``agent_radius`` of the mesh."""
+    values = tuple(float(v) for v in start)
+    if len(values) not in (3, 4) or not all(np.isfinite(values)):
+        raise ValueError(f"loop.start / --start must be x,y,z or x,y,z,yaw_deg (finite numbers), got {start!r}")
+    point = np.asarray(values[:3], np.float64)
+    bound = np.asarray(sensor.scene.bound, np.float64)
+    if np.any(point < bound[:, 0]) or np.any(point > bound[:, 1]):
+        raise ValueError(f"loop.start / --start {list(values)}: the point lies outside the scene bound {bound.tolist()}")
+    distance = float(sensor.distance_to_surface(point[None], agent_radius + 1e-3)[0])
+    if distance <= agent_radius:
+        raise ValueError(f"loop.start / --start {list(values)}: the point is {distance:.3f} m from the scene's surface, inside the agent radius {agent_radius} m")
+    if backface_share(sensor, point) > 0.5:
+        raise ValueError(f"loop.start / --start {list(values)}: the point lies inside geometry (most rays from it hit faces from behind)")
+    yaw = np.radians(values[3]) if len(values) == 4 else 0.0
+    target = point + np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    return np.asarray(geometry.look_at(point, target), np.float32)
+
+
+def backface_share(sensor, point) -> float:
+    """Share of a panorama's hits from ``point`` (3,) that meet a face from behind (its normal points
+    away from the point): near 0 in free space of a consistently oriented mesh, near 1 inside a solid."""
+    dirs = geometry.equirect_directions(24, 12).astype(np.float64)
+    hits = sensor.cast(np.asarray(point, np.float64), dirs)
+    hit = hits.face_id >= 0
+    if not np.any(hit):
+        return 0.0
+    tri = np.asarray(sensor.scene.vertices, np.float64)[np.asarray(sensor.scene.faces)[hits.face_id[hit]]]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    return float(np.mean(np.einsum("ij,ij->i", normal, dirs[hit]) > 0))
 
 
 def chunk_length(steps: int, chunk: int) -> int:
@@ -161,7 +198,7 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
         C.save(config, out / "config.json")
     ckpt = _Checkpoints(out) if out is not None else None
 
-    first_pose = start_pose(sensor, config.loop.seed)
+    first_pose = start_pose(sensor, config.loop.seed, config.loop, config.planning.agent_radius)
     key = jax.random.PRNGKey(config.loop.seed)
     compile_start = time.perf_counter()
     parts: list[dict] = []
@@ -193,8 +230,7 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
             if not np.all(host["finite"]):
                 bad = int(np.nonzero(~host["finite"])[0][0]) + done - chunk + 1
                 raise FloatingPointError(f"map update at step {bad} produced a non-finite loss or parameter")
-            action = ACTION_NAMES[int(host["action"][-1])] if int(host["action"][-1]) < len(ACTION_NAMES) else str(int(host["action"][-1]))
-            bar.set_postfix(kf=int(state.mapper.keyframes.count), unc=f"{float(host['uncertainty_sum'][-1]):.3g}", act=action, refused=int(state.gt_refusals))
+            bar.set_postfix(kf=int(state.mapper.keyframes.count), unc=f"{float(host['uncertainty_sum'][-1]):.3g}", act=action_name(host["action"][-1]), refused=int(state.gt_refusals))
             bar.update(chunk)
             every = config.loop.snapshot_every
             if out is not None and every and done % every < chunk:
@@ -289,9 +325,10 @@ def module_timing(loop, state, records) -> dict:
 
     Simulator and GT collision checks are timed in the host callbacks during the run; the
     jitted modules are timed on the run's final state after compile (medians of 3 calls), since
-    inside one compiled scan step they cannot be timed separately.
+    inside one compiled scan step they cannot be timed separately. The planner's rows come from its
+    optional ``timing(state, volumes, pose)`` hook (``planning.protocol``); none without it.
     """
-    from narutojax.bench import median_ms
+    from narutojax.timing import median_ms
 
     host = loop.host.seconds
     out = {
@@ -304,32 +341,9 @@ def module_timing(loop, state, records) -> dict:
     key = jax.random.PRNGKey(1)
     out["mapping_update_ms"] = median_ms(lambda: jax.block_until_ready(update(state.mapper, key, frame, cfg.map_iters)[0].iteration), repeats=3)
     out["volume_refresh_ms"] = median_ms(lambda: jax.block_until_ready(loop.refresh_volumes(state.mapper.params).sdf), repeats=3)
-    out.update(_planning_timing(loop, state))
-    return out
-
-
-def _planning_timing(loop, state) -> dict:
-    """Median ms of the planner's modules on the run's final map and pose: one planner step
-    (a replan: reachability + goal search + E-RRT, then the first move), and each module alone."""
-    from narutojax.bench import median_ms
-    from narutojax.planning.goal_search import goal_search
-    from narutojax.planning.reachability import reachability_mask
-    from narutojax.planning.rrt import plan_with_retry
-
-    cfg = loop.config.planning
-    vol, pose = state.volumes, state.pose
-    position = pose[:3, 3]
-    key = jax.random.PRNGKey(2)
-    goals = jnp.asarray(loop.planner.goals)
-    replanning = state.planner.replace(plan_required=jnp.bool_(True))
-    step = jax.jit(loop.planner.step)
-    out = {"planning_step_ms": median_ms(lambda: jax.block_until_ready(step(replanning, key, vol, pose)[1]), repeats=3)}
-    reachable = reachability_mask(key, vol, position, cfg)
-    found = goal_search(vol, goals, reachable, loop.planner.allowed_goals(state.planner), cfg, position)
-    out["reachability_ms"] = median_ms(lambda: jax.block_until_ready(reachability_mask(key, vol, position, cfg)), repeats=3)
-    out["goal_search_ms"] = median_ms(lambda: jax.block_until_ready(goal_search(vol, goals, reachable, loop.planner.allowed_goals(state.planner), cfg, position).goal), repeats=3)
-    if bool(found.found):
-        out["rrt_ms"] = median_ms(lambda: jax.block_until_ready(plan_with_retry(key, vol, position, found.goal, cfg).path), repeats=3)
+    planner_timing = getattr(loop.planner, "timing", None)
+    if planner_timing is not None:
+        out.update(planner_timing(state.planner, state.volumes, state.pose))
     return out
 
 

@@ -90,3 +90,40 @@ def test_seeds_change_the_start_pose():
     np.testing.assert_array_equal(a, a2)
     assert np.linalg.norm(a[:3, 3] - b[:3, 3]) > 1e-3 or np.abs(a[:3, :3] - b[:3, :3]).max() > 1e-3
     assert sensor.distance_to_surface(a[None, :3, 3], 0.3)[0] > 0.3
+
+
+def test_a_given_start_is_used_and_checked():
+    from narutojax import scenes
+    from narutojax.runner import given_start_pose
+    from narutojax.sim import Sensor
+
+    cfg = tiny()
+    scene = scenes.load(cfg.scene.spec, cfg.scene)
+    sensor = Sensor(scene, cfg.camera)
+    sampled = start_pose(sensor, 0)
+    x, y, z = (float(v) for v in sampled[:3, 3])
+    pose = start_pose(sensor, 0, dataclasses.replace(cfg.loop, start=(x, y, z, 90.0)))
+    np.testing.assert_allclose(pose[:3, 3], [x, y, z], atol=1e-6)
+    np.testing.assert_allclose(pose[:3, 2], [0.0, 1.0, 0.0], atol=1e-6)  # yaw 90 deg: looking along +y, level
+    bound = np.asarray(scene.bound)
+    with pytest.raises(ValueError, match=r"loop.start / --start \[.*outside the scene bound"):
+        given_start_pose(sensor, (bound[0, 1] + 1.0, y, z), 0.05)
+    with pytest.raises(ValueError, match="inside the agent radius"):
+        given_start_pose(sensor, (x, y, float(bound[2, 0]) + 0.1 + 0.02), 0.05)  # 2 cm above the floor (the bound has a 10 cm margin)
+    with pytest.raises(ValueError, match="x,y,z or x,y,z,yaw_deg"):
+        given_start_pose(sensor, (1.0, 2.0), 0.05)
+    sensor.close()
+
+
+def test_a_given_start_inside_furniture_is_refused(tmp_path):
+    from narutojax import scenes
+    from narutojax.runner import given_start_pose
+    from narutojax.sim import Sensor
+    from tests.test_sensor import room_with_table
+
+    scene = scenes.load(str(room_with_table(tmp_path / "room.ply")))
+    sensor = Sensor(scene, C.CameraConfig(downsample=8))
+    given_start_pose(sensor, (-1.0, -0.5, 0.0), 0.05)  # free
+    with pytest.raises(ValueError, match="inside geometry"):
+        given_start_pose(sensor, (0.5, 0.2, -0.9), 0.05)  # the table's centre, 0.3 m from its faces
+    sensor.close()

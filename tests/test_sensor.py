@@ -154,3 +154,25 @@ def test_misses_and_invalid_returns_are_told_apart(tmp_path):
     far_corner = np.asarray(geometry.look_at([-1.6, 0.0, 0.0], [-2.0, 1.5, -1.25]))
     _, depth = sensor.render_pixels(far_corner, pixels, miss_depth=MISS_DEPTH)
     assert np.any(depth >= 0.6) and not np.any((depth > 0) & (depth < 0.6))
+
+
+def test_egress_guard_on_an_open_side(tmp_path):
+    from narutojax.observation import HostSimulator
+    from narutojax.sim.free_space import egress_ok, escape_share
+
+    room = trimesh.creation.box((4.0, 3.0, 2.5)).subdivide().subdivide()
+    room.invert()
+    room.update_faces(~(room.triangles_center[:, 0] > 1.99))  # the +x side open
+    room.update_faces(~(room.triangles_center[:, 2] > 1.24))  # and no ceiling
+    room.export(tmp_path / "open.ply")
+    sensor = Sensor(scenes.load(str(tmp_path / "open.ply")), CameraConfig(downsample=8))
+    centre, beyond = np.array([-0.5, 0.0, 0.0]), np.array([2.05, 0.0, 0.0])
+    assert escape_share(sensor, centre) < 0.3  # the open ceiling alone does not count in the horizontal band
+    assert escape_share(sensor, centre, band_deg=90.0) > escape_share(sensor, centre)
+    assert escape_share(sensor, beyond) > 0.5
+    assert egress_ok(sensor, centre, 0.5) and not egress_ok(sensor, beyond, 0.5)
+    assert not egress_ok(sensor, np.array([3.0, 0.0, 0.0]), 1.0)  # outside the bound, whatever the threshold
+    sim = HostSimulator(sensor, 0.05, max_escape=0.5)
+    assert bool(sim.move_free(centre, centre + [0.1, 0.0, 0.0]))
+    assert not bool(sim.move_free(beyond - [0.1, 0.0, 0.0], beyond))
+    assert bool(sim.move_free(beyond, beyond))  # turning in place is never an egress
