@@ -27,16 +27,15 @@ import numpy as np
 from flax import struct
 
 from narutojax.config import PlanningConfig
+from narutojax.timing import median_ms
 
 from .escape import escape_path, nearest_free_point
 from .goal_search import goal_search, goal_space
 from .motion import ObserveQueue, move_step, observe_queue, observe_step
+from .protocol import MOVE, OBSERVE, STAY
 from .reachability import reachability_mask
 from .rrt import clearance, failed_plan, plan_with_retry
 from .volumes import Volumes, point_free, segment_free, segment_samples
-
-MOVE, OBSERVE, STAY = 0, 1, 2
-ACTION_NAMES = ("move", "observe", "stay")
 
 
 @struct.dataclass
@@ -75,16 +74,44 @@ class PlannerState:
 
 @dataclass(frozen=True)
 class Planner:
-    """goals: (G, 3) goal space; init(pose (4, 4)) -> PlannerState;
+    """The NARUTO planner; implements ``planning.protocol.Planner`` with its ``timing`` hook.
+
+    goals: (G, 3) goal space; init(pose (4, 4)) -> PlannerState;
     step(state, key, volumes, pose (4, 4)) -> (state, next_pose (4, 4), action () int32);
     refused(state) -> state: the simulator refused the last move (ground-truth collision);
-    allowed_goals(state) -> (G,) bool goals not under a ban."""
+    allowed_goals(state) -> (G,) bool goals not under a ban; cfg: the PlanningConfig it was built with;
+    timing(state, volumes, pose) -> dict (the method below)."""
 
     goals: np.ndarray
     init: Callable
     step: Callable
     refused: Callable
     allowed_goals: Callable
+    cfg: PlanningConfig
+
+    def timing(self, state: PlannerState, volumes: Volumes, pose) -> dict:
+        """Median ms (3 calls after a warm-up) of the planner's modules on a map and pose (the runner
+        calls it on the run's final ones): ``planning_step_ms``, one ``step`` that must replan
+        (reachability + goal search + E-RRT, then the first move; ``self.step``, so a wrapped step is
+        what is timed), and ``reachability_ms``, ``goal_search_ms`` and, when a goal is found,
+        ``rrt_ms`` alone. Host code, not jit-able."""
+        cfg = self.cfg
+        pose = jnp.asarray(pose, jnp.float32)
+        position = pose[:3, 3]
+        key = jax.random.PRNGKey(2)
+        goals = jnp.asarray(self.goals)
+        allowed = self.allowed_goals(state)
+        agent = position if cfg.target_ties == "nearest" else None
+        replanning = state.replace(plan_required=jnp.bool_(True), stay_countdown=jnp.int32(0))
+        step = jax.jit(self.step)
+        out = {"planning_step_ms": median_ms(lambda: jax.block_until_ready(step(replanning, key, volumes, pose)[1]), repeats=3)}
+        reachable = reachability_mask(key, volumes, position, cfg)
+        found = goal_search(volumes, goals, reachable, allowed, cfg, agent)
+        out["reachability_ms"] = median_ms(lambda: jax.block_until_ready(reachability_mask(key, volumes, position, cfg)), repeats=3)
+        out["goal_search_ms"] = median_ms(lambda: jax.block_until_ready(goal_search(volumes, goals, reachable, allowed, cfg, agent).goal), repeats=3)
+        if bool(found.found):
+            out["rrt_ms"] = median_ms(lambda: jax.block_until_ready(plan_with_retry(key, volumes, position, found.goal, cfg).path), repeats=3)
+        return out
 
 
 def make_planner(cfg: PlanningConfig, bound) -> Planner:
@@ -223,4 +250,4 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
         # the move did not happen: Stay until the map has changed, then replan
         return state.replace(mode=jnp.int32(STAY), plan_required=jnp.bool_(True), stay_countdown=jnp.int32(cfg.stay_steps), escaping=jnp.bool_(False))
 
-    return Planner(goals=goals_np, init=init, step=step, refused=refused, allowed_goals=allowed_goals)
+    return Planner(goals=goals_np, init=init, step=step, refused=refused, allowed_goals=allowed_goals, cfg=cfg)
