@@ -26,7 +26,11 @@ class Scene:
       vertex_colors (V, 3) float32 in [0, 1] (barycentric interpolation),
       face_colors (F, 3) float32 in [0, 1];
     bound: (3, 2) float32 [[xmin, xmax], [ymin, ymax], [zmin, zmax]] for mapping, volumes, planning;
-    name: a label for reports.
+    name: a label for reports;
+    to_world: (4, 4) float64, the similarity transform that was applied to the input's vertices
+      (unit scale, up axis, ``scene.rotation``): ``vertices = (to_world @ [v_input, 1])[:3]``;
+      the identity for a scene used as generated or read. ``scenes.orient.to_input_frame`` and
+      ``poses_to_input_frame`` undo it (export in the input's own frame).
     """
 
     vertices: np.ndarray
@@ -37,6 +41,7 @@ class Scene:
     face_colors: np.ndarray | None = None
     texture: np.ndarray | None = None
     face_uvs: np.ndarray | None = None
+    to_world: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(4))
 
     @property
     def n_faces(self) -> int:
@@ -98,10 +103,11 @@ def check_bound(bound, where: str) -> np.ndarray:
     return arr.astype(np.float32)
 
 
-def make_scene(vertices, faces, name: str, bound=None, margin: float = 0.1, **colors) -> Scene:
+def make_scene(vertices, faces, name: str, bound=None, margin: float = 0.1, to_world=None, **colors) -> Scene:
     """Validate arrays and build a Scene; ``bound=None`` uses the mesh box plus ``margin``.
 
-    vertices: (V, 3), faces: (F, 3); colors: vertex_colors / face_colors / texture + face_uvs.
+    vertices: (V, 3), faces: (F, 3); to_world: (4, 4) transform already applied to the input's
+    vertices (None: identity); colors: vertex_colors / face_colors / texture + face_uvs.
     Raises SceneError naming ``name`` for empty meshes, NaN vertices, bad indices or colours.
     """
     vertices = np.asarray(vertices, dtype=np.float32)
@@ -134,4 +140,7 @@ def make_scene(vertices, faces, name: str, bound=None, margin: float = 0.1, **co
     if bound is None:
         lo, hi = vertices.min(axis=0) - margin, vertices.max(axis=0) + margin
         bound = np.stack([lo, hi], axis=1)
-    return Scene(vertices=vertices, faces=faces, bound=check_bound(bound, name), name=name, **out)
+    to_world = np.eye(4) if to_world is None else np.array(to_world, dtype=np.float64)
+    if to_world.shape != (4, 4) or not np.all(np.isfinite(to_world)):
+        raise SceneError(f"{name}: to_world must be a finite (4, 4) transform, got shape {to_world.shape}")
+    return Scene(vertices=vertices, faces=faces, bound=check_bound(bound, name), name=name, to_world=to_world, **out)

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from narutojax.scenes.base import Scene, SceneError, make_scene
+from narutojax.scenes.orient import UP_AXES, UP_ROTATIONS, apply_transform, orientation, rotation_matrix
 
 MESH_SUFFIXES = (".ply", ".obj", ".glb", ".gltf")
 
@@ -24,13 +25,7 @@ REPLICA_BOUNDS = {
 }
 REPLICA_SCENES = ("office0", "office1", "office2", "office3", "office4", "room0", "room1", "room2")
 
-_UP_ROTATIONS = {
-    "z": np.eye(3),
-    # y up (glTF convention) -> z up: a +90 degree rotation about x.
-    "y": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]),
-    # x up -> z up: the cyclic permutation (x, y, z) -> (y, z, x).
-    "x": np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]),
-}
+_UP_ROTATIONS = UP_ROTATIONS  # kept for callers of the old name
 
 
 def data_root(explicit: str = "") -> Path:
@@ -55,21 +50,27 @@ def _check_ply_header(path: Path) -> dict[str, int]:
     return counts
 
 
-def load_mesh_file(path, name: str | None = None, unit_scale: float = 1.0, up_axis: str = "z", bound=None, margin: float = 0.1) -> Scene:
+def load_mesh_file(
+    path, name: str | None = None, unit_scale: float = 1.0, up_axis: str = "z", bound=None, margin: float = 0.1, rotation=()
+) -> Scene:
     """Load a triangle mesh file as a Scene.
 
     path: .ply / .obj / .glb / .gltf; unit_scale multiplies coordinates (to metres); up_axis
-    (x, y or z) is rotated to z; bound: (3, 2) or None for the mesh box plus ``margin``.
+    (x, y or z, or auto: gravity from the mesh, ``orient.estimate_up``) is rotated to z, then
+    ``rotation`` (``orient.rotation_matrix``: 3 extrinsic x-y-z Euler angles in degrees or a 3x3
+    matrix) is applied; the transform is the Scene's ``to_world``. bound: (3, 2) in the world
+    frame, or None for the mesh box plus ``margin``.
     Colour: UV texture if present, else vertex colours, else face colours.
     """
     import trimesh
 
     path = Path(path)
     label = name or str(path)
-    if up_axis not in _UP_ROTATIONS:
-        raise SceneError(f"{path}: up_axis must be one of x, y, z, got {up_axis!r}")
+    if up_axis not in UP_AXES:
+        raise SceneError(f"{path}: scene.up_axis must be one of {', '.join(UP_AXES)}, got {up_axis!r}")
     if not np.isfinite(unit_scale) or unit_scale <= 0:
-        raise SceneError(f"{path}: unit_scale must be a positive number, got {unit_scale!r}")
+        raise SceneError(f"{path}: scene.unit_scale must be a positive number, got {unit_scale!r}")
+    rotation_matrix(rotation, f"{path}: scene.rotation")
     if not path.exists():
         raise SceneError(f"{path}: file not found; expected a mesh file ({', '.join(MESH_SUFFIXES)})")
     if not path.is_file():
@@ -93,10 +94,13 @@ def load_mesh_file(path, name: str | None = None, unit_scale: float = 1.0, up_ax
                 f"{path}: truncated PLY: header declares {header.get('vertex')} vertices / {header.get('face')} faces, "
                 f"read {len(mesh.vertices)} / {len(mesh.faces)}"
             )
-    vertices = np.asarray(mesh.vertices, dtype=np.float64) @ _UP_ROTATIONS[up_axis].T * unit_scale
     faces = np.asarray(mesh.faces)
+    raw = np.asarray(mesh.vertices, dtype=np.float64)
+    if not np.all(np.isfinite(raw)):
+        return make_scene(raw, faces, name=label, bound=bound, margin=margin)  # raises, naming the bad vertices
+    to_world = orientation(raw, faces, unit_scale, up_axis, rotation, where=f"{path}: scene")
     colors = _colors_of(mesh)
-    return make_scene(vertices, faces, name=label, bound=bound, margin=margin, **colors)
+    return make_scene(apply_transform(raw, to_world), faces, name=label, bound=bound, margin=margin, to_world=to_world, **colors)
 
 
 def _colors_of(mesh) -> dict:
@@ -147,9 +151,14 @@ def replica_path(scene: str, root: Path) -> Path:
 
 
 def load_replica(scene: str, root: str = "", **options) -> Scene:
-    """A Replica scene with the reference bound where SPEC gives one (office0, room0)."""
+    """A Replica scene with the reference bound where SPEC gives one (office0, room0).
+
+    The reference bound is in the release's frame: it is used only while the mesh keeps that
+    frame (up_axis z, no rotation); otherwise the bound is the mesh box plus the margin.
+    """
     path = replica_path(scene, data_root(root))
-    bound = options.pop("bound", None) or REPLICA_BOUNDS.get(scene)
+    same_frame = options.get("up_axis", "z") == "z" and not len(options.get("rotation", ()) or ())
+    bound = options.pop("bound", None) or (REPLICA_BOUNDS.get(scene) if same_frame else None)
     return load_mesh_file(path, name=f"replica:{scene}", bound=bound, **options)
 
 

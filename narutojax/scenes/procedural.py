@@ -16,16 +16,23 @@ faces), as quads of 5-10 cm carrying patterned per-vertex colours (``palette``).
 float64 from ``np.random.default_rng(seed)``, cast to float32 at the end: the same (preset,
 seed) gives the same bytes everywhere. ``sample_free_points`` draws start positions clear of
 all geometry from the layout.
+
+Variants with real-scan traits (``traits``: open_ceiling, holes, open_side, noise, tilt) are
+named ``procedural:<preset>:<seed>:<trait>,<trait>...``; their bound stays the closed scene's
+(mesh box plus 0.1 m, after noise and tilt), so rays leaving through an opening leave the bound.
+``layout_of`` gives the layout only while it still describes the mesh in its world frame (not
+after ``tilt`` or any ``scene.up_axis`` / ``scene.rotation`` transform); ``sample_free_points``
+refuses the others, and callers use ``narutojax.sim.free_space.sample_free_points`` instead.
 """
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 
 import numpy as np
 
 from narutojax.scenes import furniture as fu
+from narutojax.scenes import traits as tr
 from narutojax.scenes.base import Scene, SceneError, make_scene
 from narutojax.scenes.boxmesh import paint_quads, visible_quads
 from narutojax.scenes.floorplan import (
@@ -320,39 +327,142 @@ def procedural_layout(preset: str, seed: int = 0) -> ProceduralLayout:
     )
 
 
-def mesh_layout(layout: ProceduralLayout) -> Scene:
-    """Mesh a layout: visible box faces as 2 triangles per grid cell, with patterned vertex colours."""
+def scene_name(preset: str, seed: int, traits=()) -> str:
+    """``procedural:<preset>:<seed>`` plus ``:<trait>,<trait>...`` when there are traits."""
+    base = f"procedural:{preset}:{int(seed)}"
+    return f"{base}:{','.join(traits)}" if traits else base
+
+
+def parse_spec(spec: str) -> tuple[str, int, tuple[str, ...]]:
+    """``procedural:<preset>[:<seed>[:<trait>,<trait>...]]`` -> (preset, seed, traits in ``traits.TRAITS`` order).
+
+    An empty seed is 0. Raises SceneError naming the spec for a bad seed, an unknown preset or trait.
+    """
+    kind, _, rest = spec.partition(":")
+    parts = rest.split(":")
+    if kind != "procedural" or len(parts) > 3:
+        raise SceneError(f"scene spec {spec!r}: expected procedural:<preset>[:<seed>[:<trait>,<trait>...]]")
+    preset = check_preset(parts[0])
+    seed_text = parts[1] if len(parts) > 1 else ""
+    try:
+        seed = int(seed_text) if seed_text else 0
+    except ValueError:
+        raise SceneError(f"scene spec {spec!r}: seed {seed_text!r} is not an integer") from None
+    traits = tr.parse_traits(parts[2], f"scene spec {spec!r}") if len(parts) > 2 else ()
+    if len(parts) > 2 and not traits:
+        raise SceneError(f"scene spec {spec!r}: empty trait list; known traits: {', '.join(tr.TRAITS)}")
+    return preset, seed, traits
+
+
+def mesh_layout(layout: ProceduralLayout, traits=(), orient=None) -> Scene:
+    """Mesh a layout: visible box faces as 2 triangles per grid cell, with patterned vertex colours.
+
+    traits: names from ``traits.TRAITS`` (applied in that order, see ``narutojax.scenes.traits``);
+    orient: None, or a function (vertices (V, 3) float32, faces (F, 3)) -> (4, 4) ``to_world``
+    applied to the variant mesh (``scene.up_axis`` / ``scene.rotation``). The bound is the box of
+    the closed mesh (with the same noise, tilt and orientation) plus 0.1 m.
+    """
+    traits = tuple(t for t in tr.TRAITS if t in tuple(traits))
     mats = layout.box_material
     pattern = np.array([m[0] for m in mats], np.int64)
     color_a, color_b = np.array([m[1] for m in mats]), np.array([m[2] for m in mats])
     scale, grain, cell = (np.array([m[k] for m in mats], np.float64) for k in (3, 4, 5))
     corners, owner = visible_quads(layout.box_lo, layout.box_hi, cell, layout.interior[0], layout.interior[1])
     colors = paint_quads(corners, owner, pattern, color_a, color_b, scale, grain, layout.seed)
-    quad = np.arange(4 * len(corners), dtype=np.int64).reshape(-1, 4)
+    index = PRESETS.index(layout.preset)
+    drop = np.zeros(len(corners), bool)
+    if "open_ceiling" in traits:
+        drop |= tr.open_ceiling(corners, owner, layout)
+    if "holes" in traits:
+        drop |= tr.holes(corners, layout, layout.seed, index)[0]
+    if "open_side" in traits:
+        drop |= tr.open_side(corners, layout, layout.seed, index)[0]
+    points = corners.reshape(-1, 3)
+    if "noise" in traits:
+        points = points + tr.noise_offsets(points, layout.seed, index)
+    if "tilt" in traits:
+        points = tr.transform_exact(points, tr.tilt_transform(layout, layout.seed, index))
+    keep = np.repeat(~drop, 4)
+    vertices = points[keep]
+    quad = np.arange(len(vertices), dtype=np.int64).reshape(-1, 4)
     faces = quad[:, [0, 1, 2, 0, 2, 3]].reshape(-1, 3)
-    name = f"procedural:{layout.preset}:{layout.seed}"
-    return make_scene(corners.reshape(-1, 3), faces, name, vertex_colors=colors.reshape(-1, 3))
+    name = scene_name(layout.preset, layout.seed, traits)
+    to_world = None
+    if orient is not None:
+        to_world = np.asarray(orient(vertices.astype(np.float32), faces), np.float64)
+        points = tr.transform_exact(points, to_world)
+        vertices = points[keep]
+    closed = points.astype(np.float32)
+    bound = np.stack([closed.min(axis=0) - 0.1, closed.max(axis=0) + 0.1], axis=1)
+    return make_scene(vertices, faces, name, bound=bound, to_world=to_world, vertex_colors=colors.reshape(-1, 3)[keep])
 
 
-def make_procedural_with_layout(preset: str, seed: int = 0) -> tuple[Scene, ProceduralLayout]:
-    """The scene ``procedural:<preset>:<seed>`` and its layout (room boxes, solid boxes)."""
+def make_procedural_with_layout(preset: str, seed: int = 0, traits=(), orient=None) -> tuple[Scene, ProceduralLayout]:
+    """The scene ``procedural:<preset>:<seed>[:<traits>]`` and its layout (room boxes, solid boxes).
+
+    The layout is in the generator's frame; ``layout_of(scene)`` says whether it describes the mesh.
+    """
     layout = procedural_layout(preset, seed)
-    return mesh_layout(layout), layout
+    return mesh_layout(layout, traits, orient), layout
 
 
-def make_procedural(preset: str, seed: int = 0) -> Scene:
-    """A seeded procedural indoor scene (presets: room, office, apartment); bound = mesh box + 0.1 m."""
-    return make_procedural_with_layout(preset, seed)[0]
+def make_procedural(preset: str, seed: int = 0, traits=(), orient=None) -> Scene:
+    """A seeded procedural indoor scene (presets: room, office, apartment); bound = mesh box + 0.1 m.
+
+    traits: real-scan traits (``narutojax.scenes.traits.TRAITS``); orient: see ``mesh_layout``.
+    """
+    return make_procedural_with_layout(preset, seed, traits, orient)[0]
+
+
+def layout_frame(source) -> np.ndarray:
+    """The (4, 4) map from a procedural scene's layout coordinates to its world frame.
+
+    source: a procedural Scene or spec / name string; the ``tilt`` trait's transform, then the
+    scene's ``to_world`` (identity for a string). -> (4, 4) float64.
+    """
+    name = source.name if isinstance(source, Scene) else str(source)
+    preset, seed, traits = parse_spec(name)
+    out = np.eye(4)
+    if "tilt" in traits:
+        out = tr.tilt_transform(procedural_layout(preset, seed), seed, PRESETS.index(preset))
+    if isinstance(source, Scene):
+        out = np.asarray(source.to_world, np.float64) @ out
+    return out
+
+
+def layout_of(source) -> ProceduralLayout | None:
+    """The layout of a procedural scene while it describes the mesh in its world frame, else None.
+
+    source: a ProceduralLayout (returned as is), a procedural Scene, or a spec / name string.
+    None after the ``tilt`` trait or a non-identity ``to_world`` (``scene.up_axis`` / ``scene.rotation``):
+    the boxes are then not where the mesh is, and free points come from the mesh instead
+    (``narutojax.sim.free_space.sample_free_points``). Raises SceneError for other names.
+    """
+    if isinstance(source, ProceduralLayout):
+        return source
+    if not isinstance(source, (Scene, str)):
+        raise SceneError(f"expected a ProceduralLayout, a procedural Scene or a spec string, got {type(source).__name__}")
+    name = source.name if isinstance(source, Scene) else source
+    if not name.startswith("procedural:"):
+        raise SceneError(f"no procedural layout for {name!r}: not a procedural scene")
+    preset, seed, traits = parse_spec(name)
+    if not set(traits) <= set(tr.ALIGNED_TRAITS):
+        return None
+    if isinstance(source, Scene) and not np.array_equal(np.asarray(source.to_world), np.eye(4)):
+        return None
+    return procedural_layout(preset, seed)
 
 
 def _layout_of(source) -> ProceduralLayout:
-    if isinstance(source, ProceduralLayout):
-        return source
-    name = source.name if isinstance(source, Scene) else str(source)
-    match = re.fullmatch(r"procedural:([a-z]+)(?::(-?\d+))?", name)
-    if match is None:
-        raise SceneError(f"sample_free_points needs a ProceduralLayout or a procedural scene, got {name!r}")
-    return procedural_layout(match.group(1), int(match.group(2) or 0))
+    """``layout_of`` for the free-point sampler: a SceneError (naming the fallback) instead of None."""
+    layout = layout_of(source)
+    if layout is None:
+        raise SceneError(
+            f"{source.name if isinstance(source, Scene) else source}: the procedural layout does not describe this mesh "
+            "(tilt trait, or a scene.up_axis / scene.rotation transform); sample free points from the mesh with "
+            "narutojax.sim.free_space.sample_free_points(Sensor(scene, camera), n, seed)"
+        )
+    return layout
 
 
 def clearance_to_boxes(layout: ProceduralLayout, points: np.ndarray) -> np.ndarray:
@@ -369,9 +479,12 @@ def clearance_to_boxes(layout: ProceduralLayout, points: np.ndarray) -> np.ndarr
 def sample_free_points(source, n: int, seed: int = 0, clearance: float = 0.3) -> np.ndarray:
     """Uniform random points inside the building at least ``clearance`` metres from all geometry.
 
-    source: a ProceduralLayout, a procedural Scene, or a spec string "procedural:<preset>[:<seed>]";
-    n: number of points; seed: sampling seed. Returns (n, 3) float32. Raises SceneError when free
-    space that clear cannot be found.
+    source: a ProceduralLayout, a procedural Scene, or a spec string "procedural:<preset>[:<seed>[:<traits>]]";
+    n: number of points; seed: sampling seed. Returns (n, 3) float32 in the layout's frame. Raises
+    SceneError when free space that clear cannot be found, and when the layout does not describe
+    the scene's mesh (``layout_of`` is None: the ``tilt`` trait, a rotated world frame). With the
+    ``noise`` trait the points are within 1.2 cm (4 std) of the stated clearance; with openings
+    they may lie near an opening (clear of geometry, but not enclosed).
     """
     layout = _layout_of(source)
     if n < 0 or clearance < 0:
