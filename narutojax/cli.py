@@ -23,7 +23,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     scene = sub.add_parser("scene", help="write a scene's mesh, a top-down preview and one RGB-D pair")
-    scene.add_argument("spec", help="procedural:<preset>[:<seed>], replica:<scene>, mp3d:<scene> or a mesh path")
+    scene.add_argument("spec", help="procedural:<preset>[:<seed>[:<trait>,...]], replica:<scene>, mp3d:<scene> or a mesh path")
     scene.add_argument("--out", required=True, help="output folder")
     _add_common(scene)
 
@@ -43,6 +43,7 @@ def cmd_scene(args) -> int:
 
     from narutojax import geometry, scenes
     from narutojax.commands import config_from_args
+    from narutojax.scenes.orient import describe
     from narutojax.sim import Sensor
     from narutojax.sim.free_space import sample_free_points
     from narutojax.viz.preview import floor_plan, save_floor_plan, save_rgbd
@@ -55,12 +56,17 @@ def cmd_scene(args) -> int:
     sensor = Sensor(scene, cfg.camera)
     image, extent = floor_plan(sensor)
     save_floor_plan(out / "preview.png", image, extent, title=scene.name)
-    start = sample_free_points(sensor, 1, seed=0)[0]
+    try:
+        start = sample_free_points(sensor, 1, seed=0)[0]
+    except ValueError:  # an open variant (open_ceiling, open_side): any clear point serves for the preview
+        start = sample_free_points(sensor, 1, seed=0, min_hit_ratio=0.4)[0]
     centre = np.asarray(scene.bound, np.float64).mean(axis=1)
     target = np.array([centre[0], centre[1], start[2]]) if np.linalg.norm(centre[:2] - start[:2]) > 0.5 else start + np.array([1.0, 0.0, 0.0])
     rgb, depth = sensor.render(np.asarray(geometry.look_at(start, target)))
     save_rgbd(out / "rgbd.png", rgb, depth, title=f"{scene.name} from {np.round(start, 2).tolist()}")
-    print(f"{scene.name}: {len(scene.vertices)} vertices, {scene.n_faces} faces, colour {scene.color_source}, bound {scene.bound.tolist()} -> {out}")
+    bound = np.round(np.asarray(scene.bound, np.float64), 3).tolist()
+    up = describe(scene.to_world, cfg.scene.up_axis)
+    print(f"{scene.name}: {len(scene.vertices)} vertices, {scene.n_faces} faces, colour {scene.color_source}, {up}, bound {bound} -> {out}")
     return 0
 
 
