@@ -67,7 +67,7 @@ def _add_run_parser(sub, add_common) -> None:
     ev.add_argument("--gt", default=None, help="GT mesh file (default: the run's scene)")
     ev.add_argument("--cull", dest="cull", action="store_true", default=True, help="cull the reconstruction by the run's cameras (default)")
     ev.add_argument("--no-cull", dest="cull", action="store_false", help="evaluate the uncropped reconstruction")
-    ev.add_argument("--gt-cull", action="store_true", help="cull the GT with virtual cameras over the free space (loaded scans)")
+    ev.add_argument("--gt-cull", action="store_true", help="fair GT (loaded scans): only the GT surface seen within camera.far from the free space reachable from the run's start")
     add_common(ev)
     HANDLERS.update(run=cmd_run, demo=cmd_demo, eval=cmd_eval)
 
@@ -146,13 +146,7 @@ def cmd_eval(args) -> int:
     scene = scenes.load(args.gt, cfg.scene) if args.gt else scenes.load(cfg.scene.spec, cfg.scene)
     recon = trimesh.load(run_dir / "mesh.ply", force="mesh", process=False)
     poses = trajectories.read_poses(run_dir / "trajectory.txt")
-    free = None
-    if args.gt_cull:
-        from narutojax.sim import Sensor
-        from narutojax.sim.free_space import sample_free_points
-
-        free = sample_free_points(Sensor(scene, cfg.camera), 64, seed=0)
-    metrics = evaluate(recon, scene, poses, cfg.camera, cull=args.cull, gt_cull=args.gt_cull, n_points=cfg.loop.eval_points, free_points=free)
+    metrics = evaluate(recon, scene, poses, cfg.camera, cull=args.cull, gt_cull=args.gt_cull, n_points=cfg.loop.eval_points, agent_radius=cfg.planning.agent_radius)
     write_metrics_json(metrics, run_dir / "eval.json")
     print(markdown_table([(str(run_dir), metrics)], gt_label=metrics["gt"]))
     return 0
