@@ -354,6 +354,28 @@ def parse_spec(spec: str) -> tuple[str, int, tuple[str, ...]]:
     return preset, seed, traits
 
 
+def _quads(layout: ProceduralLayout):
+    """Visible quads of a layout: corners (Q, 4, 3) float64, owner box (Q,), colours (Q, 4, 3)."""
+    mats = layout.box_material
+    pattern = np.array([m[0] for m in mats], np.int64)
+    color_a, color_b = np.array([m[1] for m in mats]), np.array([m[2] for m in mats])
+    scale, grain, cell = (np.array([m[k] for m in mats], np.float64) for k in (3, 4, 5))
+    corners, owner = visible_quads(layout.box_lo, layout.box_hi, cell, layout.interior[0], layout.interior[1])
+    return corners, owner, paint_quads(corners, owner, pattern, color_a, color_b, scale, grain, layout.seed)
+
+
+def openings(preset: str, seed: int = 0) -> dict:
+    """Where the opening traits cut a procedural scene, in layout coordinates (for tests and reports).
+
+    -> {"holes": (H, 2, 3) hole boxes [lo, hi] (2-4 in outer walls, then the floor hole),
+        "open_side": (axis, at_low_end) of the removed outer wall}.
+    """
+    layout = procedural_layout(preset, seed)
+    corners = _quads(layout)[0]
+    index = PRESETS.index(preset)
+    return {"holes": tr.holes(corners, layout, seed, index)[1], "open_side": tr.open_side(corners, layout, seed, index)[1]}
+
+
 def mesh_layout(layout: ProceduralLayout, traits=(), orient=None) -> Scene:
     """Mesh a layout: visible box faces as 2 triangles per grid cell, with patterned vertex colours.
 
@@ -363,12 +385,7 @@ def mesh_layout(layout: ProceduralLayout, traits=(), orient=None) -> Scene:
     the closed mesh (with the same noise, tilt and orientation) plus 0.1 m.
     """
     traits = tuple(t for t in tr.TRAITS if t in tuple(traits))
-    mats = layout.box_material
-    pattern = np.array([m[0] for m in mats], np.int64)
-    color_a, color_b = np.array([m[1] for m in mats]), np.array([m[2] for m in mats])
-    scale, grain, cell = (np.array([m[k] for m in mats], np.float64) for k in (3, 4, 5))
-    corners, owner = visible_quads(layout.box_lo, layout.box_hi, cell, layout.interior[0], layout.interior[1])
-    colors = paint_quads(corners, owner, pattern, color_a, color_b, scale, grain, layout.seed)
+    corners, owner, colors = _quads(layout)
     index = PRESETS.index(layout.preset)
     drop = np.zeros(len(corners), bool)
     if "open_ceiling" in traits:
