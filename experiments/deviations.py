@@ -21,13 +21,14 @@ from narutojax import sweep
 ROWS = [
     ("ours", "as shipped", []),
     ("eq8-sigma-only", "Eq. 8 trains only sigma^2 (stop-gradient on d_hat and the weights)", ["mapping.kendall_geometry=false"]),
-    ("paper-planner-fallback", "no escape move, bans for good", ["planning.escape=false", "planning.ban_map_updates=0"]),
+    ("paper-planner-fallback", "no escape move, bans for good, Stay when no goal scores", ["planning.escape=false", "planning.ban_map_updates=0", "planning.no_goal_look_around=false"]),
     ("paper-collision", "collision where SDF <= 5 cm (no 3 cm margin)", ["planning.collision_margin=0.0"]),
     ("reference-uncertainty-lr", "uncertainty Adam lr 1 (reference)", ["mapping.uncertainty_lr=1.0"]),
     ("paper-reachability", "reachability by a full-volume RRT", ["planning.reachability=rrt"]),
     ("coslam-rgb-no-depth", "colour weight 0.0025 on rays without depth (Co-SLAM's effective)", ["mapping.w_rgb_no_depth=0.0025"]),
     ("eq8-replaces-depth", "no plain depth loss beside Eq. 8", ["mapping.w_depth=0.0"]),
     ("reference-target-ties", "never-observed ties by index (reference)", ["planning.target_ties=index"]),
+    ("paper-misses", "a ray without a return is no evidence (measurable only where rays escape)", ["mapping.miss_free_space=false"]),
 ]
 
 

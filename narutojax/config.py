@@ -152,6 +152,7 @@ class PlanningConfig:
     stay_steps: int = 5  # after a failed plan, Stay this many steps before planning again (a map update comes every 5)
     escape: bool = True  # when the map puts the agent in its collision zone, first move to the nearest free lattice point (ours; False: plan anyway, the paper)
     escape_max_dist: float = 1.0  # the escape target lies within this distance (metres); none there: Stay
+    no_goal_look_around: bool = True  # when no goal scores, turn in place through n_lookat views around the vertical (ours); False: Stay (paper)
     ban_map_updates: int = 10  # a goal whose plan failed from a free start is banned for this many map updates (0: for good, the paper)
 
 

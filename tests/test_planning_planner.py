@@ -177,3 +177,28 @@ def test_refused_move_stays_then_replans(world):
     state = planner.refused(state)
     assert int(state.mode) == STAY and bool(state.plan_required) and int(state.stay_countdown) == CFG.stay_steps
     assert planner.goals.shape == (19 * 16 * 3, 3)
+
+
+def test_no_goal_looks_around_in_place_within_the_limits(world):
+    vol, planner, step = world
+    nothing = vol.replace(uncertainty=jnp.zeros_like(vol.uncertainty))  # no target anywhere: no goal scores
+    pose = _free_pose(vol, np.random.default_rng(4))
+    state = planner.init(pose)
+    poses = [pose]
+    for i in range(60):
+        state, pose, action = step(state, jax.random.PRNGKey(i), nothing, pose)
+        poses.append(pose)
+        if i == 0:
+            assert int(action) == OBSERVE and int(state.n_no_goal) == 1 and int(state.n_look_arounds) == 1
+        if int(state.n_look_arounds) == 2:
+            break
+    assert int(state.n_look_arounds) == 2  # one look-around done, the next plan found nothing again
+    rot = [np.asarray(p[:3, :3]) for p in poses]
+    angles = [rotation_angle64(a, b) for a, b in zip(rot[:-1], rot[1:])]
+    assert max(angles) <= math.radians(CFG.max_rotation_deg) + 1e-6
+    assert np.allclose([np.asarray(p[:3, 3]) for p in poses], np.asarray(poses[0][:3, 3]), atol=1e-6)  # in place
+    yaws = np.unwrap([math.atan2(r[1, 2], r[0, 2]) for r in rot])
+    assert np.ptp(yaws) > math.radians(300)  # it turned most of the way around
+    staying = make_planner(dataclasses.replace(CFG, no_goal_look_around=False), np.asarray(vol.bound))
+    _, _, action = jax.jit(staying.step)(staying.init(poses[0]), jax.random.PRNGKey(0), nothing, poses[0])
+    assert int(action) == STAY

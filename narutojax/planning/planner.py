@@ -6,7 +6,10 @@ success -> Move, failure -> the goal is banned and the agent Stays ``stay_steps`
 planning again; no goal scoring > 0 -> Stay likewise. Ours (docs/DEVIATIONS.md): when the map puts
 the agent itself in its collision zone, the plan is an escape line to the nearest free lattice point
 instead (``escape``; no goal is banned for a plan that could not start); a ban expires after
-``ban_map_updates`` map updates (a map update is seen as a change of the SDF volume). Then act:
+``ban_map_updates`` map updates (a map update is seen as a change of the SDF volume); when no goal
+scores (a young map with little known free space) the agent looks around in place
+(``no_goal_look_around``: ``n_lookat`` views around the vertical, level and 35 deg down) instead of
+staying, so the map grows. Then act:
 - Move: to the next path point facing the most uncertain look-at point, unless the segment
   collides on the CURRENT map (SDF check every ``collision_step``): then Stay and replan;
   after the last path point the mode becomes Observe.
@@ -47,7 +50,7 @@ class PlannerState:
     int32 map-update count of each ban; map_updates: () int32 map updates seen; map_sum: () float32
     checksum of the last SDF volume (a change = a map update); escaping: () bool the current path is
     an escape line (not checked on the map); counters n_plans, n_failed_plans, n_no_goal,
-    n_collisions, n_escapes: () int32; last_nodes, last_iterations: () int32 of the last E-RRT."""
+    n_collisions, n_escapes, n_look_arounds: () int32; last_nodes, last_iterations: () int32 of the last E-RRT."""
 
     mode: jax.Array
     plan_required: jax.Array
@@ -64,6 +67,7 @@ class PlannerState:
     map_sum: jax.Array
     escaping: jax.Array
     n_escapes: jax.Array
+    n_look_arounds: jax.Array
     n_plans: jax.Array
     n_failed_plans: jax.Array
     n_no_goal: jax.Array
@@ -114,6 +118,15 @@ class Planner:
         return out
 
 
+def look_around_points(position, n: int):
+    """n look-at points around ``position`` (3,): yaws 360 / n deg apart, alternately level and
+    35 deg down, 1 m away. -> (n, 3)."""
+    yaw = jnp.arange(n, dtype=jnp.float32) * (2.0 * np.pi / n)
+    pitch = jnp.where(jnp.arange(n) % 2 == 0, 0.0, -np.radians(35.0)).astype(jnp.float32)
+    dirs = jnp.stack([jnp.cos(pitch) * jnp.cos(yaw), jnp.cos(pitch) * jnp.sin(yaw), jnp.sin(pitch)], axis=-1)
+    return position[None, :] + dirs
+
+
 def make_planner(cfg: PlanningConfig, bound) -> Planner:
     """Build the planner for a bound (3, 2) (concrete; fixes the goal space G)."""
     if cfg.target_ties not in ("nearest", "index"):
@@ -140,6 +153,7 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
             map_sum=jnp.float32(jnp.nan),
             escaping=jnp.bool_(False),
             n_escapes=jnp.int32(0),
+            n_look_arounds=jnp.int32(0),
             n_plans=jnp.int32(0),
             n_failed_plans=jnp.int32(0),
             n_no_goal=jnp.int32(0),
@@ -163,18 +177,22 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
         )
         ok = found.found & res.success
         blocked = found.found & ~res.success
+        look = ~found.found & cfg.no_goal_look_around
         queue = observe_queue(found.lookat, found.lookat_valid)
-        pick = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, old)
+        around = observe_queue(look_around_points(position, cfg.n_lookat), jnp.ones((cfg.n_lookat,), bool))
+        queue = jax.tree_util.tree_map(lambda a, b: jnp.where(look, a, b), around, queue)
+        pick = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(ok | look, a, b), new, old)
         return state.replace(
-            mode=jnp.where(ok, MOVE, STAY).astype(jnp.int32),
-            plan_required=~ok,
-            stay_countdown=jnp.where(ok, 0, cfg.stay_steps).astype(jnp.int32),
+            mode=jnp.where(ok, MOVE, jnp.where(look, OBSERVE, STAY)).astype(jnp.int32),
+            plan_required=~(ok | look),
+            stay_countdown=jnp.where(ok | look, 0, cfg.stay_steps).astype(jnp.int32),
             goal=jnp.where(found.found, found.goal, state.goal),
             goal_index=jnp.where(found.found, found.goal_index, state.goal_index).astype(jnp.int32),
             path=pick(res.path, state.path),
             path_length=pick(res.path_length, state.path_length),
             path_cursor=jnp.where(ok, 1, state.path_cursor).astype(jnp.int32),
             lookat=pick(queue, state.lookat),
+            n_look_arounds=state.n_look_arounds + look.astype(jnp.int32),
             unreachable=(state.unreachable & ~allowed).at[found.goal_index].set(blocked | (state.unreachable[found.goal_index] & ~allowed[found.goal_index])),
             banned_at=state.banned_at.at[found.goal_index].set(jnp.where(blocked, state.map_updates, state.banned_at[found.goal_index])),
             escaping=jnp.bool_(False),
