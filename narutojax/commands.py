@@ -33,6 +33,19 @@ def config_from_args(args, spec: str | None, preset: str | None, **loop_fields):
     return assemble(spec, preset, overrides, **loop_fields)
 
 
+def parse_start(text: str) -> tuple:
+    """--start 'x,y,z[,yaw_deg]' -> a tuple of 3 or 4 floats (argparse reports a bad value with this message)."""
+    import argparse
+
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) not in (3, 4):
+        raise argparse.ArgumentTypeError(f"--start must be x,y,z or x,y,z,yaw_deg (metres, degrees), got {text!r}")
+    return values
+
+
 def cmd_map(args) -> int:
     """narutojax map: passive mapping along a trajectory; prints the metrics."""
     from narutojax.passive import run_passive
@@ -57,6 +70,7 @@ def _add_run_parser(sub, add_common) -> None:
     run.add_argument("--out", default=None, help="run folder (default: runs/<scene>)")
     run.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.add_argument("--start", default=None, type=parse_start, metavar="X,Y,Z[,YAW]", help="start pose in metres (yaw in degrees about +z from +x); default: sampled from the seed")
     add_common(run)
     demo = sub.add_parser("demo", help="the demo preset on a built-in scene, then a summary")
     demo.add_argument("--out", default="runs/demo", help="run folder")
@@ -74,7 +88,7 @@ def _add_run_parser(sub, add_common) -> None:
 
 def cmd_run(args) -> int:
     """narutojax run: active reconstruction, one run per trial; prints a summary table."""
-    cfg = config_from_args(args, args.spec, args.preset, ablation=args.ablation, steps=args.steps, seed=args.seed, trials=args.trials)
+    cfg = config_from_args(args, args.spec, args.preset, ablation=args.ablation, steps=args.steps, seed=args.seed, trials=args.trials, start=args.start)
     out = args.out or f"runs/{args.spec.replace(':', '_').replace('/', '_')}"
     results = run_trials(cfg, out, resume=args.resume, progress=not args.no_progress)
     print(summary_table(results))

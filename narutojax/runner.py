@@ -230,7 +230,12 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
             if not np.all(host["finite"]):
                 bad = int(np.nonzero(~host["finite"])[0][0]) + done - chunk + 1
                 raise FloatingPointError(f"map update at step {bad} produced a non-finite loss or parameter")
-            bar.set_postfix(kf=int(state.mapper.keyframes.count), unc=f"{float(host['uncertainty_sum'][-1]):.3g}", act=action_name(host["action"][-1]), refused=int(state.gt_refusals))
+            postfix = dict(kf=int(state.mapper.keyframes.count), unc=f"{float(host['uncertainty_sum'][-1]):.3g}", act=action_name(host["action"][-1]), refused=int(state.gt_refusals))
+            summary = getattr(loop.planner, "summary", None)
+            if summary is not None:  # a planner that idles says so: plans without a goal, look-arounds
+                counts = summary(state.planner)
+                postfix.update(nogoal=counts.get("no_goal_plans", 0), look=counts.get("look_arounds", 0))
+            bar.set_postfix(**postfix)
             bar.update(chunk)
             every = config.loop.snapshot_every
             if out is not None and every and done % every < chunk:
@@ -285,9 +290,13 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
         actions={name: int(np.sum(records["action"] == i)) for i, name in enumerate(ACTION_NAMES)},
         final_uncertainty_sum=float(records["uncertainty_sum"][-1]),
         keyframes=int(state.mapper.keyframes.count),
+        outside_poses=outside_poses(sensor, poses),
         wall_time_s=time.perf_counter() - wall_start,
         peak_memory_gb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2,
     )
+    summary = getattr(loop.planner, "summary", None)
+    if summary is not None:
+        metrics["planner"] = summary(state.planner)
     timing = module_timing(loop, state, records)
     timing.update(
         init_and_first_frame_s=init_seconds,
@@ -310,6 +319,19 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
         (out / "metrics.json").write_text(json.dumps(to_json_ready(metrics), indent=2) + "\n")
         (out / "timing.json").write_text(json.dumps(to_json_ready(timing), indent=2) + "\n")
     return metrics, timing
+
+
+def outside_poses(sensor, poses: np.ndarray) -> int:
+    """Executed poses outside the scene, by a ground-truth check independent of the egress guard:
+    outside the bound, or where most rays of a full panorama meet faces from behind (inside a
+    solid, or outside a closed building). -> count."""
+    bound = np.asarray(sensor.scene.bound, np.float64)
+    count = 0
+    for pose in np.asarray(poses, np.float64):
+        p = pose[:3, 3]
+        if np.any(p < bound[:, 0]) or np.any(p > bound[:, 1]) or backface_share(sensor, p) > 0.5:
+            count += 1
+    return count
 
 
 def gt_collisions(sensor, poses: np.ndarray, radius: float) -> int:

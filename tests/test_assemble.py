@@ -100,3 +100,18 @@ def test_sweep_job_config_is_assemble(tmp_path):
     assert ablated == C.assemble("replica:office0", "replica", ["loop.chunk=5"], ablation="no-active-rays", steps=30, seed=1, trials=1)
     base = C.assemble("replica:office0", "replica", ["loop.chunk=5"], ablation="", steps=30, seed=0, trials=1)
     assert passive == dataclasses.replace(base, mapping=dataclasses.replace(base.mapping, active_rays=False))
+
+
+def test_cli_start_flag_sets_loop_start_and_rejects_bad_values(monkeypatch, capsys):
+    import narutojax.commands as commands
+
+    seen = {}
+    monkeypatch.setattr(commands, "run_trials", lambda cfg, out, resume=False, progress=True: seen.setdefault("cfg", cfg) and [])
+    monkeypatch.setattr(commands, "summary_table", lambda results: "")
+    args = _args(["run", "procedural:room", "--start", "1.5,2.0,1.2,90"])
+    commands.cmd_run(args)
+    assert seen["cfg"].loop.start == (1.5, 2.0, 1.2, 90.0)
+    assert C.assemble("procedural:room", overrides=["loop.start=[1.5, 2.0, 1.2]"]).loop.start == (1.5, 2.0, 1.2)
+    with pytest.raises(SystemExit):
+        _args(["run", "procedural:room", "--start", "1.5,2.0"])
+    assert "--start must be x,y,z or x,y,z,yaw_deg" in capsys.readouterr().err

@@ -29,7 +29,10 @@ def test_run_writes_every_output(uninterrupted):
     for name in ("config.json", "mesh.ply", "trajectory.txt", "trajectory.png", "curves.png", "slices.png", "metrics.json", "timing.json", "records.npz", "uncertainty.npz"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["steps"] == 20 and metrics["gt_collisions"] == 0
+    assert metrics["steps"] == 20 and metrics["gt_collisions"] == 0 and metrics["outside_poses"] == 0
+    planner = metrics["planner"]  # the NARUTO planner's summary hook
+    assert planner["plans"] >= 1 and planner["plans"] >= planner["failed_plans"] + planner["no_goal_plans"]
+    assert set(planner) >= {"escapes", "look_arounds", "map_collisions", "banned_goals"}
     assert 0.0 <= metrics["completion_ratio"] <= 100.0 and metrics["accuracy_cm"] > 0
     assert result.poses.shape == (21, 4, 4)
     steps = np.linalg.norm(np.diff(result.poses[:, :3, 3], axis=0), axis=1)

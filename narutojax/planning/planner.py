@@ -84,7 +84,7 @@ class Planner:
     step(state, key, volumes, pose (4, 4)) -> (state, next_pose (4, 4), action () int32);
     refused(state) -> state: the simulator refused the last move (ground-truth collision);
     allowed_goals(state) -> (G,) bool goals not under a ban; cfg: the PlanningConfig it was built with;
-    timing(state, volumes, pose) -> dict (the method below)."""
+    timing(state, volumes, pose) -> dict and summary(state) -> dict (the methods below)."""
 
     goals: np.ndarray
     init: Callable
@@ -92,6 +92,20 @@ class Planner:
     refused: Callable
     allowed_goals: Callable
     cfg: PlanningConfig
+
+    def summary(self, state: PlannerState) -> dict:
+        """What the planner did, for metrics.json and the progress bar (host; the optional protocol
+        hook ``summary``): plans, failed plans, plans that found no goal, escapes, look-arounds, map
+        collisions, and goals banned now."""
+        return {
+            "plans": int(state.n_plans),
+            "failed_plans": int(state.n_failed_plans),
+            "no_goal_plans": int(state.n_no_goal),
+            "escapes": int(state.n_escapes),
+            "look_arounds": int(state.n_look_arounds),
+            "map_collisions": int(state.n_collisions),
+            "banned_goals": int(np.sum(~np.asarray(self.allowed_goals(state)))),
+        }
 
     def timing(self, state: PlannerState, volumes: Volumes, pose) -> dict:
         """Median ms (3 calls after a warm-up) of the planner's modules on a map and pose (the runner

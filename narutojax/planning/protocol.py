@@ -60,5 +60,15 @@ class TimedPlanner(Planner, Protocol):
         ...
 
 
+@runtime_checkable
+class SummarisedPlanner(Planner, Protocol):
+    """A planner with the optional ``summary`` hook: counts of what it did (written to metrics.json
+    under ``planner`` and shown in the progress bar)."""
+
+    def summary(self, state: Any) -> dict:
+        """JSON-ready counts of the planner state (host)."""
+        ...
+
+
 PlannerFactory = Callable[[Any, Any], Planner]  # (planning_cfg: PlanningConfig, bound (3, 2)) -> Planner
 
