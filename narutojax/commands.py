@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
+
+import numpy as np
 
 HANDLERS: dict = {}
 
@@ -82,8 +85,24 @@ def _add_run_parser(sub, add_common) -> None:
     ev.add_argument("--cull", dest="cull", action="store_true", default=True, help="cull the reconstruction by the run's cameras (default)")
     ev.add_argument("--no-cull", dest="cull", action="store_false", help="evaluate the uncropped reconstruction")
     ev.add_argument("--gt-cull", action="store_true", help="fair GT (loaded scans): only the GT surface seen within camera.far from the free space reachable from the run's start")
+    ev.add_argument("--export-frame", default=None, choices=["input"], help="also write mesh_input.ply and trajectory_input.txt in the input mesh's own frame and units")
     add_common(ev)
     HANDLERS.update(run=cmd_run, demo=cmd_demo, eval=cmd_eval)
+
+
+def export_input_frame(run_dir, recon, poses, to_world) -> None:
+    """Write the run's mesh and trajectory in the input mesh's frame and units (the inverse of the
+    scene's applied ``to_world`` (4, 4)): ``mesh_input.ply``, ``trajectory_input.txt`` (TUM)."""
+    import trimesh
+
+    from narutojax import trajectories
+    from narutojax.scenes import orient
+
+    mesh = trimesh.Trimesh(orient.to_input_frame(np.asarray(recon.vertices), to_world), np.asarray(recon.faces), process=False)
+    if getattr(recon.visual, "kind", None) == "vertex":
+        mesh.visual.vertex_colors = recon.visual.vertex_colors
+    mesh.export(Path(run_dir) / "mesh_input.ply")
+    trajectories.write_tum(Path(run_dir) / "trajectory_input.txt", orient.poses_to_input_frame(poses, to_world))
 
 
 def cmd_run(args) -> int:
@@ -162,5 +181,7 @@ def cmd_eval(args) -> int:
     poses = trajectories.read_poses(run_dir / "trajectory.txt")
     metrics = evaluate(recon, scene, poses, cfg.camera, cull=args.cull, gt_cull=args.gt_cull, n_points=cfg.loop.eval_points, agent_radius=cfg.planning.agent_radius)
     write_metrics_json(metrics, run_dir / "eval.json")
+    if args.export_frame == "input":
+        export_input_frame(run_dir, recon, poses, scene.to_world)
     print(markdown_table([(str(run_dir), metrics)], gt_label=metrics["gt"]))
     return 0

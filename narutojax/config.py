@@ -310,9 +310,21 @@ def from_dict(data: dict, cls=Config, where: str = ""):
     return cls(**kwargs)
 
 
-def save(config: Config, path: str | Path) -> None:
-    """Write a config as JSON."""
-    Path(path).write_text(json.dumps(to_dict(config), indent=2) + "\n")
+DERIVED_KEY = "derived"  # config.json's section of values a run derived (not read back as config)
+
+
+def save(config: Config, path: str | Path, derived: dict | None = None) -> None:
+    """Write a config as JSON; ``derived`` (JSON-ready, e.g. the scene's applied 4x4
+    ``scene_to_world``) goes under the top-level key ``derived``, which ``load`` skips."""
+    data = to_dict(config)
+    if derived:
+        data[DERIVED_KEY] = derived
+    Path(path).write_text(json.dumps(data, indent=2) + "\n")
+
+
+def load_derived(path: str | Path) -> dict:
+    """The ``derived`` section of a config.json ({} when it has none)."""
+    return dict(json.loads(Path(path).read_text()).get(DERIVED_KEY, {}))
 
 
 def load(path: str | Path) -> Config:
@@ -324,6 +336,8 @@ def load(path: str | Path) -> Config:
         data = json.loads(path.read_text())
     except json.JSONDecodeError as err:
         raise ValueError(f"config file {path} is not valid JSON: {err}") from err
+    if isinstance(data, dict):
+        data = {k: v for k, v in data.items() if k != DERIVED_KEY}
     try:
         return from_dict(data)
     except ValueError as err:

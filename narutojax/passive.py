@@ -22,6 +22,7 @@ from narutojax.config import Config
 from narutojax.mapping.frame import MISS_DEPTH, Frame
 from narutojax.mapping.mapper import check_finite, make_mapper
 from narutojax.observation import stratified_pixels
+from narutojax.scenes import orient
 from narutojax.sim import Sensor
 
 TRAJECTORIES = ("orbit", "lawnmower")
@@ -84,8 +85,8 @@ def run_passive(config: Config, trajectory: str, steps: int, out_dir, active_ray
         config = dataclasses.replace(config, mapping=dataclasses.replace(config.mapping, active_rays=active_rays))
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    C.save(config, out / "config.json")
     scene = scenes.load(config.scene.spec, config.scene)
+    C.save(config, out / "config.json", derived=orient.scene_record(scene))
     sensor = Sensor(scene, config.camera)
     poses = passive_poses(sensor, trajectory, steps)
     trajectories.write_tum(out / "trajectory.txt", poses)

@@ -26,6 +26,7 @@ from narutojax import geometry, scenes, trajectories
 from narutojax.loop import make_loop
 from narutojax.mapping.mapper import check_finite
 from narutojax.planning.protocol import ACTION_NAMES, action_name
+from narutojax.scenes import orient
 
 
 @dataclass(frozen=True)
@@ -195,7 +196,7 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
     chunk = chunk_length(steps, config.loop.chunk)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        C.save(config, out / "config.json")
+        C.save(config, out / "config.json", derived=orient.scene_record(scene))
     ckpt = _Checkpoints(out) if out is not None else None
 
     first_pose = start_pose(sensor, config.loop.seed, config.loop, config.planning.agent_radius)

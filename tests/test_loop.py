@@ -30,6 +30,9 @@ def test_run_writes_every_output(uninterrupted):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["steps"] == 20 and metrics["gt_collisions"] == 0 and metrics["outside_poses"] == 0
+    derived = C.load_derived(out / "config.json")  # what the run applied to the scene, beside the config
+    np.testing.assert_allclose(derived["scene_to_world"], np.eye(4)) and C.load(out / "config.json")
+    assert np.asarray(derived["scene_bound"]).shape == (3, 2)
     planner = metrics["planner"]  # the NARUTO planner's summary hook
     assert planner["plans"] >= 1 and planner["plans"] >= planner["failed_plans"] + planner["no_goal_plans"]
     assert set(planner) >= {"escapes", "look_arounds", "map_collisions", "banned_goals"}
@@ -130,3 +133,24 @@ def test_a_given_start_inside_furniture_is_refused(tmp_path):
     with pytest.raises(ValueError, match="inside geometry"):
         given_start_pose(sensor, (0.5, 0.2, -0.9), 0.05)  # the table's centre, 0.3 m from its faces
     sensor.close()
+
+
+def test_export_in_the_input_frame_inverts_the_scene_transform(tmp_path):
+    import trimesh
+
+    from narutojax.commands import export_input_frame
+    from narutojax.scenes import orient
+    from narutojax.trajectories import read_poses
+
+    to_world = np.eye(4)
+    to_world[:3, :3] = 0.5 * orient.rotation_matrix((10.0, -20.0, 35.0))  # half scale (cm -> m style), rotated
+    to_world[:3, 3] = [1.0, -2.0, 0.5]
+    input_vertices = np.random.default_rng(0).uniform(-3, 3, (30, 3))
+    world = orient.apply_transform(input_vertices, to_world)
+    recon = trimesh.Trimesh(world, np.arange(30).reshape(10, 3), process=False)
+    poses = np.repeat(np.eye(4)[None], 3, axis=0)
+    poses[:, :3, 3] = world[:3]
+    export_input_frame(tmp_path, recon, poses, to_world)
+    back = trimesh.load(tmp_path / "mesh_input.ply", process=False)
+    np.testing.assert_allclose(back.vertices, input_vertices, atol=1e-5)
+    np.testing.assert_allclose(read_poses(tmp_path / "trajectory_input.txt")[:, :3, 3], input_vertices[:3], atol=1e-5)

@@ -311,3 +311,14 @@ def describe(to_world, up_axis: str = "z") -> str:
     up = up_in_input(to_world)
     angle = float(np.degrees(np.arccos(np.clip(up[2], -1.0, 1.0))))
     return f"up {up_axis} (input up {np.round(up, 3).tolist()}, {angle:.1f} deg from input +z)"
+
+
+def scene_record(scene) -> dict:
+    """What a run folder's config.json records of its loaded scene (under ``derived``):
+    ``scene_to_world``, the 4x4 applied to the input mesh (unit scale, up axis, rotation), and
+    ``scene_bound`` (3, 2), the bound used."""
+    to_world = getattr(scene, "to_world", None)
+    return {
+        "scene_to_world": np.asarray(np.eye(4) if to_world is None else to_world, np.float64).tolist(),
+        "scene_bound": np.asarray(scene.bound, np.float64).tolist(),
+    }
