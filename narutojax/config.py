@@ -152,6 +152,14 @@ class PlanningConfig:
     stay_steps: int = 5  # after a failed plan, Stay this many steps before planning again (a map update comes every 5)
     escape: bool = True  # when the map puts the agent in its collision zone, first move to the nearest free lattice point (ours; False: plan anyway, the paper)
     escape_max_dist: float = 1.0  # the escape target lies within this distance (metres); none there: Stay
+    variant: str = "paper"  # planner: paper (the paper's targets, with the fidelity fixes) or efficient (ours: observation counts, retiring targets, frontiers, travel cost)
+    view_hfov_deg: float = 90.0  # efficient: horizontal field of view of the planner's camera model (the Replica camera)
+    view_vfov_deg: float = 59.0  # efficient: vertical field of view of the planner's camera model
+    view_range: float = 5.0  # efficient: observation range on the map (the mapper's far)
+    view_rays: tuple = (24, 14)  # efficient: rays (across, down) cast through the map each step for the observation counts
+    retire_after: int = 30  # efficient: a target observed this many steps without its sigma^2 dropping is retired
+    retire_ratio: float = 0.8  # efficient: "not dropping" = sigma^2 still >= this share of its value at the first observation
+    travel_scale: float = 3.0  # efficient: goal scores are divided by 1 + distance / this (metres)
     no_goal_look_around: bool = True  # when no goal scores, turn in place through n_lookat views around the vertical (ours); False: Stay (paper)
     ban_map_updates: int = 10  # a goal whose plan failed from a free start is banned for this many map updates (0: for good, the paper)
 

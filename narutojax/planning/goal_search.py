@@ -68,16 +68,21 @@ class GoalSearchResult:
     target_valid: jax.Array
 
 
-def select_targets(vol: Volumes, reachable, cfg: PlanningConfig, agent=None):
+def select_targets(vol: Volumes, reachable, cfg: PlanningConfig, agent=None, values=None):
     """True top-k (lax.top_k) of the uncertainty that counts, among reachable voxels.
 
     reachable: (X, Y, Z) bool; agent: (3,) or None -> targets (K, 3) voxel centres, uncertainty
     (K,) (0 where invalid), valid (K,) bool. Every never-observed voxel keeps the same initial
     uncertainty, so ties are common; with ``agent`` given they are broken toward the agent (rank
     by sigma^2 - 1e-5 * distance in metres, far below any learned difference), else by index,
-    which would pull all targets into one corner of the bound."""
-    counts = surface_mask(vol, cfg.surface_band) & reachable
-    rank = vol.uncertainty
+    which would pull all targets into one corner of the bound. values: (X, Y, Z) or None, target
+    values to use instead of sigma^2 on the surface band (a voxel counts where its value is > 0)."""
+    if values is None:
+        counts = surface_mask(vol, cfg.surface_band) & reachable
+        values = vol.uncertainty
+    else:
+        counts = (values > 0.0) & reachable
+    rank = values
     if agent is not None:
         grid = jnp.stack(jnp.meshgrid(*(jnp.arange(n, dtype=jnp.float32) for n in vol.sdf.shape), indexing="ij"), axis=-1)
         centres = vol.origin[None, None, None, :] + grid * vol.voxel
@@ -85,7 +90,7 @@ def select_targets(vol: Volumes, reachable, cfg: PlanningConfig, agent=None):
     flat = jnp.where(counts, rank, -jnp.inf).reshape(-1)
     k = min(cfg.top_k, flat.shape[0])
     _, index = jax.lax.top_k(flat, k)
-    values = jnp.where(counts.reshape(-1)[index], vol.uncertainty.reshape(-1)[index], -jnp.inf)
+    values = jnp.where(counts.reshape(-1)[index], values.reshape(-1)[index], -jnp.inf)
     ijk = jnp.stack(jnp.unravel_index(index, vol.sdf.shape), axis=-1).astype(jnp.float32)
     valid = values > -jnp.inf
     return vol.origin[None, :] + ijk * vol.voxel, jnp.where(valid, values, 0.0), valid
@@ -137,16 +142,19 @@ def _check_config(cfg: PlanningConfig):
         )
 
 
-@functools.partial(jax.jit, static_argnames=("cfg",))
-def goal_search(vol: Volumes, goals, reachable, goal_allowed, cfg: PlanningConfig, agent=None) -> GoalSearchResult:
+@functools.partial(jax.jit, static_argnames=("cfg", "travel_scale"))
+def goal_search(vol: Volumes, goals, reachable, goal_allowed, cfg: PlanningConfig, agent=None, values=None, travel_scale: float = 0.0) -> GoalSearchResult:
     """One goal search (fixed shapes, jitted).
 
     vol: Volumes; goals: (G, 3) from ``goal_space``; reachable: (X, Y, Z) bool; goal_allowed:
     (G,) bool (False: e.g. marked unreachable); agent: (3,) agent position for the target
-    tie-break (see ``select_targets``) or None. -> GoalSearchResult.
+    tie-break (see ``select_targets``) or None; values: (X, Y, Z) target values instead of the
+    surface band's sigma^2 (the efficient planner), or None; travel_scale: metres (0: none), the
+    score is divided by 1 + |g - agent| / travel_scale (information per step of travel; needs agent).
+    -> GoalSearchResult.
     """
     _check_config(cfg)
-    targets, target_unc, target_valid = select_targets(vol, reachable, cfg, agent)
+    targets, target_unc, target_valid = select_targets(vol, reachable, cfg, agent, values)
     free = jax.vmap(lambda g: goal_is_free(vol, g, cfg))(goals)
     goal_ok = free & goal_allowed
 
@@ -176,6 +184,8 @@ def goal_search(vol: Volumes, goals, reachable, goal_allowed, cfg: PlanningConfi
         return jax.lax.cond(jnp.sum(cheap) <= capacity, compact, dense, None)
 
     scores = jax.lax.map(batch_scores, (goals_p, ok_p)).reshape(-1)[:n_goals]
+    if travel_scale > 0 and agent is not None:
+        scores = scores / (1.0 + jnp.linalg.norm(goals - jnp.asarray(agent, jnp.float32)[None, :], axis=-1) / travel_scale)
     scores = jnp.where(goal_allowed, scores, -1.0)
 
     best = jnp.argmax(scores).astype(jnp.int32)

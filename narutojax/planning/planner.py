@@ -33,12 +33,13 @@ from narutojax.config import PlanningConfig
 from narutojax.timing import median_ms
 
 from .escape import escape_path, nearest_free_point
+from .exploration import observe_counts, target_values, view_directions
 from .goal_search import goal_search, goal_space
 from .motion import ObserveQueue, move_step, observe_queue, observe_step
 from .protocol import MOVE, OBSERVE, STAY
 from .reachability import reachability_mask
 from .rrt import clearance, failed_plan, plan_with_retry
-from .volumes import Volumes, point_free, segment_free, segment_samples
+from .volumes import Volumes, grid_shape, point_free, segment_free, segment_samples
 
 
 @struct.dataclass
@@ -49,7 +50,8 @@ class PlannerState:
     first); unreachable: (G,) bool goals banned (their plans failed from a free start); banned_at: (G,)
     int32 map-update count of each ban; map_updates: () int32 map updates seen; map_sum: () float32
     checksum of the last SDF volume (a change = a map update); escaping: () bool the current path is
-    an escape line (not checked on the map); counters n_plans, n_failed_plans, n_no_goal,
+    an escape line (not checked on the map); seen_count: (X, Y, Z) int32 observations per voxel on the
+    map and first_sigma2: (X, Y, Z) sigma^2 at the first one (variant "efficient"; zeros otherwise); counters n_plans, n_failed_plans, n_no_goal,
     n_collisions, n_escapes, n_look_arounds: () int32; last_nodes, last_iterations: () int32 of the last E-RRT."""
 
     mode: jax.Array
@@ -68,6 +70,8 @@ class PlannerState:
     escaping: jax.Array
     n_escapes: jax.Array
     n_look_arounds: jax.Array
+    seen_count: jax.Array
+    first_sigma2: jax.Array
     n_plans: jax.Array
     n_failed_plans: jax.Array
     n_no_goal: jax.Array
@@ -145,7 +149,15 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
     """Build the planner for a bound (3, 2) (concrete; fixes the goal space G)."""
     if cfg.target_ties not in ("nearest", "index"):
         raise ValueError(f"PlanningConfig.target_ties must be 'nearest' or 'index', got {cfg.target_ties!r}")
+    if cfg.variant not in ("paper", "efficient"):
+        raise ValueError(f"PlanningConfig.variant must be 'paper' or 'efficient', got {cfg.variant!r}")
+    efficient = cfg.variant == "efficient"
     goals_np = goal_space(bound, cfg)
+    vol_shape = grid_shape(bound, cfg.voxel)
+    n_u, n_v = (int(v) for v in cfg.view_rays)
+    half_u, half_v = np.tan(np.radians(cfg.view_hfov_deg) / 2), np.tan(np.radians(cfg.view_vfov_deg) / 2)
+    view_dirs = view_directions((n_u / (2 * half_u), n_v / (2 * half_v), n_u / 2 - 0.5, n_v / 2 - 0.5), n_u, n_v, n_u, n_v)
+    n_view_samples = int(np.ceil(cfg.view_range / (cfg.voxel / 2)))
     n_goals = goals_np.shape[0]
     n_move_check = segment_samples(cfg.max_translation, cfg.collision_step)
 
@@ -168,6 +180,8 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
             escaping=jnp.bool_(False),
             n_escapes=jnp.int32(0),
             n_look_arounds=jnp.int32(0),
+            seen_count=jnp.zeros(vol_shape, jnp.int32),
+            first_sigma2=jnp.zeros(vol_shape, jnp.float32),
             n_plans=jnp.int32(0),
             n_failed_plans=jnp.int32(0),
             n_no_goal=jnp.int32(0),
@@ -185,7 +199,14 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
         goals = jnp.asarray(goals_np)
         reachable = reachability_mask(k_reach, vol, position, cfg)
         allowed = allowed_goals(state)
-        found = goal_search(vol, goals, reachable, allowed, cfg, position if cfg.target_ties == "nearest" else None)
+        agent = position if cfg.target_ties == "nearest" else None
+        if efficient:
+            values, front = target_values(state.seen_count, state.first_sigma2, vol, cfg.surface_band, clearance(cfg), cfg.retire_after, cfg.retire_ratio)
+            # a frontier target sits in unknown space: its own voxel does not block the view of it
+            search_vol = vol.replace(sdf=jnp.where(front, jnp.maximum(vol.sdf, 1e-3), vol.sdf))
+            found = goal_search(search_vol, goals, reachable, allowed, cfg, position, values, cfg.travel_scale)
+        else:
+            found = goal_search(vol, goals, reachable, allowed, cfg, agent)
         res = jax.lax.cond(
             found.found, lambda: plan_with_retry(k_rrt, vol, position, found.goal, cfg), lambda: failed_plan(position, cfg.max_path_len)
         )
@@ -273,6 +294,9 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
         pose = jnp.asarray(pose, jnp.float32)
         map_sum = jnp.sum(vol.sdf)
         state = state.replace(map_updates=state.map_updates + (map_sum != state.map_sum).astype(jnp.int32), map_sum=map_sum)
+        if efficient:
+            counts, first = observe_counts(state.seen_count, state.first_sigma2, vol, pose, view_dirs, cfg.view_range, n_view_samples)
+            state = state.replace(seen_count=counts, first_sigma2=first)
         should_plan = state.plan_required & (state.stay_countdown <= 0)
         state = jax.lax.cond(should_plan, lambda s: plan_or_escape(s, key, vol, pose), lambda s: s, state)
         mode = jnp.where((state.mode == MOVE) & (state.path_cursor >= state.path_length), OBSERVE, state.mode)

@@ -1,0 +1,136 @@
+"""The efficient planner's pieces (planning.exploration) against slow references, and its behaviour:
+a never-resolvable target retires, a frontier behind a door becomes the goal."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from narutojax.config import PlanningConfig
+from narutojax.geometry import look_at
+from narutojax.planning import exploration as ex
+from narutojax.planning.box_scenes import box_room
+from narutojax.planning.gt_sdf import gt_sdf_grid
+from narutojax.planning.planner import MOVE, make_planner
+from narutojax.planning.volumes import volumes_from_arrays
+
+CFG = dataclasses.replace(PlanningConfig(), variant="efficient", top_k=64, rrt_max_nodes=1024, rrt_max_iters=400, max_path_len=256)
+
+
+def small_world():
+    vertices, faces, bound = box_room(size=(3.0, 2.0, 2.0), furniture=[((1.8, 0.6, 0.0), (2.4, 1.2, 1.0))])
+    sdf = gt_sdf_grid(vertices + np.float32(0.013), faces, bound)
+    return volumes_from_arrays(sdf, np.full(sdf.shape, 3.0, np.float32), bound, 0.1), bound
+
+
+def reference_ray_voxels(vol, origin, direction, far, n):
+    """Python loop: march the samples, stop after the first sample at or inside a map surface."""
+    d = np.asarray(direction, np.float64) / np.linalg.norm(direction)
+    out = []
+    sdf, org, dims = np.asarray(vol.sdf), np.asarray(vol.origin, np.float64), np.array(vol.shape)
+    for i in range(n):
+        p = np.asarray(origin, np.float64) + (i + 0.5) * far / n * d
+        idx = np.round((p - org) / vol.voxel).astype(int)
+        if np.any(idx < 0) or np.any(idx >= dims):
+            break
+        out.append((idx[0] * dims[1] + idx[1]) * dims[2] + idx[2])
+        if sdf[tuple(idx)] <= 0:
+            break
+    return out
+
+
+def test_ray_voxels_match_a_python_march():
+    vol, _ = small_world()
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        origin = rng.uniform([0.3, 0.3, 0.3], [1.5, 1.7, 1.7]).astype(np.float32)
+        direction = rng.normal(size=3).astype(np.float32)
+        flat, valid = jax.jit(lambda o, d: ex.ray_voxels(vol, o, d, 5.0, 100), )(jnp.asarray(origin), jnp.asarray(direction))
+        got = np.asarray(flat)[np.asarray(valid)].tolist()
+        assert got == reference_ray_voxels(vol, origin, direction, 5.0, 100)
+
+
+def test_counts_frontier_and_retirement_by_hand():
+    vol, _ = small_world()
+    counts = jnp.zeros(vol.shape, jnp.int32)
+    first = jnp.zeros(vol.shape, jnp.float32)
+    pose = look_at(jnp.array([0.6, 1.0, 1.0]), jnp.array([2.0, 1.0, 1.0]))
+    dirs = ex.view_directions((12 / (2 * np.tan(np.pi / 4)), 7 / (2 * np.tan(np.radians(29.5))), 5.5, 3.0), 12, 7, 12, 7)
+    counts, first = ex.observe_counts(counts, first, vol, pose, dirs, 5.0, 100)
+    c = np.asarray(counts)
+    assert c.max() == 1 and c.sum() > 50  # each voxel once per step
+    assert np.all(np.asarray(first)[c > 0] == 3.0) and np.all(np.asarray(first)[c == 0] == 0.0)
+    behind = np.round((np.array([0.2, 1.0, 1.0]) - np.asarray(vol.origin)) / 0.1).astype(int)
+    assert c[tuple(behind)] == 0  # behind the camera
+    counts2, first2 = ex.observe_counts(counts, first, vol, pose, dirs, 5.0, 100)
+    assert int(np.asarray(counts2).max()) == 2
+    # frontier: unknown voxels beside known free ones, by loops
+    front = np.asarray(ex.frontier(counts2, vol, 0.08))
+    sdf = np.asarray(vol.sdf)
+    known_free = (np.asarray(counts2) > 0) & (sdf > 0.08)
+    want = np.zeros_like(front)
+    for i, j, k in np.ndindex(*front.shape):
+        if np.asarray(counts2)[i, j, k] == 0:
+            for di, dj, dk in ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)):
+                a, b, cc = i + di, j + dj, k + dk
+                if 0 <= a < front.shape[0] and 0 <= b < front.shape[1] and 0 <= cc < front.shape[2] and known_free[a, b, cc]:
+                    want[i, j, k] = True
+    assert np.array_equal(front, want) and front.sum() > 0
+    # retirement: seen twice, sigma^2 unchanged -> retired at retire_after=2, not at 3; a dropped one never
+    assert np.array_equal(np.asarray(ex.retired(counts2, first2, vol, 2, 0.8)), np.asarray(counts2) >= 2)
+    assert not np.any(np.asarray(ex.retired(counts2, first2, vol, 3, 0.8)))
+    dropped = vol.replace(uncertainty=jnp.full(vol.shape, 1.0))
+    assert not np.any(np.asarray(ex.retired(counts2, first2, dropped, 2, 0.8)))
+
+
+def test_a_never_resolvable_target_retires():
+    vol, bound = small_world()
+    unc = np.full(vol.shape, 0.02, np.float32)  # everything resolved ...
+    sdf = np.asarray(vol.sdf)
+    band = (sdf >= 0) & (sdf < 0.05)
+    planted = band & (np.arange(vol.shape[0])[:, None, None] >= 25)  # ... but the far wall, which never learns
+    unc[planted] = 3.0
+    stubborn = vol.replace(uncertainty=jnp.asarray(unc))
+    cfg = dataclasses.replace(CFG, retire_after=5)
+    planner = make_planner(cfg, bound)
+    step = jax.jit(planner.step)
+    pose = look_at(jnp.array([1.0, 1.0, 1.0]), jnp.array([2.9, 1.0, 1.0]))
+    state = planner.init(pose)
+    state, _, _ = step(state, jax.random.PRNGKey(0), stubborn, pose)
+    values, _ = ex.target_values(state.seen_count, state.first_sigma2, stubborn, cfg.surface_band, 0.08, cfg.retire_after, cfg.retire_ratio)
+    assert float(jnp.sum(jnp.where(jnp.asarray(planted), values, 0.0))) > 0  # seen once: still a target
+    for i in range(cfg.retire_after):
+        state = state.replace(plan_required=jnp.bool_(False))
+        state, _, _ = jax.jit(planner.step)(state, jax.random.PRNGKey(1 + i), stubborn, pose)  # in view, sigma^2 never drops
+    seen_planted = jnp.asarray(planted) & (state.seen_count >= cfg.retire_after)
+    assert int(jnp.sum(seen_planted)) > 10
+    values, _ = ex.target_values(state.seen_count, state.first_sigma2, stubborn, cfg.surface_band, 0.08, cfg.retire_after, cfg.retire_ratio)
+    assert float(jnp.max(jnp.where(seen_planted, values, 0.0))) == 0.0  # retired: no target any more
+
+
+def test_a_frontier_behind_a_door_becomes_the_goal():
+    """Two rooms joined by a door; the agent has seen only the first (its counts planted), where
+    every surface is resolved: the only targets are the frontier voxels in the door, and the goal
+    looks through it."""
+    wall = [((1.9, 0.0, 0.0), (2.1, 1.0, 2.0)), ((1.9, 1.9, 0.0), (2.1, 3.0, 2.0)), ((1.9, 1.0, 1.9), (2.1, 1.9, 2.0))]  # door y 1.0-1.9, z < 1.9
+    vertices, faces, bound = box_room(size=(4.0, 3.0, 2.0), furniture=wall)
+    sdf = gt_sdf_grid(vertices + np.float32(0.013), faces, bound)
+    vol = volumes_from_arrays(sdf, np.full(sdf.shape, 0.02, np.float32), bound, 0.1)  # the first room's surfaces: resolved
+    x = np.asarray(vol.origin)[0] + 0.1 * np.arange(vol.shape[0])
+    unknown_room = x[:, None, None] > 2.0
+    # the map fills the unseen room in as solid (as a young network does), sigma^2 there untouched
+    vol = vol.replace(sdf=jnp.asarray(np.where(unknown_room, -0.2, sdf).astype(np.float32)), uncertainty=jnp.asarray(np.where(unknown_room, 3.06, 0.02).astype(np.float32)))
+    counts = np.where(unknown_room | (sdf <= 0.08), 0, 5).astype(np.int32)  # room one's free space known
+    planner = make_planner(CFG, bound)
+    pose = look_at(jnp.array([0.8, 1.5, 1.0]), jnp.array([0.8, 0.5, 1.0]))  # looking away from the door
+    state = planner.init(pose).replace(seen_count=jnp.asarray(counts), first_sigma2=jnp.full(vol.shape, 3.06))
+    state, _, action = jax.jit(planner.step)(state, jax.random.PRNGKey(0), vol, pose)
+    assert int(action) == MOVE and int(state.n_no_goal) == 0
+    lookat = np.asarray(state.lookat.points)[np.asarray(state.lookat.valid)]
+    assert len(lookat) and np.all(lookat[:, 0] >= 2.0 - 1e-4)  # the look-at points are frontier voxels in / beyond the door
+    assert np.all((lookat[:, 1] > 0.95) & (lookat[:, 1] < 1.95))
+    paper = make_planner(dataclasses.replace(CFG, variant="paper"), bound)
+    paper_state, _, _ = jax.jit(paper.step)(paper.init(pose), jax.random.PRNGKey(0), vol, pose)
+    paper_lookat = np.asarray(paper_state.lookat.points)[np.asarray(paper_state.lookat.valid)]
+    assert np.all(paper_lookat[:, 0] < 2.0)  # the paper's surface-band targets: only the resolved first room
