@@ -15,13 +15,12 @@ import pytest
 from narutojax import config as C
 from narutojax import geometry, scenes
 from narutojax.mapping import uncertainty_file
-from narutojax.runner import run
 from narutojax.sim import Sensor
 
 pytestmark = pytest.mark.xdist_group("fidelity")
 
 
-def supported_vertices(sensor, poses, camera, truncation, shape, origin, voxel, step=0.02):
+def supported_vertices(sensor, poses, camera, truncation, shape, origin, voxel, step=0.03):
     """(nx, ny, nz) bool: vertices of every lattice cell some ray segment of ``poses`` passes through."""
     w, h = camera.image_width, camera.image_height
     uv = np.stack(np.meshgrid(np.arange(w), np.arange(h)), -1).reshape(-1, 2).astype(np.float32)
@@ -55,23 +54,34 @@ def used_pose_indices(cfg) -> list:
     return [0] + [t - 1 for t in steps if t % cfg.mapping.keyframe_every == 0 or t % cfg.mapping.map_every == 0]
 
 
-def test_unseen_vertices_hold_the_initial_sigma2_over_a_multi_room_run(tmp_path):
+def test_unseen_vertices_hold_the_initial_sigma2_over_a_multi_room_run():
+    import jax
+    import jax.numpy as jnp
+
+    from narutojax.loop import make_loop
+    from narutojax.runner import start_pose
+
     cfg = C.debug()
-    cfg = dataclasses.replace(
-        cfg,
-        scene=dataclasses.replace(cfg.scene, spec="procedural:apartment:2"),
-        loop=dataclasses.replace(cfg.loop, steps=150, chunk=50, checkpoint_every=0, eval_points=5000),
-    )
-    result = run(cfg, tmp_path, progress=False)
-    data = uncertainty_file.load(tmp_path / "uncertainty.npz")
-    sigma2, origin, voxel = data["sigma2"], data["origin"].astype(np.float64), float(data["voxel"])
+    cfg = dataclasses.replace(cfg, scene=dataclasses.replace(cfg.scene, spec="procedural:apartment:2"), loop=dataclasses.replace(cfg.loop, steps=150, chunk=50))
     scene = scenes.load(cfg.scene.spec, cfg.scene)
     sensor = Sensor(scene, cfg.camera)
-    poses = result.poses[used_pose_indices(cfg)]
-    support = supported_vertices(sensor, poses, cfg.camera, cfg.mapping.truncation, sigma2.shape, origin, voxel)
+    loop = make_loop(cfg, sensor)  # the loop itself (no mesh, evaluation or timing afterwards)
+    first = start_pose(sensor, cfg.loop.seed, cfg.loop, cfg.planning.agent_radius)
+    state, _ = loop.init(jax.random.PRNGKey(cfg.loop.seed), jnp.asarray(first))
+    poses = [first]
+    for _ in range(cfg.loop.steps // cfg.loop.chunk):
+        state, records = loop.run_chunk(state, cfg.loop.chunk)
+        poses.extend(np.asarray(records.pose))
+    poses = np.asarray(poses)
+    assert len(poses) == cfg.loop.steps + 1
+    field = loop.mapper.field
+    sigma2 = uncertainty_file.vertex_sigma2(field, state.mapper.params)
+    initial = uncertainty_file.initial_sigma2(cfg.mapping)
+    spec = field.grid_spec
+    support = supported_vertices(sensor, poses[used_pose_indices(cfg)], cfg.camera, cfg.mapping.truncation, sigma2.shape, np.asarray(spec.origin, np.float64), spec.voxel)
     sensor.close()
     outside = ~support
-    held = sigma2[outside] == data["initial_sigma2"]
+    held = sigma2[outside] == np.float32(initial)
     assert outside.sum() > 0.2 * sigma2.size  # a multi-room scene: much of it unseen in 150 steps
     assert held.mean() >= 0.999, f"{(~held).sum()} of {outside.sum()} unseen vertices moved"
-    assert np.mean(sigma2[support] < 0.5 * data["initial_sigma2"]) > 0.05  # and the seen ones did drop
+    assert np.sum(sigma2[support] < 0.5 * initial) > 1000  # and the observed surfaces' vertices did drop
