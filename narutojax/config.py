@@ -177,6 +177,8 @@ class LoopConfig:
     start: tuple = ()  # start pose (x, y, z) or (x, y, z, yaw_deg) in metres / degrees (yaw about +z from +x; level view); empty: sampled from the seed
     start_clearance: float = 0.3  # a sampled start keeps this far from every face (metres)
     start_hit_ratio: float = 0.9  # a sampled start needs this share of its horizontal panorama's rays (+-30 deg) to hit (open scans: lower it)
+    stop_when_done: bool = False  # end the run early, saying so, when no target is left above done_sigma2 (checked after each chunk)
+    done_sigma2: float = 0.05  # with stop_when_done: the largest target sigma^2 (planner's targets_left) below which the scene counts as done
     egress_max_escape: float = 0.5  # GT egress guard: a move may not end where more than this share of the horizontal panorama's rays escape, or outside the bound (1: bound only)
 
 

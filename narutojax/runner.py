@@ -217,6 +217,7 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
     bar = tqdm(total=steps, initial=done, disable=not progress, unit="step", dynamic_ncols=True)
     loop_seconds = 0.0
     interrupted = False
+    stopped = None  # {"step", "max_target_sigma2"} when loop.stop_when_done ended the run early
     try:
         while done < steps:
             if stop_after is not None and done >= stop_after:
@@ -248,24 +249,32 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
             if ckpt is not None and config.loop.checkpoint_every and done % config.loop.checkpoint_every < chunk and done < steps:
                 ckpt.save(done, state, _concat_records(parts))
                 (ckpt.dir / "snapshots.json").write_text(json.dumps(snapshots))
+            left = getattr(loop.planner, "targets_left", None)
+            if config.loop.stop_when_done and left is not None and done < steps:
+                value = left(state.planner, state.volumes)
+                if value < config.loop.done_sigma2:
+                    stopped = {"step": done, "max_target_sigma2": value}
+                    bar.write(f"narutojax: stopping at step {done} of {steps}: no target left above sigma^2 {config.loop.done_sigma2} (largest {value:.4g}; loop.stop_when_done)")
+                    break
     except KeyboardInterrupt:
         interrupted = True
         raise
     finally:
         bar.close()
-        if ckpt is not None and parts and (interrupted or done >= steps):
+        if ckpt is not None and parts and (interrupted or done >= steps or stopped is not None):
             ckpt.save(done, state, _concat_records(parts))
             (ckpt.dir / "snapshots.json").write_text(json.dumps(snapshots))
     records = _concat_records(parts)
     poses = np.concatenate([first_pose[None], records["pose"]]) if records else first_pose[None]
     if interrupted:
         return RunResult(out, {"steps_done": done, "interrupted": True}, {}, poses, records)
-    metrics, timing = finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds)
+    metrics, timing = finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped)
     return RunResult(out, metrics, timing, poses, records)
 
 
-def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds):
-    """Final mesh, metrics, timing and figures of a finished run of ``config``. -> (metrics, timing)."""
+def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped=None):
+    """Final mesh, metrics, timing and figures of a finished run of ``config`` (stopped: where
+    ``loop.stop_when_done`` ended it early, recorded as ``stopped_early``). -> (metrics, timing)."""
     from narutojax.eval.evaluate import evaluate
     from narutojax.eval.report import to_json_ready
     from narutojax.mapping import uncertainty_file
@@ -298,6 +307,7 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
     summary = getattr(loop.planner, "summary", None)
     if summary is not None:
         metrics["planner"] = summary(state.planner)
+    metrics["stopped_early"] = stopped
     timing = module_timing(loop, state, records)
     timing.update(
         init_and_first_frame_s=init_seconds,

@@ -39,7 +39,7 @@ from .motion import ObserveQueue, move_step, observe_queue, observe_step
 from .protocol import MOVE, OBSERVE, STAY
 from .reachability import reachability_mask
 from .rrt import clearance, failed_plan, plan_with_retry
-from .volumes import Volumes, grid_shape, point_free, segment_free, segment_samples
+from .volumes import Volumes, grid_shape, point_free, segment_free, segment_samples, target_uncertainty
 
 
 @struct.dataclass
@@ -110,6 +110,17 @@ class Planner:
             "map_collisions": int(state.n_collisions),
             "banned_goals": int(np.sum(~np.asarray(self.allowed_goals(state)))),
         }
+
+    def targets_left(self, state: PlannerState, volumes: Volumes) -> float:
+        """The largest target value left (host; the optional protocol hook behind ``loop.stop_when_done``):
+        sigma^2 on the surface band (paper) or the efficient planner's targets (retired ones out,
+        frontiers in)."""
+        cfg = self.cfg
+        if cfg.variant == "efficient":
+            values, _ = target_values(state.seen_count, state.first_sigma2, volumes, cfg.surface_band, clearance(cfg), cfg.retire_after, cfg.retire_ratio)
+        else:
+            values = target_uncertainty(volumes, cfg.surface_band)
+        return float(jnp.max(values))
 
     def timing(self, state: PlannerState, volumes: Volumes, pose) -> dict:
         """Median ms (3 calls after a warm-up) of the planner's modules on a map and pose (the runner
