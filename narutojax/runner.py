@@ -163,8 +163,7 @@ def _cached_loop(config: C.Config, planner_factory):
             old.host.sensor.close()
         scene = scenes.load(config.scene.spec, config.scene)
         _LOOPS[key] = make_loop(config, Sensor(scene, config.camera), planner_factory)
-    loop = _LOOPS[key]
-    loop.host.seed = int(config.loop.seed)
+    loop = _LOOPS[key]  # sensor noise comes from the loop's keys, so nothing on the host depends on the seed
     loop.host.seconds = {name: [] for name in loop.host.seconds}
     return loop
 
