@@ -134,3 +134,38 @@ def test_a_frontier_behind_a_door_becomes_the_goal():
     paper_state, _, _ = jax.jit(paper.step)(paper.init(pose), jax.random.PRNGKey(0), vol, pose)
     paper_lookat = np.asarray(paper_state.lookat.points)[np.asarray(paper_state.lookat.valid)]
     assert np.all(paper_lookat[:, 0] < 2.0)  # the paper's surface-band targets: only the resolved first room
+
+
+def test_look_while_moving_keeps_both_limits_and_sees_look_at_points_on_the_way():
+    import math
+
+    from narutojax.planning.motion import look_while_moving, observe_queue
+    from narutojax.planning.planner import OBSERVE
+
+    furniture = [((0.4, 0.3, 0.0), (1.2, 0.9, 0.75)), ((2.2, 1.5, 0.0), (2.9, 2.4, 1.2))]
+    vertices, faces, bound = box_room(size=(3.4, 2.8, 2.2), furniture=furniture)
+    sdf = gt_sdf_grid(vertices + np.float32(0.013), faces, bound)
+    vol = volumes_from_arrays(sdf, np.random.default_rng(0).uniform(0.01, 3.0, sdf.shape).astype(np.float32), bound, 0.1)
+    # the kernel: one step toward a waypoint, the view turns toward the closest pending point
+    pose = look_at(jnp.array([1.5, 1.4, 1.2]), jnp.array([2.5, 1.4, 1.2]))
+    queue = observe_queue(jnp.array([[2.5, 1.5, 1.2], [1.5, 2.5, 1.2], [0.5, 1.4, 1.2]]), jnp.ones(3, bool))
+    new_pose, new_queue = look_while_moving(pose, jnp.array([1.7, 1.4, 1.2]), queue, CFG)
+    assert np.linalg.norm(np.asarray(new_pose[:3, 3] - pose[:3, 3])) <= CFG.max_translation + 1e-6
+    assert bool(new_queue.visited[0]) and not bool(new_queue.visited[2])  # ahead: seen on the way; behind: not
+    # the planner: limits over a run, and fewer points left to Observe than look-at points planned
+    planner = make_planner(CFG, bound)
+    step = jax.jit(planner.step)
+    pose = look_at(jnp.array([1.7, 1.2, 1.0]), jnp.array([1.7, 0.2, 1.0]))
+    state = planner.init(pose)
+    positions, rotations, left_at_arrival = [np.asarray(pose[:3, 3])], [np.asarray(pose[:3, :3])], []
+    for i in range(80):
+        before = state
+        state, pose, action = step(state, jax.random.PRNGKey(i), vol, pose)
+        positions.append(np.asarray(pose[:3, 3]))
+        rotations.append(np.asarray(pose[:3, :3]))
+        if int(before.mode) == MOVE and int(state.mode) == OBSERVE:
+            left_at_arrival.append((int(np.sum(np.asarray(state.lookat.valid & ~state.lookat.visited))), int(np.sum(np.asarray(state.lookat.valid)))))
+    steps = np.linalg.norm(np.diff(np.asarray(positions), axis=0), axis=1)
+    angles = [math.acos(np.clip((np.trace(a.T @ b) - 1) / 2, -1, 1)) for a, b in zip(rotations[:-1], rotations[1:])]
+    assert steps.max() <= CFG.max_translation + 1e-5 and max(angles) <= math.radians(CFG.max_rotation_deg) + 1e-4
+    assert left_at_arrival and any(left < planned for left, planned in left_at_arrival), left_at_arrival

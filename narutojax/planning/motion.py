@@ -99,3 +99,25 @@ def observe_step(pose, queue: ObserveQueue, cfg: PlanningConfig):
     queue = queue.replace(visited=visited, current=jnp.where(arrive | ~any_pending, -1, current).astype(jnp.int32))
     done = ~jnp.any(queue.valid & ~visited)
     return pose_from(new_rot, position), queue, done
+
+
+def look_while_moving(pose, waypoint, queue: ObserveQueue, cfg: PlanningConfig):
+    """One Move step that looks at the look-at points on the way (the efficient planner; ours).
+
+    The agent translates toward ``waypoint`` as ``move_step`` does and turns (within the rotation
+    limit) toward the pending look-at point closest in rotation; every pending point the new view
+    looks at (within the rotation limit of facing it) is marked visited, so Observe at the goal has
+    fewer points left. pose: (4, 4), waypoint: (3,) -> (pose (4, 4), queue)."""
+    position = limit_translation(pose[:3, 3], waypoint, cfg.max_translation)
+    rot = pose[:3, :3]
+    q_now = rotmat_to_quat(rot)
+    targets = jax.vmap(lambda q: facing(rot, position, q))(queue.points)
+    angles = jax.vmap(lambda r: quat_angle(q_now, rotmat_to_quat(r)))(targets)
+    pending = queue.valid & ~queue.visited
+    current = jnp.argmin(jnp.where(pending, angles, jnp.inf))
+    limit = max_rotation(cfg)
+    new_rot = jnp.where(jnp.any(pending), rotate_toward(rot, targets[current], limit), rot)
+    q_new = rotmat_to_quat(new_rot)
+    after = jax.vmap(lambda q: quat_angle(q_new, rotmat_to_quat(facing(new_rot, position, q))))(queue.points)
+    visited = queue.visited | (pending & (after <= limit))
+    return pose_from(new_rot, position), queue.replace(visited=visited, current=jnp.int32(-1))

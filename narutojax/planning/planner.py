@@ -35,7 +35,7 @@ from narutojax.timing import median_ms
 from .escape import escape_path, nearest_free_point
 from .exploration import observe_counts, target_values, view_directions
 from .goal_search import goal_search, goal_space
-from .motion import ObserveQueue, move_step, observe_queue, observe_step
+from .motion import ObserveQueue, look_while_moving, move_step, observe_queue, observe_step
 from .protocol import MOVE, OBSERVE, STAY
 from .reachability import reachability_mask
 from .rrt import clearance, failed_plan, plan_with_retry
@@ -279,10 +279,17 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
         position = pose[:3, 3]
         waypoint = state.path[jnp.minimum(state.path_cursor, cfg.max_path_len - 1)]
         collision = ~segment_free(vol, position, waypoint, clearance(cfg), n_move_check) & ~state.escaping
-        moved = move_step(pose, waypoint, state.lookat.points[0], cfg)
+        if efficient:  # look at the look-at points on the way (escape lines keep their view)
+            looked, queue = look_while_moving(pose, waypoint, state.lookat, cfg)
+            moved = jnp.where(state.escaping, move_step(pose, waypoint, state.lookat.points[0], cfg), looked)
+            lookat = jax.tree_util.tree_map(lambda a, b: jnp.where(state.escaping | collision, a, b), state.lookat, queue)
+        else:
+            moved = move_step(pose, waypoint, state.lookat.points[0], cfg)
+            lookat = state.lookat
         cursor = state.path_cursor + 1
         arrived = cursor >= state.path_length
         new_state = state.replace(
+            lookat=lookat,
             path_cursor=jnp.where(collision, state.path_cursor, cursor),
             mode=jnp.where(collision, STAY, jnp.where(arrived, OBSERVE, MOVE)).astype(jnp.int32),
             plan_required=state.plan_required | collision,
