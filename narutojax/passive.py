@@ -40,8 +40,10 @@ def passive_poses(sensor, trajectory: str, steps: int) -> np.ndarray:
     return poses[:steps]
 
 
-def map_frames(config: Config, sensor, poses: np.ndarray, key, progress=None):
-    """Map frames rendered at ``poses`` (T, 4, 4). -> (mapper, final MapperState, per-update losses)."""
+def map_frames(config: Config, sensor, poses: np.ndarray, key, progress=None, on_frame=None):
+    """Map frames rendered at ``poses`` (T, 4, 4). -> (mapper, final MapperState, per-update losses).
+
+    progress(t, metrics) after each map update; on_frame(t, mapper, state) after each frame."""
     cfg = config.mapping
     steps = len(poses)
     mapper = make_mapper(cfg, config.camera, sensor.scene.bound, capacity=steps // cfg.keyframe_every + 1)
@@ -56,16 +58,17 @@ def map_frames(config: Config, sensor, poses: np.ndarray, key, progress=None):
         k_t = jax.random.fold_in(k_map, t)
         if t == 0:
             state, metrics = mapper.first_frame(state, k_t, frame)
-        else:
-            if t % cfg.keyframe_every == 0:
-                state = mapper.add_keyframe(state, frame)
-            if t % cfg.map_every != 0:
-                continue
+        elif t % cfg.keyframe_every == 0:
+            state = mapper.add_keyframe(state, frame)
+        if t > 0 and t % cfg.map_every == 0:
             state, metrics = mapper.update(state, k_t, frame, cfg.map_iters)
-        check_finite(metrics, t)
-        losses.append(float(metrics["loss"]))
-        if progress is not None:
-            progress(t, metrics)
+        if t == 0 or t % cfg.map_every == 0:
+            check_finite(metrics, t)
+            losses.append(float(metrics["loss"]))
+            if progress is not None:
+                progress(t, metrics)
+        if on_frame is not None:
+            on_frame(t, mapper, state)
     return mapper, state, losses
 
 
@@ -91,8 +94,20 @@ def run_passive(config: Config, trajectory: str, steps: int, out_dir, active_ray
     poses = passive_poses(sensor, trajectory, steps)
     trajectories.write_tum(out / "trajectory.txt", poses)
     start = time.perf_counter()
-    mapper, state, losses = map_frames(config, sensor, poses, jax.random.PRNGKey(config.loop.seed))
-    map_seconds = time.perf_counter() - start
+    snapshots = {"steps": [], "ratio": [], "seconds": []}
+    every = config.loop.snapshot_every
+
+    def on_frame(t, mapper, state):  # completion snapshots every loop.snapshot_every frames, as active runs
+        if every and (t + 1) % every == 0:
+            from narutojax.eval.snapshots import snapshot
+
+            _, ratio, seconds = snapshot(mapper.field, state.params, mapper.bound, config.mapping, scene, config.loop.eval_points, config.loop.seed)
+            snapshots["steps"].append(t + 1)
+            snapshots["ratio"].append(ratio)
+            snapshots["seconds"].append(seconds)
+
+    mapper, state, losses = map_frames(config, sensor, poses, jax.random.PRNGKey(config.loop.seed), on_frame=on_frame)
+    map_seconds = time.perf_counter() - start - sum(snapshots["seconds"])
     mesh, volumes = extract_outputs(mapper, state, config)
     mesh.export(out / "mesh.ply")
     uncertainty_file.save(out / "uncertainty.npz", mapper.field, state.params)
@@ -108,6 +123,7 @@ def run_passive(config: Config, trajectory: str, steps: int, out_dir, active_ray
         mapping_wall_s=map_seconds,
         final_loss=losses[-1] if losses else None,
         scene=scene.name,
+        completion_curve={"steps": snapshots["steps"], "ratio": snapshots["ratio"]},
     )
     write_metrics_json(metrics, out / "metrics.json")
     sensor.close()

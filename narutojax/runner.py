@@ -134,18 +134,10 @@ class _Checkpoints:
 
 
 def _snapshot(loop, state, scene, voxel: float, n_points: int, seed: int):
-    """A coarse mesh of the current map and its completion ratio against the GT (uncropped).
+    """A coarse mesh of the current map and its completion ratio against the GT (uncropped). -> (mesh, ratio, seconds)."""
+    from narutojax.eval.snapshots import snapshot
 
-    Use as many points as the final evaluation: with few, the sample spacing alone
-    (about 0.5 sqrt(area / n)) approaches the 5 cm threshold and the ratio reads low."""
-    from narutojax.eval.evaluate import scene_mesh
-    from narutojax.eval.metrics import evaluate_meshes
-    from narutojax.mapping.mesh import extract_mesh, map_queries
-
-    query, _ = map_queries(loop.mapper.field, state.mapper.params, loop.config.mapping.truncation)
-    mesh = extract_mesh(query, loop.mapper.bound, voxel=voxel, sdf_clip=loop.config.mapping.mesh_sdf_clip)
-    metrics = evaluate_meshes(mesh, scene_mesh(scene), n_points=n_points, seed=seed)
-    return mesh, float(metrics["completion_ratio"])
+    return snapshot(loop.mapper.field, state.mapper.params, loop.mapper.bound, loop.config.mapping, scene, n_points, seed, voxel)
 
 
 _LOOPS: dict = {}
@@ -240,7 +232,8 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
             bar.update(chunk)
             every = config.loop.snapshot_every
             if out is not None and every and done % every < chunk:
-                mesh, ratio = _snapshot(loop, state, scene, 0.05, config.loop.eval_points, config.loop.seed)
+                mesh, ratio, seconds = _snapshot(loop, state, scene, 0.05, config.loop.eval_points, config.loop.seed)
+                snapshots.setdefault("seconds", []).append(seconds)
                 (out / "snapshots").mkdir(exist_ok=True)
                 mesh.export(out / "snapshots" / f"mesh_{done:05d}.ply")
                 snapshots["steps"].append(done)
@@ -315,6 +308,8 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
         mesh_extract_s=mesh_seconds,
         evaluate_s=eval_seconds,
     )
+    if snapshots.get("seconds"):
+        timing["snapshot_s"] = float(np.median(snapshots["seconds"]))  # median wall time of one completion snapshot
     if out is not None:
         mesh.export(out / "mesh.ply")
         np.savez(out / "records.npz", **records)

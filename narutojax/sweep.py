@@ -5,7 +5,8 @@ A job is a plain dict (JSON-able), so the same list runs locally (``run_local``)
 ``job.json``) is skipped on rerun.
 
 Variants (the paper's ablation rows): ``full`` (NARUTO), ``no-active-rays``, ``uncertainty-net``,
-``passive`` (mapping along an orbit, no planning) and ``passive-active-rays``.
+``passive`` (mapping along an orbit, no planning), ``passive-active-rays`` and
+``passive-lawnmower`` (the lawn-mower scan, no active rays).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 from pathlib import Path
 
-VARIANTS = ("full", "no-active-rays", "uncertainty-net", "passive", "passive-active-rays")
+VARIANTS = ("full", "no-active-rays", "uncertainty-net", "passive", "passive-active-rays", "passive-lawnmower")
 
 
 def make_jobs(scenes: list[str], trials: int, variants: list[str], steps: int, root, preset: str = "demo", overrides=()) -> list[dict]:
@@ -42,7 +43,7 @@ def job_config(job: dict):
 
     ablation = job["variant"] if job["variant"] in ("no-active-rays", "uncertainty-net") else ""
     cfg = C.assemble(job["scene"], job["preset"], job["overrides"], ablation=ablation, steps=job["steps"], seed=job["trial"], trials=1)
-    if job["variant"] == "passive":
+    if job["variant"] in ("passive", "passive-lawnmower"):
         cfg = dataclasses.replace(cfg, mapping=dataclasses.replace(cfg.mapping, active_rays=False))
     return cfg
 
@@ -90,7 +91,8 @@ def run_job(job: dict) -> dict:
         if job["variant"].startswith("passive"):
             from narutojax.passive import run_passive
 
-            metrics = run_passive(cfg, "orbit", job["steps"], out, active_rays=job["variant"] == "passive-active-rays")
+            trajectory = "lawnmower" if job["variant"] == "passive-lawnmower" else "orbit"
+            metrics = run_passive(cfg, trajectory, job["steps"], out, active_rays=job["variant"] == "passive-active-rays")
         else:
             from narutojax.runner import run
 

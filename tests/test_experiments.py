@@ -1,0 +1,75 @@
+"""The experiment scripts' statistics and reports (no runs: finished jobs are planted), and the
+passive scans' completion snapshots."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from narutojax import sweep
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "experiments"))
+
+import common  # noqa: E402
+import efficiency  # noqa: E402
+
+
+def test_summary_interval_and_paired_difference_by_hand():
+    s = common.summarise([1.0, 2.0, 3.0, 4.0])
+    assert s.mean == 2.5 and s.n == 4
+    assert s.std == pytest.approx(math.sqrt(5.0 / 3.0))
+    half = 3.182446305284263 * s.std / 2.0  # t(0.975, 3)
+    assert (s.lo, s.hi) == (pytest.approx(2.5 - half), pytest.approx(2.5 + half))
+    assert common.summarise([7.0]).n == 1 and math.isnan(common.summarise([7.0]).lo)
+    d = common.paired([3.0, 5.0, 4.0], [1.0, 2.0, 2.5])
+    assert d.mean == pytest.approx((2 + 3 + 1.5) / 3) and d.lo > 0
+    assert common.compare(common.summarise([1, 1.1, 0.9]), common.summarise([5, 5.1, 4.9])) == "lower"
+    assert common.compare(common.summarise([1, 2, 3]), common.summarise([2, 3, 4])) == "inconclusive"
+
+
+def test_area_under_the_curve():
+    assert efficiency.area_under_curve([50, 100, 150], [40.0, 60.0, 80.0]) == pytest.approx(60.0)
+    assert efficiency.area_under_curve([50], [70.0]) == 70.0
+
+
+def _plant(jobs, curves):
+    for job, (steps, ratio) in zip(jobs, curves):
+        out = Path(job["out"])
+        out.mkdir(parents=True)
+        (out / "job.json").write_text(json.dumps(job))
+        (out / "metrics.json").write_text(json.dumps({"completion_curve": {"steps": steps, "ratio": ratio}, "completion_ratio": ratio[-1]}))
+
+
+def test_efficiency_report_from_finished_jobs(tmp_path):
+    scene, steps = "procedural:room", 100
+    for name, variant, overrides in efficiency.METHODS[:2]:
+        jobs = sweep.make_jobs([scene], 3, [variant], steps, tmp_path / "jobs" / name, "demo", [*overrides, "loop.snapshot_every=50"])
+        base = 60.0 if name == "paper" else 70.0
+        _plant(jobs, [([50, 100], [base + t, base + 20 + t]) for t in range(3)])
+    subprocess.run(
+        [sys.executable, str(ROOT / "experiments" / "efficiency.py"), "--scenes", scene, "--trials", "3", "--steps", str(steps), "--methods", "paper,efficient", "--out", str(tmp_path), "--report-only"],
+        check=True, capture_output=True, text=True, cwd=ROOT,
+    )
+    table = (tmp_path / "efficiency.md").read_text()
+    assert "| procedural:room | paper | 3 | 61.0 ± 1.0" in table
+    assert "efficient - paper (paired AUC) | 3 |" in table and "10.00 ± 0.00" in table
+    assert (tmp_path / "efficiency_procedural_room.png").stat().st_size > 0
+
+
+def test_passive_scan_takes_completion_snapshots(tmp_path):
+    from narutojax import config as C
+    from narutojax.passive import run_passive
+
+    cfg = C.assemble("procedural:room:1", "debug", ["loop.snapshot_every=5", "loop.eval_points=5000"])
+    metrics = run_passive(cfg, "orbit", 10, tmp_path)
+    curve = metrics["completion_curve"]
+    assert curve["steps"] == [5, 10] and len(curve["ratio"]) == 2
+    assert all(0.0 <= r <= 100.0 for r in curve["ratio"]) and curve["ratio"][1] >= curve["ratio"][0] - 5.0
+    assert np.isfinite(metrics["completion_ratio"])
