@@ -159,6 +159,7 @@ class PlanningConfig:
     view_rays: tuple = (24, 14)  # efficient: rays (across, down) cast through the map each step for the observation counts
     retire_after: int = 30  # efficient: a target observed this many steps without its sigma^2 dropping is retired
     retire_ratio: float = 0.8  # efficient: "not dropping" = sigma^2 still >= this share of its value at the first observation
+    region_size: float = 1.0  # efficient: diminishing returns, a goal's score sums sqrt(region sum) over target regions of this size (metres)
     travel_scale: float = 3.0  # efficient: goal scores are divided by 1 + distance / this (metres)
     no_goal_look_around: bool = True  # when no goal scores, turn in place through n_lookat views around the vertical (ours); False: Stay (paper)
     ban_map_updates: int = 10  # a goal whose plan failed from a free start is banned for this many map updates (0: for good, the paper)

@@ -52,7 +52,7 @@ def _lookup(grid, u, mode):
     return total
 
 
-def _reference(sdf, unc, reachable, bound, goals, allowed, cfg):
+def _reference(sdf, unc, reachable, bound, goals, allowed, cfg, region_size=0.0):
     origin, voxel = bound[:, 0].astype(np.float64), 0.1
     counts = (sdf >= 0) & (sdf < cfg.surface_band) & reachable
     values = np.where(counts, unc, -np.inf).reshape(-1)
@@ -79,7 +79,17 @@ def _reference(sdf, unc, reachable, bound, goals, allowed, cfg):
                 )
             row.append(ok)
         counted_rows.append(row)
-        scores.append(sum(uu for uu, c in zip(target_unc, row) if c) if ok_goal else -1.0)
+        if not ok_goal:
+            scores.append(-1.0)
+        elif region_size > 0:  # diminishing returns: sqrt of each region's sum, regions = region_size cells
+            regions = {}
+            for t, uu, c in zip(targets, target_unc, row):
+                if c:
+                    key = tuple(np.round((t - origin) / voxel).astype(int) // int(round(region_size / voxel)))
+                    regions[key] = regions.get(key, 0.0) + uu
+            scores.append(sum(np.sqrt(v) for v in regions.values()))
+        else:
+            scores.append(sum(uu for uu, c in zip(target_unc, row) if c))
     scores = np.array(scores)
     best = int(np.argmax(scores))
     row = np.array(counted_rows[best])
@@ -141,3 +151,18 @@ def test_bad_visibility_lookup_raises(small_volume):
     goals = jnp.asarray(goal_space(bound, cfg))
     with pytest.raises(ValueError, match="visibility_lookup"):
         goal_search(vol, goals, jnp.asarray(reachable), jnp.ones(goals.shape[0], bool), cfg)
+
+
+@pytest.mark.parametrize("pair_capacity", [0.25, 0.02])  # compact and dense paths
+def test_goal_search_with_diminishing_returns_matches_nested_loops(small_volume, pair_capacity):
+    sdf, unc, reachable, bound = small_volume
+    cfg = dataclasses.replace(BASE, pair_capacity=pair_capacity)
+    goals = goal_space(bound, cfg)
+    allowed = np.ones(len(goals), bool)
+    vol = volumes_from_arrays(sdf, unc, bound, 0.1)
+    res = goal_search(vol, jnp.asarray(goals), jnp.asarray(reachable), jnp.asarray(allowed), cfg, region_size=0.5)
+    scores, best, _, _ = _reference(sdf, unc, reachable, bound, goals, allowed, cfg, region_size=0.5)
+    np.testing.assert_allclose(res.scores, scores, rtol=1e-4, atol=1e-4)
+    assert int(res.goal_index) == best
+    plain = goal_search(vol, jnp.asarray(goals), jnp.asarray(reachable), jnp.asarray(allowed), cfg)
+    assert not np.allclose(np.asarray(res.scores), np.asarray(plain.scores))

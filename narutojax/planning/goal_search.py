@@ -142,15 +142,17 @@ def _check_config(cfg: PlanningConfig):
         )
 
 
-@functools.partial(jax.jit, static_argnames=("cfg", "travel_scale"))
-def goal_search(vol: Volumes, goals, reachable, goal_allowed, cfg: PlanningConfig, agent=None, values=None, travel_scale: float = 0.0) -> GoalSearchResult:
+@functools.partial(jax.jit, static_argnames=("cfg", "travel_scale", "region_size"))
+def goal_search(vol: Volumes, goals, reachable, goal_allowed, cfg: PlanningConfig, agent=None, values=None, travel_scale: float = 0.0, region_size: float = 0.0) -> GoalSearchResult:
     """One goal search (fixed shapes, jitted).
 
     vol: Volumes; goals: (G, 3) from ``goal_space``; reachable: (X, Y, Z) bool; goal_allowed:
     (G,) bool (False: e.g. marked unreachable); agent: (3,) agent position for the target
     tie-break (see ``select_targets``) or None; values: (X, Y, Z) target values instead of the
     surface band's sigma^2 (the efficient planner), or None; travel_scale: metres (0: none), the
-    score is divided by 1 + |g - agent| / travel_scale (information per step of travel; needs agent).
+    score is divided by 1 + |g - agent| / travel_scale (information per step of travel; needs agent);
+    region_size: metres (0: the paper's plain sum), the score sums sqrt(sum of the counted values) per
+    region (the targets' region_size cells), so one large cluster does not outweigh several rooms.
     -> GoalSearchResult.
     """
     _check_config(cfg)
@@ -165,6 +167,14 @@ def goal_search(vol: Volumes, goals, reachable, goal_allowed, cfg: PlanningConfi
     goals_p = jnp.concatenate([goals, jnp.broadcast_to(goals[:1], (pad, 3))], axis=0).reshape(n_batches, batch, 3)
     ok_p = jnp.concatenate([goal_ok, jnp.zeros((pad,), bool)]).reshape(n_batches, batch)
     capacity = max(1, int(cfg.pair_capacity * batch * targets.shape[0]))
+    n_targets = targets.shape[0]
+    if region_size > 0:
+        # region of a target: the first target in the same region_size cell of the voxel lattice (its index)
+        per_cell = max(1, int(round(region_size / vol.voxel)))
+        cell = jnp.round((targets - vol.origin[None, :]) / vol.voxel).astype(jnp.int32) // per_cell
+        same = jnp.all(cell[:, None, :] == cell[None, :, :], axis=-1) & target_valid[:, None] & target_valid[None, :]
+        region = jnp.where(target_valid, jnp.argmax(same, axis=1), jnp.arange(n_targets)).astype(jnp.int32)
+        membership = (region[:, None] == jnp.arange(n_targets)[None, :]).astype(jnp.float32)  # (K, K) target -> region
 
     def batch_scores(xs):
         goals_b, ok_b = xs
@@ -175,11 +185,17 @@ def goal_search(vol: Volumes, goals, reachable, goal_allowed, cfg: PlanningConfi
             gi, ti = jnp.nonzero(cheap, size=capacity, fill_value=0)
             slot = jnp.arange(capacity) < jnp.sum(cheap)
             vis = jax.vmap(lambda a, b: segment_visible(vol, a, b, cfg, clip=False))(goals_b[gi], targets[ti])
-            return jnp.zeros((batch,), jnp.float32).at[gi].add(jnp.where(slot & vis, target_unc[ti], 0.0))
+            gained = jnp.where(slot & vis, target_unc[ti], 0.0)
+            if region_size > 0:  # diminishing returns: sqrt of each region's sum
+                return jnp.sum(jnp.sqrt(jnp.zeros((batch, n_targets), jnp.float32).at[gi, region[ti]].add(gained)), axis=1)
+            return jnp.zeros((batch,), jnp.float32).at[gi].add(gained)
 
         def dense(_):
             vis = jax.vmap(lambda a: jax.vmap(lambda b: segment_visible(vol, a, b, cfg, clip=False))(targets))(goals_b)
-            return jnp.sum(jnp.where(cheap & vis, target_unc[None, :], 0.0), axis=1)
+            gained = jnp.where(cheap & vis, target_unc[None, :], 0.0)
+            if region_size > 0:
+                return jnp.sum(jnp.sqrt(gained @ membership), axis=1)
+            return jnp.sum(gained, axis=1)
 
         return jax.lax.cond(jnp.sum(cheap) <= capacity, compact, dense, None)
 
