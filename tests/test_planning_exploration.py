@@ -169,3 +169,17 @@ def test_look_while_moving_keeps_both_limits_and_sees_look_at_points_on_the_way(
     angles = [math.acos(np.clip((np.trace(a.T @ b) - 1) / 2, -1, 1)) for a, b in zip(rotations[:-1], rotations[1:])]
     assert steps.max() <= CFG.max_translation + 1e-5 and max(angles) <= math.radians(CFG.max_rotation_deg) + 1e-4
     assert left_at_arrival and any(left < planned for left, planned in left_at_arrival), left_at_arrival
+
+
+def test_a_goal_whose_look_at_points_were_all_seen_on_the_way_is_replanned():
+    vol, bound = small_world()
+    planner = make_planner(CFG, bound)
+    step = jax.jit(planner.step)
+    pose = look_at(jnp.array([0.8, 1.0, 1.0]), jnp.array([2.0, 1.0, 1.0]))
+    state, pose, action = step(planner.init(pose), jax.random.PRNGKey(0), vol, pose)
+    assert int(action) == MOVE and int(state.n_plans) == 1 and not bool(state.plan_required)
+    done = state.replace(lookat=state.lookat.replace(visited=state.lookat.valid))  # as if all seen on the way
+    state2, _, _ = step(done, jax.random.PRNGKey(1), vol, pose)
+    assert bool(state2.plan_required)
+    state3, _, _ = step(state2, jax.random.PRNGKey(2), vol, pose)
+    assert int(state3.n_plans) == 2

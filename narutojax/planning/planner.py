@@ -83,6 +83,9 @@ class PlannerState:
 @dataclass(frozen=True)
 class Planner:
     """The NARUTO planner; implements ``planning.protocol.Planner`` with its ``timing`` hook.
+    With ``variant="efficient"`` (ours, ``planning.exploration``): observation counts, retiring and
+    frontier targets, diminishing returns and travel cost in the goal score, looking at the look-at
+    points while moving, and replanning as soon as all of them were seen on the way.
 
     goals: (G, 3) goal space; init(pose (4, 4)) -> PlannerState;
     step(state, key, volumes, pose (4, 4)) -> (state, next_pose (4, 4), action () int32);
@@ -288,11 +291,13 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
             lookat = state.lookat
         cursor = state.path_cursor + 1
         arrived = cursor >= state.path_length
+        # efficient: every look-at point already seen on the way -> the goal's targets are done, replan now
+        seen_all = efficient & ~state.escaping & jnp.any(lookat.valid) & jnp.all(lookat.visited | ~lookat.valid)
         new_state = state.replace(
             lookat=lookat,
             path_cursor=jnp.where(collision, state.path_cursor, cursor),
             mode=jnp.where(collision, STAY, jnp.where(arrived, OBSERVE, MOVE)).astype(jnp.int32),
-            plan_required=state.plan_required | collision,
+            plan_required=state.plan_required | collision | seen_all,
             stay_countdown=jnp.int32(0),
             n_collisions=state.n_collisions + collision.astype(jnp.int32),
         )
