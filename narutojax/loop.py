@@ -1,7 +1,7 @@
 """The active loop (paper Algorithm 1) as one jitted step threaded through ``lax.scan``.
 
 One step: observe the current pose through the simulator (``observation.Simulator``; a host
-callback, only the pixels the mapper uses); every
+callback, only the pixels the mapper uses, and only on the steps that use a frame); every
 ``keyframe_every`` steps store a keyframe; every ``map_every`` steps run a map update of
 ``map_iters`` iterations and refresh the planning volumes; then the planner moves the agent
 (goal search and E-RRT when a plan is required, Move / Observe / Stay otherwise). The simulator
@@ -151,7 +151,11 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
     def step(state: LoopState):
         key, k_pix, k_map, k_plan = jax.random.split(state.key, 4)
         t = state.step
-        frame = frame_at(k_pix, state.pose)
+        # only keyframe and map-update steps use a frame: the others cast nothing (same keys either way)
+        used = (t % cfg.keyframe_every == 0) | (t % cfg.map_every == 0)
+        n_pix = mapper.n_pixels
+        blank = Frame(c2w=state.pose, pixel_index=jnp.zeros((n_pix,), jnp.int32), rgb=jnp.zeros((n_pix, 3), jnp.float32), depth=jnp.zeros((n_pix,), jnp.float32))
+        frame = jax.lax.cond(used, lambda: frame_at(k_pix, state.pose), lambda: blank)
         mapper_state = jax.lax.cond(t % cfg.keyframe_every == 0, lambda s: mapper.add_keyframe(s, frame), lambda s: s, state.mapper)
         do_map = t % cfg.map_every == 0
 

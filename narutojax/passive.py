@@ -52,6 +52,10 @@ def map_frames(config: Config, sensor, poses: np.ndarray, key, progress=None, on
     n_total = mapper.camera.width * mapper.camera.height
     losses = []
     for t in range(steps):
+        if not (t == 0 or t % cfg.keyframe_every == 0 or t % cfg.map_every == 0):  # a frame nobody uses is not cast
+            if on_frame is not None:
+                on_frame(t, mapper, state)
+            continue
         pixel_index = np.asarray(stratified_pixels(jax.random.fold_in(k_pix, t), n_total, mapper.n_pixels))
         rgb, depth = sensor.render_pixels(poses[t], pixel_index, noise_seed=config.loop.seed * 1_000_003 + t, miss_depth=MISS_DEPTH if cfg.miss_free_space else 0.0)
         frame = Frame(c2w=jnp.asarray(poses[t]), pixel_index=jnp.asarray(pixel_index), rgb=jnp.asarray(rgb), depth=jnp.asarray(depth))

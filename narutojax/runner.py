@@ -360,6 +360,7 @@ def module_timing(loop, state, records) -> dict:
     host = loop.host.seconds
     out = {
         "sim_ms_per_frame": 1e3 * float(np.median(host["sim"])) if host["sim"] else math.nan,
+        "sim_frames": len(host["sim"]),  # frames the simulator cast (the first and every keyframe / map-update step)
         "gt_collision_ms": 1e3 * float(np.median(host["gt_collision"])) if host["gt_collision"] else math.nan,
     }
     cfg = loop.config.mapping

@@ -43,6 +43,7 @@ def test_run_writes_every_output(uninterrupted):
     assert len(open(out / "trajectory.txt").read().splitlines()) == 21
     timing = json.loads((out / "timing.json").read_text())
     assert timing["sim_ms_per_frame"] > 0 and timing["mapping_update_ms"] > 0
+    assert timing["sim_frames"] == 1 + 20 // 5  # the first frame and the 4 keyframe / map-update steps, nothing else
     assert timing["planning_step_ms"] > 0 and timing["goal_search_ms"] > 0 and timing["reachability_ms"] > 0
 
 
