@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from narutojax import bounds
 from narutojax.config import MappingConfig
 
 HASH_PRIMES = (1, 2654435761, 805459861)
@@ -55,11 +56,8 @@ class HashGridSpec:
 
 
 def check_bound(bound) -> np.ndarray:
-    """Validate a bound [[xmin,xmax],[ymin,ymax],[zmin,zmax]] -> float64 (3, 2); clear error otherwise."""
-    arr = np.asarray(bound, np.float64)
-    if arr.shape != (3, 2) or not np.all(np.isfinite(arr)) or np.any(arr[:, 1] <= arr[:, 0]):
-        raise ValueError(f"mapping bound must be finite [[xmin,xmax],[ymin,ymax],[zmin,zmax]] with min < max, got {arr.tolist()}")
-    return arr
+    """Validate a mapping bound (``narutojax.bounds.check_bound``) -> float64 (3, 2)."""
+    return bounds.check_bound(bound, "mapping bound")
 
 
 def make_hash_spec(cfg: MappingConfig, bound) -> HashGridSpec:

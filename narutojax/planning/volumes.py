@@ -17,6 +17,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from narutojax.bounds import check_bound
+
 
 @struct.dataclass
 class Volumes:
@@ -38,15 +40,7 @@ class Volumes:
 
 
 def _concrete_bound(bound) -> np.ndarray:
-    try:
-        arr = np.asarray(bound, dtype=np.float64)
-    except (TypeError, jax.errors.TracerArrayConversionError) as err:
-        raise ValueError("volumes: bound must be a concrete (host) array, not a traced value") from err
-    if arr.shape != (3, 2) or not np.all(np.isfinite(arr)) or np.any(arr[:, 1] <= arr[:, 0]):
-        raise ValueError(
-            f"volumes: bound must be finite [[xmin,xmax],[ymin,ymax],[zmin,zmax]] with min < max, got {arr.tolist()}"
-        )
-    return arr
+    return check_bound(bound, "volumes")
 
 
 def grid_shape(bound, voxel: float) -> tuple[int, int, int]:

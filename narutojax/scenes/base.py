@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from narutojax.bounds import check_bound as _check_bound
+
 
 class SceneError(ValueError):
     """A scene (file, preset or arrays) that cannot be used; the message names it and the problem."""
@@ -92,15 +94,8 @@ class Scene:
 
 
 def check_bound(bound, where: str) -> np.ndarray:
-    """Validate a bound: (3, 2), finite, min < max on each axis. Returns float32 (3, 2)."""
-    arr = np.asarray(bound, dtype=np.float64)
-    if arr.shape != (3, 2):
-        raise SceneError(f"{where}: bound must be [[xmin,xmax],[ymin,ymax],[zmin,zmax]], got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise SceneError(f"{where}: bound has non-finite values {arr.tolist()}")
-    if np.any(arr[:, 1] <= arr[:, 0]):
-        raise SceneError(f"{where}: bound is empty (min >= max on some axis): {arr.tolist()}")
-    return arr.astype(np.float32)
+    """Validate a bound (``narutojax.bounds.check_bound``, raising SceneError). Returns float32 (3, 2)."""
+    return _check_bound(bound, where, SceneError).astype(np.float32)
 
 
 def make_scene(vertices, faces, name: str, bound=None, margin: float = 0.1, to_world=None, **colors) -> Scene:
