@@ -143,12 +143,20 @@ def _snapshot(loop, state, scene, voxel: float, n_points: int, seed: int):
 _LOOPS: dict = {}
 
 
+# loop settings the host loop reads but the compiled loop does not (a run differing only in them reuses it)
+_HOST_ONLY_LOOP_FIELDS = dict(
+    seed=0, trials=1, start=(), checkpoint_every=0, snapshot_every=0, eval_points=0, stop_when_done=False,
+    done_sigma2=0.0, start_clearance=0.0, start_hit_ratio=0.0,
+)
+
+
 def _cached_loop(config: C.Config, planner_factory):
-    """The compiled loop of a config, reused across runs that differ only in the seed (the seed
-    enters the jitted code as data), so a rerun, a resume or another trial does not recompile."""
+    """The compiled loop of a config, reused across runs that differ only in host-side loop settings
+    (the seed enters the jitted code as data; start, checkpoints, snapshots, evaluation points and the
+    early stop are the host loop's), so a rerun, a resume or another trial does not recompile."""
     from narutojax.sim import Sensor
 
-    key = (dataclasses.replace(config, loop=dataclasses.replace(config.loop, seed=0, trials=1)), planner_factory)
+    key = (dataclasses.replace(config, loop=dataclasses.replace(config.loop, **_HOST_ONLY_LOOP_FIELDS)), planner_factory)
     if key not in _LOOPS:
         if len(_LOOPS) >= 2:
             old = _LOOPS.pop(next(iter(_LOOPS)))

@@ -158,11 +158,11 @@ def test_export_in_the_input_frame_inverts_the_scene_transform(tmp_path):
 
 
 def test_a_run_with_nothing_left_stops_early_and_says_so(tmp_path, capsys):
-    cfg = tiny(steps=30)
+    cfg = tiny()  # host-side loop settings only: the module's compiled loop is reused
     cfg = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, stop_when_done=True, done_sigma2=1e6))  # every target counts as done
     result = run(cfg, tmp_path, progress=True)
     assert result.metrics["steps"] == 10 and result.metrics["stopped_early"]["step"] == 10
     assert result.metrics["stopped_early"]["max_target_sigma2"] < 1e6 and len(result.poses) == 11
     said = capsys.readouterr()
-    assert "stopping at step 10 of 30: no target left" in said.out + said.err
+    assert "stopping at step 10 of 20: no target left" in said.out + said.err
     assert json.loads((tmp_path / "metrics.json").read_text())["stopped_early"]["step"] == 10
