@@ -183,3 +183,21 @@ def test_a_goal_whose_look_at_points_were_all_seen_on_the_way_is_replanned():
     assert bool(state2.plan_required)
     state3, _, _ = step(state2, jax.random.PRNGKey(2), vol, pose)
     assert int(state3.n_plans) == 2
+
+
+def test_observe_skips_look_at_points_whose_sigma2_halved():
+    from narutojax.planning.planner import OBSERVE
+
+    vol, bound = small_world()
+    planner = make_planner(CFG, bound)
+    step = jax.jit(planner.step)
+    pose = look_at(jnp.array([0.8, 1.0, 1.0]), jnp.array([2.0, 1.0, 1.0]))
+    state, pose, _ = step(planner.init(pose), jax.random.PRNGKey(0), vol, pose)
+    planned = np.asarray(state.lookat_sigma2)[np.asarray(state.lookat.valid)]
+    assert len(planned) and np.all(planned > 0)
+    observing = state.replace(mode=jnp.int32(OBSERVE), path_cursor=state.path_length, lookat=state.lookat.replace(visited=jnp.zeros_like(state.lookat.visited)))
+    resolved = vol.replace(uncertainty=vol.uncertainty * 0.3)  # every target's sigma^2 dropped below half
+    after, _, action = step(observing, jax.random.PRNGKey(1), resolved, pose)
+    assert int(action) == OBSERVE and bool(after.plan_required)  # nothing left to turn to: replan
+    kept, _, _ = step(observing, jax.random.PRNGKey(1), vol, pose)
+    assert not bool(kept.plan_required) or int(np.sum(np.asarray(kept.lookat.valid))) <= 1

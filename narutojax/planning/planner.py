@@ -39,7 +39,7 @@ from .motion import ObserveQueue, look_while_moving, move_step, observe_queue, o
 from .protocol import MOVE, OBSERVE, STAY
 from .reachability import reachability_mask
 from .rrt import clearance, failed_plan, plan_with_retry
-from .volumes import Volumes, grid_shape, point_free, segment_free, segment_samples, target_uncertainty
+from .volumes import Volumes, grid_shape, point_free, segment_free, segment_samples, target_uncertainty, uncertainty_at
 
 
 @struct.dataclass
@@ -72,6 +72,7 @@ class PlannerState:
     n_look_arounds: jax.Array
     seen_count: jax.Array
     first_sigma2: jax.Array
+    lookat_sigma2: jax.Array
     n_plans: jax.Array
     n_failed_plans: jax.Array
     n_no_goal: jax.Array
@@ -85,7 +86,8 @@ class Planner:
     """The NARUTO planner; implements ``planning.protocol.Planner`` with its ``timing`` hook.
     With ``variant="efficient"`` (ours, ``planning.exploration``): observation counts, retiring and
     frontier targets, diminishing returns and travel cost in the goal score, looking at the look-at
-    points while moving, and replanning as soon as all of them were seen on the way.
+    points while moving, skipping those whose sigma^2 has halved since the plan, and replanning as
+    soon as all of them were seen.
 
     goals: (G, 3) goal space; init(pose (4, 4)) -> PlannerState;
     step(state, key, volumes, pose (4, 4)) -> (state, next_pose (4, 4), action () int32);
@@ -196,6 +198,7 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
             n_look_arounds=jnp.int32(0),
             seen_count=jnp.zeros(vol_shape, jnp.int32),
             first_sigma2=jnp.zeros(vol_shape, jnp.float32),
+            lookat_sigma2=jnp.zeros((cfg.n_lookat,), jnp.float32),
             n_plans=jnp.int32(0),
             n_failed_plans=jnp.int32(0),
             n_no_goal=jnp.int32(0),
@@ -241,6 +244,7 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
             path_length=pick(res.path_length, state.path_length),
             path_cursor=jnp.where(ok, 1, state.path_cursor).astype(jnp.int32),
             lookat=pick(queue, state.lookat),
+            lookat_sigma2=jnp.where(ok, found.lookat_uncertainty, state.lookat_sigma2),
             n_look_arounds=state.n_look_arounds + look.astype(jnp.int32),
             unreachable=(state.unreachable & ~allowed).at[found.goal_index].set(blocked | (state.unreachable[found.goal_index] & ~allowed[found.goal_index])),
             banned_at=state.banned_at.at[found.goal_index].set(jnp.where(blocked, state.map_updates, state.banned_at[found.goal_index])),
@@ -304,7 +308,12 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
         return new_state, jnp.where(collision, pose, moved), jnp.where(collision, STAY, MOVE).astype(jnp.int32)
 
     def do_observe(state: PlannerState, vol: Volumes, pose):
-        new_pose, queue, done = observe_step(pose, state.lookat, cfg)
+        lookat = state.lookat
+        if efficient:  # a look-at point whose sigma^2 has halved since the plan is done: no need to turn to it
+            now = jax.vmap(lambda q: uncertainty_at(vol, q))(lookat.points)
+            resolved = lookat.valid & (state.lookat_sigma2 > 0) & (now < 0.5 * state.lookat_sigma2)
+            lookat = lookat.replace(visited=lookat.visited | resolved)
+        new_pose, queue, done = observe_step(pose, lookat, cfg)
         new_state = state.replace(
             lookat=queue, plan_required=state.plan_required | done, mode=jnp.where(done, STAY, OBSERVE).astype(jnp.int32)
         )
