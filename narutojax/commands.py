@@ -156,7 +156,7 @@ def cmd_demo(args) -> int:
     timing = result.timing
     keys = ("sim_ms_per_frame", "mapping_update_ms", "planning_step_ms", "goal_search_ms", "rrt_plan_ms", "gt_collision_ms", "loop_ms_per_step")
     print("timing (ms): " + ", ".join(f"{k}={timing[k]:.1f}" for k in keys if k in timing))
-    print(f"outputs in {args.out}: config.json mesh.ply trajectory.txt trajectory.png curves.png slices.png metrics.json timing.json")
+    print(f"outputs in {args.out}: config.json mesh.ply uncertainty.npz trajectory.txt trajectory.png curves.png slices.png metrics.json timing.json records.npz")
     return 0
 
 
