@@ -166,3 +166,20 @@ def test_a_run_with_nothing_left_stops_early_and_says_so(tmp_path, capsys):
     said = capsys.readouterr()
     assert "stopping at step 10 of 20: no target left" in said.out + said.err
     assert json.loads((tmp_path / "metrics.json").read_text())["stopped_early"]["step"] == 10
+
+
+@pytest.mark.parametrize("spec", ["procedural:room:0:open_side", "procedural:room:0:open_ceiling,holes", "procedural:apartment:0:open_ceiling"])
+def test_open_variants_get_a_sampled_start_inside_the_scene(spec):
+    """The horizontal-band enclosure rule finds starts in open scans (the whole-sphere 95 % rule found none)."""
+    from narutojax import scenes
+    from narutojax.runner import backface_share
+    from narutojax.sim import Sensor
+    from narutojax.sim.free_space import escape_share
+
+    sensor = Sensor(scenes.load(spec), C.CameraConfig(downsample=8))
+    point = start_pose(sensor, 0)[:3, 3]
+    bound = np.asarray(sensor.scene.bound)
+    assert np.all(point > bound[:, 0]) and np.all(point < bound[:, 1])
+    assert escape_share(sensor, point) <= 0.1 and backface_share(sensor, point) == 0.0
+    assert float(sensor.distance_to_surface(point[None], 0.31)[0]) > 0.3
+    sensor.close()
