@@ -14,6 +14,7 @@ from narutojax.config import SceneConfig
 from narutojax.scenes import SceneError, orient
 from narutojax.scenes import traits as tr
 from narutojax.scenes.procedural import layout_frame, layout_of, openings, procedural_layout, sample_free_points
+from tests.test_procedural import moller_trumbore
 
 
 @functools.lru_cache(maxsize=None)
@@ -35,22 +36,11 @@ def normals_and_centres(scene):
 
 
 def first_hit(scene, origins, dirs):
-    """Two-sided Moller-Trumbore: distance of each ray's first hit, inf on a miss. origins, dirs: (N, 3)."""
+    """Two-sided Moller-Trumbore (``test_procedural.moller_trumbore``) per ray: distance of each ray's
+    first hit, inf on a miss. origins, dirs: (N, 3)."""
     tri = scene.triangles().astype(np.float64)
-    a, e1, e2 = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
-    out = np.full(len(dirs), np.inf)
-    for k, (o, d) in enumerate(zip(np.asarray(origins, np.float64), np.asarray(dirs, np.float64))):
-        s = o[None] - a
-        p = np.cross(d[None], e2)
-        q = np.cross(s, e1)
-        det = (p * e1).sum(1)
-        ok = np.abs(det) > 1e-12
-        inv = 1.0 / np.where(ok, det, 1.0)
-        u, v, t = (s * p).sum(1) * inv, (q @ d) * inv, (q * e2).sum(1) * inv
-        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-9)
-        if hit.any():
-            out[k] = t[hit].min()
-    return out
+    origins, dirs = np.asarray(origins, np.float64), np.asarray(dirs, np.float64)
+    return np.array([moller_trumbore(o, d[None], tri)[0] for o, d in zip(origins, dirs)])
 
 
 def angle_deg(a, b):
