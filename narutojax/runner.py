@@ -133,6 +133,15 @@ class _Checkpoints:
         return state, records
 
 
+def latest_checkpoint(out_dir) -> int | None:
+    """The step of the latest checkpoint in the run folder ``out_dir`` (what ``run(..., resume=True)``
+    would continue from), or None when it holds none."""
+    folder = Path(out_dir) / "checkpoints"
+    if not folder.is_dir():
+        return None
+    return _Checkpoints(Path(out_dir)).latest()
+
+
 def _snapshot(loop, state, scene, voxel: float, n_points: int, seed: int):
     """A coarse mesh of the current map and its completion ratio against the GT (uncropped). -> (mesh, ratio, seconds)."""
     from narutojax.eval.snapshots import snapshot

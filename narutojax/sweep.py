@@ -2,7 +2,9 @@
 
 A job is a plain dict (JSON-able), so the same list runs locally (``run_local``) or on a cluster
 (``run_ray``, optional extra ``cluster``). A job whose folder holds its finished metrics (and the same
-``job.json``) is skipped on rerun.
+``job.json``) is skipped on rerun; an active job that stopped part way (a killed worker, a lost node,
+Ctrl-C) continues from its latest checkpoint (``runner.run(..., resume=True)``), so its result equals
+an uninterrupted run's. Each start is appended to the folder's ``attempts.json``.
 
 Variants (the paper's ablation rows): ``full`` (NARUTO), ``no-active-rays``, ``uncertainty-net``,
 ``passive`` (mapping along an orbit, no planning), ``passive-active-rays`` and
@@ -14,6 +16,9 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import shutil
+import socket
+import time
 import traceback
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
@@ -48,18 +53,51 @@ def job_config(job: dict):
     return cfg
 
 
-def _finished(out: Path, job: dict) -> bool:
-    """Whether ``out`` holds the metrics of this very job (same scene, variant, trial, steps,
-    preset and overrides: the folder name alone does not say the steps or the overrides). The
-    folder itself may have moved: ``out`` is not compared."""
-    done, spec = out / "metrics.json", out / "job.json"
-    if not (done.is_file() and spec.is_file()):
+def _same_job(out: Path, job: dict) -> bool:
+    """Whether ``out/job.json`` describes this very job (same scene, variant, trial, steps, preset and
+    overrides: the folder name alone does not say the steps or the overrides). The folder itself may
+    have moved: ``out`` is not compared."""
+    spec = out / "job.json"
+    if not spec.is_file():
         return False
     try:
         recorded = json.loads(spec.read_text())
     except json.JSONDecodeError:
         return False
     return {k: v for k, v in recorded.items() if k != "out"} == {k: v for k, v in job.items() if k != "out"}
+
+
+def _finished(out: Path, job: dict) -> bool:
+    """Whether ``out`` holds the metrics of this very job (``_same_job`` and a ``metrics.json``)."""
+    return (out / "metrics.json").is_file() and _same_job(out, job)
+
+
+def resume_step(job: dict) -> int | None:
+    """The checkpoint step an unfinished active job continues from: its folder holds this job's
+    ``job.json``, the same ``config.json`` and a checkpoint. None: the job starts from scratch
+    (passive jobs always do; they keep no checkpoints)."""
+    out = Path(job["out"])
+    if job["variant"].startswith("passive") or not _same_job(out, job) or not (out / "config.json").is_file():
+        return None
+    from narutojax import config as C
+    from narutojax.runner import latest_checkpoint
+
+    try:
+        if C.load(out / "config.json") != C.apply_ablation(job_config(job)):
+            return None
+    except Exception:  # an unreadable or older config.json: start again
+        return None
+    return latest_checkpoint(out)
+
+
+def attempts(job: dict) -> list[dict]:
+    """The starts of a job recorded in its ``attempts.json``: [{"pid", "host", "time",
+    "resumed_from_step": int | None}], oldest first ([] when none)."""
+    path = Path(job["out"]) / "attempts.json"
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return []
 
 
 def finished(job: dict) -> dict | None:
@@ -80,9 +118,15 @@ def run_job(job: dict) -> dict:
     result = finished(job)
     if result is not None:
         return result
+    step = resume_step(job)
+    history = attempts(job) if _same_job(out, job) else []
     done.unlink(missing_ok=True)
+    if step is None:  # another job's checkpoints (or a stale config) must not be continued
+        shutil.rmtree(out / "checkpoints", ignore_errors=True)
     out.mkdir(parents=True, exist_ok=True)
     (out / "job.json").write_text(json.dumps(job, indent=1, sort_keys=True))
+    history.append({"pid": os.getpid(), "host": socket.gethostname(), "time": time.strftime("%Y-%m-%dT%H:%M:%S"), "resumed_from_step": step})
+    (out / "attempts.json").write_text(json.dumps(history, indent=1))
     try:
         from narutojax import compile_cache
 
@@ -96,15 +140,20 @@ def run_job(job: dict) -> dict:
         else:
             from narutojax.runner import run
 
-            metrics = run(cfg, out, progress=False).metrics
-        return {"job": job, "status": "done", "metrics": json.loads(done.read_text()) if done.is_file() else metrics}
+            metrics = run(cfg, out, resume=step is not None, progress=False).metrics
+        return {"job": job, "status": "done", "metrics": json.loads(done.read_text()) if done.is_file() else metrics, "resumed_from_step": step}
     except Exception as err:  # a failed job is reported, the sweep goes on
-        return {"job": job, "status": "failed", "error": f"{type(err).__name__}: {err}", "traceback": traceback.format_exc()}
+        return {"job": job, "status": "failed", "error": f"{type(err).__name__}: {err}", "traceback": traceback.format_exc(), "resumed_from_step": step}
+
+
+WORKER_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+RAY_RETRIES = 3  # restarts of a job whose worker died (Ray task max_retries); each resumes from the checkpoint
 
 
 def _worker_init() -> None:
-    # each worker gets one core's worth of XLA threads so parallel jobs do not oversubscribe
-    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+    """Each worker gets one core's worth of XLA threads so parallel jobs do not oversubscribe
+    (an XLA_FLAGS already set is kept); the same in local and Ray workers, so results agree."""
+    os.environ.setdefault("XLA_FLAGS", WORKER_XLA_FLAGS)
 
 
 def run_local(jobs: list[dict], workers: int = 2) -> list[dict]:
@@ -115,12 +164,63 @@ def run_local(jobs: list[dict], workers: int = 2) -> list[dict]:
         return list(pool.map(run_job, jobs))
 
 
-def run_ray(jobs: list[dict], address: str | None = None) -> list[dict]:
-    """Run the same job list on a Ray cluster (``pip install narutojax[cluster]``)."""
+def _import_ray():
     try:
         import ray
     except ImportError:
-        raise RuntimeError("run_ray needs Ray: pip install 'narutojax[cluster]' (or use run_local)") from None
-    ray.init(address=address, ignore_reinit_error=True)
-    remote = ray.remote(run_job)
-    return ray.get([remote.remote(job) for job in jobs])
+        raise RuntimeError("run_ray / --ray needs Ray: pip install 'narutojax[cluster]' (or use run_local / leave --ray out)") from None
+    return ray
+
+
+def init_ray(address: str = "local", num_cpus: int | None = None) -> bool:
+    """Connect this process to Ray. ``address="local"`` starts a private one-machine cluster bound to
+    127.0.0.1 with ``num_cpus`` CPUs (default 1: jobs one at a time) and no dashboard; any other
+    address (``host:port``, ``ray://host:port``, ``auto``) joins that running cluster, whose nodes
+    must have narutojax installed and see the job folders (a shared file system). Already
+    connected: nothing happens. -> whether this call connected (then ``ray.shutdown()`` is yours)."""
+    ray = _import_ray()
+    if ray.is_initialized():
+        return False
+    if not isinstance(address, str) or not address.strip():
+        raise ValueError(f"--ray: expected 'local' or a cluster address (host:port, ray://host:port, auto), got {address!r}")
+    if address == "local":
+        cpus = 1 if num_cpus is None else int(num_cpus)
+        if cpus < 1:
+            raise ValueError(f"init_ray: num_cpus must be >= 1, got {num_cpus!r}")
+        ray.init(address="local", num_cpus=cpus, include_dashboard=False, _node_ip_address="127.0.0.1", logging_level="warning")
+    else:
+        ray.init(address=address, logging_level="warning")
+    return True
+
+
+def _ray_task(fn, job: dict) -> dict:
+    """What one Ray task runs: the worker's XLA threads as ``run_local``'s, then ``fn(job)``."""
+    _worker_init()
+    return fn(job)
+
+
+def run_ray(jobs: list[dict], address: str | None = None, num_cpus: int | None = None, retries: int = RAY_RETRIES, fn=None) -> list[dict]:
+    """Run the same job list on Ray (``pip install 'narutojax[cluster]'``), one CPU per job.
+
+    address: ``init_ray``'s (None: ``"local"``), used only when this process is not connected yet
+    (a cluster this call started is shut down at the end); num_cpus: the local cluster's CPUs;
+    retries: how often a job whose worker process died is started again (Ray ``max_retries``;
+    it resumes from the job's checkpoint, so the result is the uninterrupted one); fn: the function
+    run per job (default ``run_job``; a wrapper takes and returns the same dicts). A job that still
+    fails is reported as ``"failed"``. -> results in job order, as ``run_local``.
+    """
+    ray = _import_ray()
+    started = init_ray("local" if address is None else address, num_cpus)
+    try:
+        task = ray.remote(_ray_task).options(num_cpus=1, max_retries=int(retries), retry_exceptions=False)
+        refs = [task.remote(fn or run_job, job) for job in jobs]
+        results = []
+        for job, ref in zip(jobs, refs):
+            try:
+                results.append(ray.get(ref))
+            except ray.exceptions.RayError as err:  # the worker died more often than retries allow, or the node went
+                results.append({"job": job, "status": "failed", "error": f"{type(err).__name__}: {err}"})
+        return results
+    finally:
+        if started:
+            ray.shutdown()

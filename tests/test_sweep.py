@@ -35,7 +35,7 @@ def _fake_runner(monkeypatch, calls):
         def __init__(self, metrics):
             self.metrics = metrics
 
-    def fake_run(cfg, out, progress=True):
+    def fake_run(cfg, out, resume=False, progress=True):
         calls.append((cfg.loop.steps, cfg.loop.seed))
         (out / "metrics.json").write_text(json.dumps({"completion_ratio": 50.0 + cfg.loop.steps}))
         return Result({"completion_ratio": 50.0 + cfg.loop.steps})
@@ -68,6 +68,39 @@ def test_finished_jobs_are_skipped_and_changed_jobs_rerun(tmp_path, monkeypatch)
     # a metrics file without its job description (an interrupted or foreign folder) is rerun
     (tmp_path / "procedural_room" / "full" / "trial_0" / "job.json").unlink()
     assert sweep.run_job(longer[0])["status"] == "done" and len(calls) == 5
+
+
+def test_an_unfinished_job_resumes_and_another_jobs_checkpoints_go(tmp_path, monkeypatch):
+    from narutojax import config as C
+    from narutojax import runner
+
+    resumed = []
+
+    def fake_run(cfg, out, resume=False, progress=True):
+        resumed.append(resume)
+        (out / "metrics.json").write_text(json.dumps({"completion_ratio": 1.0}))
+        return type("Result", (), {"metrics": {"completion_ratio": 1.0}})()
+
+    monkeypatch.setattr(runner, "run", fake_run)
+    monkeypatch.setattr(runner, "latest_checkpoint", lambda out: 10 if (out / "checkpoints").is_dir() else None)
+    job = sweep.make_jobs(["procedural:room"], 1, ["full"], 20, tmp_path, preset="debug")[0]
+    out = tmp_path / "procedural_room" / "full" / "trial_0"
+    (out / "checkpoints").mkdir(parents=True)  # what a worker killed after its step-10 checkpoint leaves
+    (out / "job.json").write_text(json.dumps(job))
+    C.save(C.apply_ablation(sweep.job_config(job)), out / "config.json")
+    assert sweep.resume_step(job) == 10
+    result = sweep.run_job(job)
+    assert result["status"] == "done" and result["resumed_from_step"] == 10 and resumed == [True]
+    assert [a["resumed_from_step"] for a in sweep.attempts(job)] == [10]
+    # the same folder, another job (more steps): the old checkpoints are removed, it starts from scratch
+    (out / "metrics.json").unlink()
+    longer = dict(job, steps=30)
+    assert sweep.resume_step(longer) is None
+    result = sweep.run_job(longer)
+    assert result["resumed_from_step"] is None and resumed == [True, False] and not (out / "checkpoints").exists()
+    assert [a["resumed_from_step"] for a in sweep.attempts(longer)] == [None]
+    # passive jobs keep no checkpoints: never resumed
+    assert sweep.resume_step(dict(job, variant="passive")) is None
 
 
 def test_a_failed_job_is_reported_and_the_sweep_goes_on(tmp_path, monkeypatch):
