@@ -18,12 +18,13 @@ RESULTS = ROOT / "results"
 
 
 def parser(name: str, default_scenes: str, default_steps: int, default_trials: int = 1) -> argparse.ArgumentParser:
-    """Arguments every experiment takes: --scenes, --trials, --steps, --workers, --preset, --set, --out."""
+    """Arguments every experiment takes: --scenes, --trials, --steps, --workers, --ray, --preset, --set, --out."""
     p = argparse.ArgumentParser(description=f"narutojax experiment: {name}")
     p.add_argument("--scenes", default=default_scenes, help="comma list of scene specs")
     p.add_argument("--trials", type=int, default=default_trials, help="trials (seeds 0 .. trials - 1) per scene and variant")
     p.add_argument("--steps", type=int, default=default_steps, help="active steps (passive: frames) per run")
-    p.add_argument("--workers", type=int, default=1, help="parallel worker processes")
+    p.add_argument("--workers", type=int, default=1, help="parallel worker processes (with --ray local: the local cluster's CPUs)")
+    p.add_argument("--ray", metavar="local|ADDRESS", default=None, help="run the jobs on Ray: 'local' starts a cluster on 127.0.0.1, an address (host:port, ray://host:port, auto) joins one; needs pip install 'narutojax[cluster]'")
     p.add_argument("--preset", default="demo", help="config preset: demo, debug, replica, mp3d")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="config override (repeatable)")
     p.add_argument("--out", default=str(RESULTS / name), help="output folder")
@@ -41,11 +42,20 @@ def run_sweep(args, variants: list[str]) -> list[dict]:
         done = [r for r in (sweep.finished(job) for job in jobs) if r is not None]
         print(f"report only: {len(done)} of {len(jobs)} jobs finished", file=sys.stderr)
         return done
-    results = sweep.run_local(jobs, workers=args.workers)
+    results = run_jobs(args, jobs)
     for res in results:
         if res["status"] == "failed":
             print(f"job failed: {res['job']['scene']} {res['job']['variant']} trial {res['job']['trial']}: {res['error']}", file=sys.stderr)
     return [r for r in results if r["status"] != "failed"]
+
+
+def run_jobs(args, jobs: list[dict]) -> list[dict]:
+    """Run a job list where the arguments say: on Ray with ``--ray local|ADDRESS`` (one cluster for the
+    whole script, connected on the first call), else in ``--workers`` local processes. -> results in job order."""
+    if getattr(args, "ray", None):
+        sweep.init_ray(args.ray, num_cpus=args.workers)  # no-op once connected; Ray shuts down at exit
+        return sweep.run_ray(jobs)
+    return sweep.run_local(jobs, workers=args.workers)
 
 
 @dataclass(frozen=True)

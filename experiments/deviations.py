@@ -13,7 +13,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from common import paired, parser, summarise, write_table
+from common import paired, parser, run_jobs, summarise, write_table
 
 from narutojax import sweep
 
@@ -47,7 +47,7 @@ def main() -> None:
         if args.report_only:
             results = [r for r in (sweep.finished(j) for j in jobs) if r is not None]
         else:
-            results = sweep.run_local(jobs, workers=args.workers)
+            results = run_jobs(args, jobs)
             for res in results:
                 if res["status"] == "failed":
                     print(f"job failed: {name} trial {res['job']['trial']}: {res['error']}", file=sys.stderr)

@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from common import paired, parser, summarise, write_table
+from common import paired, parser, run_jobs, summarise, write_table
 
 from narutojax import sweep
 
@@ -70,7 +70,7 @@ def main() -> None:
     runs = {}
     for name, variant, overrides in chosen:
         jobs = sweep.make_jobs(scenes, args.trials, [variant], args.steps, Path(args.out) / "jobs" / name, args.preset, [*args.overrides, *overrides, f"loop.snapshot_every={args.every}"])
-        results = [r for r in (sweep.finished(j) for j in jobs) if r is not None] if args.report_only else sweep.run_local(jobs, workers=args.workers)
+        results = [r for r in (sweep.finished(j) for j in jobs) if r is not None] if args.report_only else run_jobs(args, jobs)
         for res in results:
             if res["status"] == "failed":
                 print(f"job failed: {name} {res['job']['scene']} trial {res['job']['trial']}: {res['error']}", file=sys.stderr)

@@ -73,3 +73,14 @@ def test_passive_scan_takes_completion_snapshots(tmp_path):
     assert curve["steps"] == [5, 10] and len(curve["ratio"]) == 2
     assert all(0.0 <= r <= 100.0 for r in curve["ratio"]) and curve["ratio"][1] >= curve["ratio"][0] - 5.0
     assert np.isfinite(metrics["completion_ratio"])
+
+
+def test_ray_flag_runs_the_job_list_on_ray(monkeypatch):
+    seen = {}
+    monkeypatch.setattr(sweep, "init_ray", lambda address, num_cpus=None: seen.update(address=address, cpus=num_cpus))
+    monkeypatch.setattr(sweep, "run_ray", lambda jobs: seen.update(jobs=jobs) or [])
+    monkeypatch.setattr(sweep, "run_local", lambda jobs, workers=2: pytest.fail("ran locally despite --ray"))
+    args = common.parser("x", "procedural:room", 10).parse_args(["--ray", "local", "--workers", "2"])
+    assert common.run_jobs(args, [{"job": 1}]) == []
+    assert seen == {"address": "local", "cpus": 2, "jobs": [{"job": 1}]}
+    assert common.parser("x", "procedural:room", 10).parse_args([]).ray is None  # default: local processes
