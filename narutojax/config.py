@@ -156,6 +156,7 @@ class PlanningConfig:
     view_hfov_deg: float = 90.0  # efficient: horizontal field of view of the planner's camera model (the Replica camera)
     view_vfov_deg: float = 59.0  # efficient: vertical field of view of the planner's camera model
     view_range: float = 5.0  # efficient: observation range on the map (the mapper's far)
+    lookat_view_share: float = 0.7  # efficient: a look-at point counts as seen once it lies within this share of the half fields of view (and view_range): the agent turns until it is in view, not until it faces it
     view_rays: tuple = (24, 14)  # efficient: rays (across, down) cast through the map each step for the observation counts
     retire_after: int = 30  # efficient: a target observed this many steps without its sigma^2 dropping is retired
     retire_ratio: float = 0.8  # efficient: "not dropping" = sigma^2 still >= this share of its value at the first observation

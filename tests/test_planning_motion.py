@@ -1,5 +1,6 @@
 """Motion kernels: per-step limits, facing, greedy least-rotation Observe."""
 
+import dataclasses
 import math
 
 import jax
@@ -103,3 +104,41 @@ def test_observe_visits_every_lookat_point_in_greedy_order():
         assert bool(done)
         np.testing.assert_array_equal(np.asarray(queue.visited), valid)
         assert order == want
+
+
+def test_in_view_against_hand_computed_angles():
+    from narutojax.planning.motion import in_view
+
+    cfg = dataclasses.replace(CFG, view_hfov_deg=90.0, view_vfov_deg=60.0, lookat_view_share=0.5, view_range=5.0)
+    pose = look_at(jnp.array([0.0, 0.0, 1.0]), jnp.array([1.0, 0.0, 1.0]))  # looks along +x, level
+    # inner half-angles: atan(0.5 * tan 45) = 26.57 deg across, atan(0.5 * tan 30) = 16.10 deg up/down
+    deg = np.radians
+    points = np.array([
+        [np.cos(deg(25)), np.sin(deg(25)), 1.0],  # 25 deg left: inside
+        [np.cos(deg(28)), -np.sin(deg(28)), 1.0],  # 28 deg right: outside
+        [np.cos(deg(15)), 0.0, 1.0 + np.sin(deg(15))],  # 15 deg up: inside
+        [np.cos(deg(17)), 0.0, 1.0 - np.sin(deg(17))],  # 17 deg down: outside
+        [-1.0, 0.0, 1.0],  # behind
+        [6.0, 0.0, 1.0],  # ahead, beyond view_range
+    ], np.float32)
+    assert np.asarray(in_view(pose, jnp.asarray(points), cfg)).tolist() == [True, False, True, False, False, False]
+
+
+def test_observe_in_view_turns_only_until_each_point_is_in_view():
+    cfg = dataclasses.replace(CFG, max_rotation_deg=10.0, view_hfov_deg=90.0, view_vfov_deg=60.0, lookat_view_share=0.7)
+    pose0 = look_at(jnp.array([0.0, 0.0, 1.0]), jnp.array([1.0, 0.0, 1.0]))
+    yaws = np.radians([60.0, 120.0, -90.0])
+    points = np.stack([np.cos(yaws), np.sin(yaws), np.ones(3)], axis=-1).astype(np.float32)
+    counts = {}
+    for in_view_counts in (False, True):
+        pose, queue, n = pose0, observe_queue(points, np.ones(3, bool)), 0
+        done = False
+        while not done and n < 200:
+            pose, queue, done = observe_step(pose, queue, cfg, in_view_counts=in_view_counts)
+            n += 1
+        assert bool(done) and bool(np.all(np.asarray(queue.visited)))
+        counts[in_view_counts] = n
+    # facing each point in turn: 60, 60 and 150 deg; steps of 10 deg less the safety factor land a hair
+    # short, so each arrival takes one step more: 7 + 7 + 16 = 30. In view (half-width atan(0.7) = 35 deg):
+    # turn to 30 deg (3 steps), on to 90 (6), back to -60 (15): 24
+    assert counts == {False: 30, True: 24}, counts

@@ -80,10 +80,26 @@ def stay_step(pose):
     return pose
 
 
-def observe_step(pose, queue: ObserveQueue, cfg: PlanningConfig):
+def in_view(pose, points, cfg: PlanningConfig):
+    """Which points lie in the inner ``lookat_view_share`` of the planner camera's half fields of
+    view (``view_hfov_deg`` x ``view_vfov_deg``, OpenCV axes) and within ``view_range``.
+    pose: (4, 4), points: (L, 3) -> (L,) bool."""
+    cam = (points - pose[:3, 3][None, :]) @ pose[:3, :3]  # R^T (q - p), row-wise
+    depth = cam[:, 2]
+    tan_x = math.tan(math.radians(cfg.view_hfov_deg) / 2) * cfg.lookat_view_share
+    tan_y = math.tan(math.radians(cfg.view_vfov_deg) / 2) * cfg.lookat_view_share
+    inside = (jnp.abs(cam[:, 0]) <= tan_x * depth) & (jnp.abs(cam[:, 1]) <= tan_y * depth)
+    return (depth > 1e-6) & inside & (jnp.linalg.norm(cam, axis=-1) <= cfg.view_range)
+
+
+def observe_step(pose, queue: ObserveQueue, cfg: PlanningConfig, in_view_counts: bool = False):
     """One Observe step. pose: (4, 4), queue -> (pose (4, 4), queue, done () bool: every valid
-    point visited)."""
+    point visited). in_view_counts (the efficient planner; ours): a point is also visited once it
+    lies in the camera's inner view (``in_view``), before and after the turn, so the agent turns
+    only until the next point is in view instead of until it faces it."""
     rot, position = pose[:3, :3], pose[:3, 3]
+    if in_view_counts:
+        queue = queue.replace(visited=queue.visited | (queue.valid & in_view(pose, queue.points, cfg)))
     targets = jax.vmap(lambda q: facing(rot, position, q))(queue.points)  # (L, 3, 3)
     q_now = rotmat_to_quat(rot)
     angles = jax.vmap(lambda r: quat_angle(q_now, rotmat_to_quat(r)))(targets)
@@ -96,18 +112,22 @@ def observe_step(pose, queue: ObserveQueue, cfg: PlanningConfig):
     new_rot = jnp.where(arrive, targets[current], rotate_toward(rot, targets[current], limit))
     new_rot = jnp.where(any_pending, new_rot, rot)
     visited = queue.visited.at[current].set(queue.visited[current] | (arrive & any_pending))
-    queue = queue.replace(visited=visited, current=jnp.where(arrive | ~any_pending, -1, current).astype(jnp.int32))
+    new_pose = pose_from(new_rot, position)
+    if in_view_counts:
+        visited = visited | (queue.valid & in_view(new_pose, queue.points, cfg))
+    current = jnp.where(arrive | ~any_pending | visited[current], -1, current)
+    queue = queue.replace(visited=visited, current=current.astype(jnp.int32))
     done = ~jnp.any(queue.valid & ~visited)
-    return pose_from(new_rot, position), queue, done
+    return new_pose, queue, done
 
 
 def look_while_moving(pose, waypoint, queue: ObserveQueue, cfg: PlanningConfig):
     """One Move step that looks at the look-at points on the way (the efficient planner; ours).
 
     The agent translates toward ``waypoint`` as ``move_step`` does and turns (within the rotation
-    limit) toward the pending look-at point closest in rotation; every pending point the new view
-    looks at (within the rotation limit of facing it) is marked visited, so Observe at the goal has
-    fewer points left. pose: (4, 4), waypoint: (3,) -> (pose (4, 4), queue)."""
+    limit) toward the pending look-at point closest in rotation; every pending point in the new
+    view (``in_view``, or within the rotation limit of facing it) is marked visited, so Observe at
+    the goal has fewer points left. pose: (4, 4), waypoint: (3,) -> (pose (4, 4), queue)."""
     position = limit_translation(pose[:3, 3], waypoint, cfg.max_translation)
     rot = pose[:3, :3]
     q_now = rotmat_to_quat(rot)
@@ -119,5 +139,6 @@ def look_while_moving(pose, waypoint, queue: ObserveQueue, cfg: PlanningConfig):
     new_rot = jnp.where(jnp.any(pending), rotate_toward(rot, targets[current], limit), rot)
     q_new = rotmat_to_quat(new_rot)
     after = jax.vmap(lambda q: quat_angle(q_new, rotmat_to_quat(facing(new_rot, position, q))))(queue.points)
-    visited = queue.visited | (pending & (after <= limit))
-    return pose_from(new_rot, position), queue.replace(visited=visited, current=jnp.int32(-1))
+    new_pose = pose_from(new_rot, position)
+    visited = queue.visited | (pending & ((after <= limit) | in_view(new_pose, queue.points, cfg)))
+    return new_pose, queue.replace(visited=visited, current=jnp.int32(-1))

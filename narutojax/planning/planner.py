@@ -313,7 +313,7 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
             now = jax.vmap(lambda q: uncertainty_at(vol, q))(lookat.points)
             resolved = lookat.valid & (state.lookat_sigma2 > 0) & (now < 0.5 * state.lookat_sigma2)
             lookat = lookat.replace(visited=lookat.visited | resolved)
-        new_pose, queue, done = observe_step(pose, lookat, cfg)
+        new_pose, queue, done = observe_step(pose, lookat, cfg, in_view_counts=efficient)
         new_state = state.replace(
             lookat=queue, plan_required=state.plan_required | done, mode=jnp.where(done, STAY, OBSERVE).astype(jnp.int32)
         )
