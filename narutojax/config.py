@@ -66,6 +66,7 @@ class MappingConfig:
     base_resolution: int = 16  # coarsest grid resolution
     finest_voxel: float = 0.02  # finest resolution = int(max_extent / finest_voxel)
     hash_init_scale: float = 1e-4  # grid parameters start uniform in +- this
+    encoding_backend: str = "auto"  # hash encoding kernel: auto (native C++ on the CPU where built, else XLA), native (C++ FFI, CPU only) or xla (pure JAX, the reference)
     oneblob_bins: int = 16  # OneBlob bins per coordinate
     geo_hidden: int = 32  # hidden width of the geometry MLP
     geo_feat_dim: int = 15  # geometry features passed to the colour MLP (besides the SDF)

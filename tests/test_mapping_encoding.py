@@ -1,5 +1,6 @@
 """Hash grid and OneBlob encodings vs slow per-point Python references."""
 
+import dataclasses
 import math
 
 import jax
@@ -106,7 +107,8 @@ def test_hash_table_init_range():
 
 
 def test_encoding_gradients_match_finite_differences():
-    spec = encoding.make_hash_spec(TINY, TINY_BOUND)
+    # the XLA path: the native kernel (tests/test_native_encoding.py) has no gradient w.r.t. the points
+    spec = encoding.make_hash_spec(dataclasses.replace(TINY, encoding_backend="xla"), TINY_BOUND)
     table = jax.random.uniform(jax.random.PRNGKey(5), (spec.n_levels, spec.table_size, spec.features), jnp.float32, -1.0, 1.0)
     pts = jnp.asarray(np.asarray(TINY_BOUND)[:, 0] + np.array([[0.31, 0.52, 0.77], [0.63, 0.18, 0.45]]), jnp.float32)
     probe = jax.random.normal(jax.random.PRNGKey(6), (2, spec.out_dim))

@@ -29,8 +29,10 @@ import numpy as np
 
 from narutojax import bounds
 from narutojax.config import MappingConfig
+from narutojax.mapping import native_encoding
 
 HASH_PRIMES = (1, 2654435761, 805459861)
+BACKENDS = ("auto", "native", "xla")
 # Corner c = 0..7 has offsets (c & 1, (c >> 1) & 1, (c >> 2) & 1) along (x, y, z).
 CORNER_OFFSETS = np.array([[c & 1, (c >> 1) & 1, (c >> 2) & 1] for c in range(8)], np.uint32)
 
@@ -48,6 +50,7 @@ class HashGridSpec:
     resolutions: tuple  # (L,) res_l = ceil(scale_l) + 1
     level_sizes: tuple  # (L,) rows used by level l (dense: res^3 rounded up to 8; hashed: T)
     dense: tuple  # (L,) True where the level indexes directly
+    backend: str = "xla"  # hash_encode_batch's kernel: "auto", "native" or "xla" (MappingConfig.encoding_backend)
 
     @property
     def out_dim(self) -> int:
@@ -65,6 +68,10 @@ def make_hash_spec(cfg: MappingConfig, bound) -> HashGridSpec:
     bound = check_bound(bound)
     if cfg.n_levels < 2:
         raise ValueError(f"MappingConfig.n_levels must be >= 2, got {cfg.n_levels}")
+    if cfg.encoding_backend not in BACKENDS:
+        raise ValueError(f"MappingConfig.encoding_backend must be one of {', '.join(BACKENDS)}, got {cfg.encoding_backend!r}")
+    if cfg.encoding_backend == "native":
+        native_encoding.require()
     if not 1 <= cfg.log2_table_size <= 24:
         raise ValueError(f"MappingConfig.log2_table_size must be in [1, 24], got {cfg.log2_table_size}")
     extent = bound[:, 1] - bound[:, 0]
@@ -94,6 +101,7 @@ def make_hash_spec(cfg: MappingConfig, bound) -> HashGridSpec:
         resolutions=tuple(resolutions),
         level_sizes=tuple(min(s, table) for s in sizes),
         dense=tuple(dense),
+        backend=cfg.encoding_backend,
     )
 
 
@@ -108,12 +116,21 @@ def init_table(key, spec: HashGridSpec, init_scale: float) -> jax.Array:
 
 
 def normalise(spec: HashGridSpec, x) -> jax.Array:
-    """World point(s) (..., 3) -> [0, 1]^3 coordinates by the bound (not clipped)."""
+    """World point(s) (..., 3) -> [0, 1]^3 coordinates by the bound (not clipped).
+
+    (x - lo) times the float32 reciprocal of the extent: what XLA makes of a division by a constant
+    under jit, written out so that eager, jitted and native (``native_encoding``) values agree bit for bit.
+    """
     x = jnp.asarray(x)
     shape = (1,) * (x.ndim - 1) + (3,)
     lo = jnp.asarray(spec.bound_min, jnp.float32).reshape(shape)
-    ext = jnp.asarray(spec.bound_extent, jnp.float32).reshape(shape)
-    return (x - lo) / ext
+    inv_ext = jnp.asarray(inverse_extent(spec)).reshape(shape)
+    return (x - lo) * inv_ext
+
+
+def inverse_extent(spec: HashGridSpec) -> np.ndarray:
+    """float32 1 / extent per axis, (3,): the normalisation's scale."""
+    return np.float32(1.0) / np.asarray(spec.bound_extent, np.float32)
 
 
 def corner_weights(frac) -> jax.Array:
@@ -227,10 +244,38 @@ def _interpolate_bwd(saved, cotangent):
 interpolate_rows.defvjp(_interpolate_fwd, _interpolate_bwd)
 
 
+def uses_native(spec: HashGridSpec) -> bool:
+    """Whether ``hash_encode_batch`` runs the native kernel for ``spec.backend`` (decided at trace time).
+
+    "auto": native when the extension is built and JAX's default backend is the CPU (GPU/TPU keep
+    XLA); "native": always (a clear error when unbuilt or off the CPU); "xla": never.
+    """
+    if spec.backend == "xla":
+        return False
+    on_cpu = jax.default_backend() == "cpu"
+    if spec.backend == "native":
+        native_encoding.require()
+        if not on_cpu:
+            raise RuntimeError(f"MappingConfig.encoding_backend='native' runs on the CPU only, JAX's default backend is {jax.default_backend()!r}; use 'auto' or 'xla'")
+        return True
+    return on_cpu and native_encoding.available()
+
+
 def hash_encode_batch(spec: HashGridSpec, table, points) -> jax.Array:
     """Hash features of many world points (fast path, same values as vmapped ``hash_encode``).
 
-    table: (L, T, F), points: (N, 3) -> (N, L * F). Corners are laid out level-major (L, N, 8).
+    table: (L, T, F), points: (N, 3) -> (N, L * F). The native CPU kernel where ``uses_native(spec)``
+    (differentiable in the table only), else ``hash_encode_batch_xla``.
+    """
+    if uses_native(spec):
+        return native_encoding.encode(spec, table, points)
+    return hash_encode_batch_xla(spec, table, points)
+
+
+def hash_encode_batch_xla(spec: HashGridSpec, table, points) -> jax.Array:
+    """``hash_encode_batch`` in pure JAX (the reference). table: (L, T, F), points: (N, 3) -> (N, L * F).
+
+    Corners are laid out level-major (L, N, 8).
     """
     x01 = materialise(normalise(spec, points))
     rows, frac = jax.vmap(hash_cells, in_axes=(None, 0), out_axes=1)(spec, x01)  # (L, N, 8), (L, N, 3)
