@@ -142,3 +142,38 @@ def test_observe_in_view_turns_only_until_each_point_is_in_view():
     # short, so each arrival takes one step more: 7 + 7 + 16 = 30. In view (half-width atan(0.7) = 35 deg):
     # turn to 30 deg (3 steps), on to 90 (6), back to -60 (15): 24
     assert counts == {False: 30, True: 24}, counts
+
+
+def test_tour_order_against_brute_force_and_greedy():
+    import itertools
+
+    from narutojax.planning.motion import tour_order
+
+    def cost_of(order, start, pair):
+        return start[order[0]] + sum(pair[a, b] for a, b in zip(order[:-1], order[1:]))
+
+    rng = np.random.default_rng(0)
+    tour = jax.jit(tour_order)
+    optimal = trials = 0
+    for _ in range(30):
+        dirs = rng.normal(size=(7, 3))
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        angles = np.arccos(np.clip(dirs @ dirs.T, -1, 1)).astype(np.float32)
+        start, pair, pending = angles[0, 1:], angles[1:, 1:], rng.random(6) < 0.8
+        order, n = tour(jnp.asarray(start), jnp.asarray(pair), jnp.asarray(pending))
+        order, n, index = np.asarray(order), int(n), np.flatnonzero(pending)
+        assert sorted(order[:n].tolist()) == index.tolist() and np.all(order[n:] == -1)
+        if n == 0:
+            continue
+        greedy, left, last = [], set(index.tolist()), None
+        while left:
+            nxt = min(left, key=lambda k: start[k] if last is None else pair[last, k])
+            greedy.append(nxt)
+            left.remove(nxt)
+            last = nxt
+        best = min(cost_of(p, start, pair) for p in itertools.permutations(index))
+        mine = cost_of(order[:n], start, pair)
+        assert best - 1e-5 <= mine <= cost_of(greedy, start, pair) + 1e-5
+        optimal += abs(mine - best) < 1e-5
+        trials += 1
+    assert optimal >= 0.8 * trials, (optimal, trials)  # 2-opt is a heuristic: 28 of these 30 are optimal

@@ -92,11 +92,53 @@ def in_view(pose, points, cfg: PlanningConfig):
     return (depth > 1e-6) & inside & (jnp.linalg.norm(cam, axis=-1) <= cfg.view_range)
 
 
+def tour_order(start_cost, pair_cost, pending, passes: int = 3):
+    """An open tour from the current view through the pending points (the efficient planner's
+    Observe order; ours): greedy nearest neighbour, then ``passes`` sweeps of 2-opt segment
+    reversals. start_cost: (L,) rotation from the current view to each point; pair_cost: (L, L)
+    between points (symmetric); pending: (L,) bool -> (order (L,) int32: the pending points in tour
+    order, then -1; n () int32 pending points)."""
+    n_points = pending.shape[0]
+    n = jnp.sum(pending).astype(jnp.int32)
+    # node 0 is the current view, node k + 1 the point k
+    cost = jnp.zeros((n_points + 1, n_points + 1), jnp.float32).at[0, 1:].set(start_cost).at[1:, 0].set(start_cost).at[1:, 1:].set(pair_cost)
+
+    def nearest(k, carry):
+        tour, used = carry
+        last = tour[k]
+        cand = jnp.where(pending & ~used, cost[last, 1:], jnp.inf)
+        nxt = jnp.argmin(cand)
+        ok = k < n
+        return tour.at[k + 1].set(jnp.where(ok, nxt + 1, 0)), used.at[nxt].set(used[nxt] | ok)
+
+    tour, _ = jax.lax.fori_loop(0, n_points, nearest, (jnp.zeros((n_points + 1,), jnp.int32), jnp.zeros((n_points,), bool)))
+    pairs = [(i, j) for i in range(1, n_points + 1) for j in range(i + 1, n_points + 1)]
+    first = jnp.array([i for i, _ in pairs], jnp.int32)
+    second = jnp.array([j for _, j in pairs], jnp.int32)
+    slots = jnp.arange(n_points + 1)
+
+    def reverse_if_shorter(p, tour):
+        i, j = first[p % len(pairs)], second[p % len(pairs)]
+        after = jnp.where(j < n, cost[tour[j], tour[jnp.minimum(j + 1, n_points)]], 0.0)
+        after_new = jnp.where(j < n, cost[tour[i], tour[jnp.minimum(j + 1, n_points)]], 0.0)
+        delta = cost[tour[i - 1], tour[j]] + after_new - cost[tour[i - 1], tour[i]] - after
+        better = (j <= n) & (delta < -1e-6)
+        reversed_tour = jnp.where((slots >= i) & (slots <= j), tour[jnp.clip(i + j - slots, 0, n_points)], tour)
+        return jnp.where(better, reversed_tour, tour)
+
+    if pairs:
+        tour = jax.lax.fori_loop(0, passes * len(pairs), reverse_if_shorter, tour)
+    order = jnp.where(slots[1:] <= n, tour[1:] - 1, -1)
+    return order.astype(jnp.int32), n
+
+
 def observe_step(pose, queue: ObserveQueue, cfg: PlanningConfig, in_view_counts: bool = False):
     """One Observe step. pose: (4, 4), queue -> (pose (4, 4), queue, done () bool: every valid
     point visited). in_view_counts (the efficient planner; ours): a point is also visited once it
     lies in the camera's inner view (``in_view``), before and after the turn, so the agent turns
-    only until the next point is in view instead of until it faces it."""
+    only until the next point is in view instead of until it faces it; and the next point is the
+    first of a short tour through all pending points (``tour_order``), not the greedy closest one,
+    which zig-zags between ceiling and floor targets."""
     rot, position = pose[:3, :3], pose[:3, 3]
     if in_view_counts:
         queue = queue.replace(visited=queue.visited | (queue.valid & in_view(pose, queue.points, cfg)))
@@ -106,7 +148,13 @@ def observe_step(pose, queue: ObserveQueue, cfg: PlanningConfig, in_view_counts:
     pending = queue.valid & ~queue.visited
     any_pending = jnp.any(pending)
     keep = (queue.current >= 0) & pending[jnp.maximum(queue.current, 0)]
-    current = jnp.where(keep, queue.current, jnp.argmin(jnp.where(pending, angles, jnp.inf))).astype(jnp.int32)
+    nearest = jnp.argmin(jnp.where(pending, angles, jnp.inf))
+    if in_view_counts:
+        quats = jax.vmap(rotmat_to_quat)(targets)
+        pair = 2.0 * jnp.arccos(jnp.clip(jnp.abs(quats @ quats.T), 0.0, 1.0))
+        nearest = jnp.maximum(tour_order(angles, pair, pending)[0][0], 0)
+        keep = jnp.bool_(False)  # the tour is replanned from each new view
+    current = jnp.where(keep, queue.current, nearest).astype(jnp.int32)
     limit = max_rotation(cfg)
     arrive = angles[current] <= limit
     new_rot = jnp.where(arrive, targets[current], rotate_toward(rot, targets[current], limit))
