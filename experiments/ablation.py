@@ -1,15 +1,16 @@
 """The paper's ablation table: Full, w/o ActiveRay, Uncertainty Net, passive mapping with and
-without active rays; mean (and std) over trials of Acc / Comp / Comp ratio, over all scenes
-and per scene.
+without active rays; per scene and over all scenes: Comp ratio, Acc and Comp as mean ± std [95 %
+t interval of the mean] over trials, and each variant's paired per-trial difference of Comp ratio
+against Full (same scene and seed), called only where its interval excludes 0.
 
-    python experiments/ablation.py --scenes procedural:room,procedural:office --trials 2 --steps 300
+    python experiments/ablation.py --scenes procedural:room,procedural:office --trials 5 --steps 300
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from common import mean_std, parser, run_sweep, write_table
+from common import metric_cells, paired, paired_call, parser, run_sweep, write_table
 
 ROWS = [
     ("full", "NARUTO (full)", (1.61, 1.66, 97.20)),
@@ -21,20 +22,23 @@ ROWS = [
 
 
 def main() -> None:
-    args = parser("ablation", "procedural:room,procedural:office", 300, 2).parse_args()
+    args = parser("ablation", "procedural:room,procedural:office", 300, 5).parse_args()
     results = run_sweep(args, [v for v, _, _ in ROWS])
-    header = ["scene", "variant", "Acc (cm)", "Acc std", "Comp (cm)", "Comp std", "Comp ratio (%)", "ratio std", "runs", "paper Acc / Comp / ratio (Replica)"]
+    header = ["scene", "variant", "runs", "Comp ratio (%)", "Acc (cm)", "Comp (cm)", "ratio - Full (paired)", "call", "paper Acc / Comp / ratio (Replica)"]
     scenes = sorted({r["job"]["scene"] for r in results})
+    by_key = {(r["job"]["scene"], r["job"]["variant"], r["job"]["trial"]): r["metrics"] for r in results}
     rows = []
     for scene in ["all scenes", *scenes] if len(scenes) > 1 else scenes:
         for variant, label, paper in ROWS:
-            runs = [r["metrics"] for r in results if r["job"]["variant"] == variant and scene in ("all scenes", r["job"]["scene"])]
-            acc, acc_s = mean_std(m.get("accuracy_cm") for m in runs)
-            comp, comp_s = mean_std(m.get("completion_cm") for m in runs)
-            ratio, ratio_s = mean_std(m.get("completion_ratio") for m in runs)
-            rows.append([scene, label, acc, acc_s, comp, comp_s, ratio, ratio_s, len(runs), " / ".join(f"{p:.2f}" for p in paper)])
+            keys = sorted(k for k in by_key if k[1] == variant and scene in ("all scenes", k[0]))
+            pairs = [k for k in keys if (k[0], "full", k[2]) in by_key]
+            diff = paired([by_key[k].get("completion_ratio") for k in pairs], [by_key[(k[0], "full", k[2])].get("completion_ratio") for k in pairs])
+            versus = ("", "") if variant == "full" or diff.n == 0 else (diff.cell(), paired_call(diff))
+            rows.append([scene, label, len(keys), *metric_cells([by_key[k] for k in keys]), *versus, " / ".join(f"{p:.2f}" for p in paper)])
     notes = (
         f"Scenes: {args.scenes}; {args.trials} trial(s) each; {args.steps} steps; preset {args.preset}. "
+        "Cells: mean ± sample std [95 % t interval of the mean]; 'call' reads the paired per-trial difference of Comp ratio "
+        "against Full: higher / lower only where its 95 % interval excludes 0. "
         "GT: the procedural scene meshes, uncropped (they hold no unobservable faces); reconstructions culled by the run's cameras. "
         "Paper figures: Replica, 8 scenes, 2000 steps, 5 trials (other scenes, another camera)."
     )

@@ -113,6 +113,19 @@ def compare(a: Summary, b: Summary) -> str:
     return "inconclusive"
 
 
+def paired_call(diff: Summary) -> str:
+    """The call on a paired difference a - b: 'higher' / 'lower' only where its 95 % interval
+    excludes 0, else 'inconclusive' (also with fewer than 2 pairs)."""
+    if diff.n < 2:
+        return "inconclusive"
+    return "higher" if diff.lo > 0 else "lower" if diff.hi < 0 else "inconclusive"
+
+
+def metric_cells(runs: list[dict], keys=("completion_ratio", "accuracy_cm", "completion_cm")) -> list[str]:
+    """One ``Summary.cell`` per metrics.json key over runs (a list of metrics dicts)."""
+    return [summarise(m.get(k) for m in runs).cell() for k in keys]
+
+
 def mean_std(values) -> tuple[float, float]:
     """Mean and sample standard deviation (ddof 1; 0 for one value) of the finite values (``summarise``)."""
     s = summarise(values)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from common import paired, parser, run_jobs, summarise, write_table
+from common import metric_cells, paired, paired_call, parser, run_jobs, write_table
 
 from narutojax import sweep
 
@@ -59,17 +59,10 @@ def main() -> None:
     for name, what, _ in chosen:
         runs = by_row[name]
         keys = sorted(runs)
-        ratio = summarise(runs[k].get("completion_ratio") for k in keys)
         diff = paired([runs[k].get("completion_ratio") for k in keys if k in ours], [ours[k].get("completion_ratio") for k in keys if k in ours])
-        call = "" if name == "ours" else {"higher": "better than ours", "lower": "worse than ours", "inconclusive": "inconclusive"}[
-            "inconclusive" if diff.n < 2 else ("higher" if diff.lo > 0 else "lower" if diff.hi < 0 else "inconclusive")
-        ]
+        call = "" if name == "ours" else {"higher": "better than ours", "lower": "worse than ours", "inconclusive": "inconclusive"}[paired_call(diff)]
         collisions = sum(int(runs[k].get("gt_collisions", 0)) for k in keys)
-        rows.append([
-            name, what, len(keys), ratio.cell(), summarise(runs[k].get("accuracy_cm") for k in keys).cell(),
-            summarise(runs[k].get("completion_cm") for k in keys).cell(), collisions,
-            "" if name == "ours" or diff.n == 0 else diff.cell(), call,
-        ])
+        rows.append([name, what, len(keys), *metric_cells([runs[k] for k in keys]), collisions, "" if name == "ours" or diff.n == 0 else diff.cell(), call])
     notes = (
         f"Scenes: {args.scenes}; {args.trials} seed(s) per row; {args.steps} steps; preset {args.preset}. "
         "Cells: mean ± sample std [95 % t interval of the mean]. 'call' reads the paired per-seed difference "

@@ -84,3 +84,23 @@ def test_ray_flag_runs_the_job_list_on_ray(monkeypatch):
     assert common.run_jobs(args, [{"job": 1}]) == []
     assert seen == {"address": "local", "cpus": 2, "jobs": [{"job": 1}]}
     assert common.parser("x", "procedural:room", 10).parse_args([]).ray is None  # default: local processes
+
+
+def test_ablation_report_pairs_each_variant_with_full(tmp_path):
+    scene = "procedural:room"
+    for variant, offset in (("full", 0.0), ("no-active-rays", -1.0)):
+        jobs = sweep.make_jobs([scene], 3, [variant], 300, tmp_path / "jobs", "demo", [])
+        for job, seed_ratio in zip(jobs, (95.0, 96.0, 97.5)):
+            out = Path(job["out"])
+            out.mkdir(parents=True)
+            (out / "job.json").write_text(json.dumps(job))
+            (out / "metrics.json").write_text(json.dumps({"completion_ratio": seed_ratio + offset - 0.1 * job["trial"] * (variant != "full"), "accuracy_cm": 1.6, "completion_cm": 1.9}))
+    subprocess.run(
+        [sys.executable, str(ROOT / "experiments" / "ablation.py"), "--scenes", scene, "--trials", "3", "--out", str(tmp_path), "--report-only"],
+        check=True, capture_output=True, text=True, cwd=ROOT,
+    )
+    table = (tmp_path / "ablation.md").read_text()
+    # full: 95, 96, 97.5 -> mean 96.17, std 1.26; w/o ActiveRay differs by -1.0, -1.1, -1.2 -> mean -1.10 +- 0.10, t interval [-1.35, -0.85]
+    assert "| procedural:room | NARUTO (full) | 3 | 96.17 ± 1.26 [93.04, 99.29] |" in table
+    assert "| -1.10 ± 0.10 [-1.35, -0.85] | lower |" in table
+    assert "| procedural:room | passive mapping | 0 | n/a |" in table
