@@ -90,17 +90,34 @@ NARUTOJAX_INLINE void LevelCell(const Layout& g, int64_t level, const float x01[
     comp[k] = 1.0f - frac[k];
   }
   const uint32_t offset = static_cast<uint32_t>(level * g.table_size);
+  // Per-axis terms of the corner index, lower and upper corner: the index combines one of each.
+  uint32_t tx[2], ty[2], tz[2];
   const bool dense = g.dense[level] != 0;
-  const uint32_t res = static_cast<uint32_t>(g.resolutions[level]);
-  const uint32_t res2 = res * res;
+  if (dense) {
+    const uint32_t res = static_cast<uint32_t>(g.resolutions[level]);
+    const uint32_t res2 = res * res;
+    tx[0] = base[0], tx[1] = base[0] + 1u;
+    ty[0] = base[1] * res, ty[1] = (base[1] + 1u) * res;
+    tz[0] = base[2] * res2, tz[1] = (base[2] + 1u) * res2;
+  } else {
+    tx[0] = base[0], tx[1] = base[0] + 1u;
+    ty[0] = base[1] * kPrimeY, ty[1] = (base[1] + 1u) * kPrimeY;
+    tz[0] = base[2] * kPrimeZ, tz[1] = (base[2] + 1u) * kPrimeZ;
+  }
   const uint32_t size = static_cast<uint32_t>(g.level_sizes[level]);
   const uint32_t mask = static_cast<uint32_t>(g.table_size - 1);
+  const float wx[2] = {comp[0], frac[0]}, wy[2] = {comp[1], frac[1]}, wz[2] = {comp[2], frac[2]};
   for (int c = 0; c < 8; ++c) {
-    const uint32_t dx = c & 1, dy = (c >> 1) & 1, dz = (c >> 2) & 1;
-    const uint32_t cx = base[0] + dx, cy = base[1] + dy, cz = base[2] + dz;
-    const uint32_t index = dense ? (cx + cy * res + cz * res2) % size : ((cx ^ (cy * kPrimeY) ^ (cz * kPrimeZ)) & mask);
+    const int dx = c & 1, dy = (c >> 1) & 1, dz = (c >> 2) & 1;
+    uint32_t index;
+    if (dense) {
+      index = tx[dx] + ty[dy] + tz[dz];
+      if (index >= size) index %= size;  // only corners past the grid's far faces (and points outside)
+    } else {
+      index = (tx[dx] ^ ty[dy] ^ tz[dz]) & mask;
+    }
     out->row[c] = index + offset;
-    out->weight[c] = ((dx ? frac[0] : comp[0]) * (dy ? frac[1] : comp[1])) * (dz ? frac[2] : comp[2]);
+    out->weight[c] = (wx[dx] * wy[dy]) * wz[dz];
   }
 }
 
