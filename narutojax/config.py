@@ -158,6 +158,8 @@ class PlanningConfig:
     view_vfov_deg: float = 59.0  # efficient: vertical field of view of the planner's camera model
     view_range: float = 5.0  # efficient: observation range on the map (the mapper's far)
     lookat_view_share: float = 0.7  # efficient: a look-at point counts as seen once it lies within this share of the half fields of view (and view_range): the agent turns until it is in view, not until it faces it
+    lookat_views: int = 2  # efficient: look-at points are taken among the targets that this many views from the goal see (greedy cover by value; 0: the goal's n_lookat most uncertain targets, the paper)
+    lookat_view_gain: float = 0.25  # efficient: a second (third ...) view counts only if it adds at least this share of the first view's value
     view_rays: tuple = (24, 14)  # efficient: rays (across, down) cast through the map each step for the observation counts
     retire_after: int = 30  # efficient: a target observed this many steps without its sigma^2 dropping is retired
     retire_ratio: float = 0.8  # efficient: "not dropping" = sigma^2 still >= this share of its value at the first observation

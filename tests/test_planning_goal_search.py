@@ -166,3 +166,44 @@ def test_goal_search_with_diminishing_returns_matches_nested_loops(small_volume,
     assert int(res.goal_index) == best
     plain = goal_search(vol, jnp.asarray(goals), jnp.asarray(reachable), jnp.asarray(allowed), cfg)
     assert not np.allclose(np.asarray(res.scores), np.asarray(plain.scores))
+
+
+def test_view_cover_against_a_python_greedy_cover():
+    import dataclasses
+    import math
+
+    from narutojax.planning.goal_search import view_cover
+
+    cfg = dataclasses.replace(PlanningConfig(), view_hfov_deg=90.0, view_vfov_deg=59.0, lookat_view_share=0.7, view_range=5.0, lookat_view_gain=0.25)
+    rng = np.random.default_rng(3)
+    goal = np.array([1.0, 1.0, 1.2], np.float32)
+    targets = (goal + rng.uniform(-2.0, 2.0, size=(40, 3))).astype(np.float32)
+    counted = rng.random(40) < 0.8
+    value = rng.uniform(0.1, 3.0, 40).astype(np.float32)
+    tan_x, tan_y = math.tan(math.radians(45.0)) * 0.7, math.tan(math.radians(29.5)) * 0.7
+
+    def sees(centre, point):  # camera at the goal facing centre, z-up world, OpenCV axes
+        forward = (centre - goal) / np.linalg.norm(centre - goal)
+        right = np.cross(forward, [0.0, 0.0, 1.0])
+        right /= np.linalg.norm(right)
+        down = np.cross(forward, right)
+        d = point - goal
+        x, y, z = d @ right, d @ down, d @ forward
+        return z > 1e-6 and abs(x) <= tan_x * z and abs(y) <= tan_y * z and np.linalg.norm(d) <= 5.0
+
+    def reference(n_views):
+        covered, first = np.zeros(40, bool), 0.0
+        for v in range(n_views):
+            gains = [sum(value[t] for t in range(40) if counted[c] and counted[t] and not covered[t] and sees(targets[c], targets[t])) for c in range(40)]
+            best = int(np.argmax(gains))
+            if gains[best] > 0 and (v == 0 or gains[best] >= 0.25 * first):
+                covered |= np.array([counted[best] and counted[t] and sees(targets[best], targets[t]) for t in range(40)])
+            first = gains[best] if v == 0 else first
+        return covered
+
+    for n_views in (1, 2, 3):
+        got = np.asarray(view_cover(jnp.asarray(goal), jnp.asarray(targets), jnp.asarray(counted), jnp.asarray(value), cfg, n_views))
+        want = reference(n_views)
+        assert got.tolist() == want.tolist(), n_views
+        assert not np.any(got & ~counted)
+    assert reference(1).sum() < reference(3).sum() < counted.sum()  # the case is not trivial

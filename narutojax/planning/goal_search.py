@@ -29,6 +29,9 @@ from flax import struct
 
 from narutojax.config import PlanningConfig
 
+from narutojax.geometry import look_at
+
+from .motion import in_view
 from .volumes import Volumes, _concrete_bound, nearest, surface_mask, trilinear
 
 
@@ -142,8 +145,27 @@ def _check_config(cfg: PlanningConfig):
         )
 
 
-@functools.partial(jax.jit, static_argnames=("cfg", "travel_scale", "region_size"))
-def goal_search(vol: Volumes, goals, reachable, goal_allowed, cfg: PlanningConfig, agent=None, values=None, travel_scale: float = 0.0, region_size: float = 0.0) -> GoalSearchResult:
+def view_cover(goal, targets, counted, value, cfg: PlanningConfig, n_views: int):
+    """The targets that at most ``n_views`` views from ``goal`` see, chosen greedily by the counted
+    value they add (set cover; the efficient planner's look-at selection, ours): a view faces one
+    counted target and sees the points ``motion.in_view`` accepts. A later view counts only if it
+    adds at least ``lookat_view_gain`` of the first view's value.
+    goal: (3,), targets: (K, 3), counted: (K,) bool, value: (K,) -> (K,) bool covered and counted."""
+    sees = jax.vmap(lambda c: in_view(look_at(goal, c), targets, cfg))(targets) & counted[:, None] & counted[None, :]  # (centre, target)
+    value = jnp.where(counted, value, 0.0)
+    covered = jnp.zeros_like(counted)
+    first = jnp.float32(0.0)
+    for v in range(n_views):
+        gains = jnp.sum(jnp.where(sees & ~covered[None, :], value[None, :], 0.0), axis=1)
+        best = jnp.argmax(gains)
+        take = (gains[best] > 0.0) & ((v == 0) | (gains[best] >= cfg.lookat_view_gain * first))
+        first = jnp.where(v == 0, gains[best], first)
+        covered = covered | (take & sees[best])
+    return covered
+
+
+@functools.partial(jax.jit, static_argnames=("cfg", "travel_scale", "region_size", "lookat_views"))
+def goal_search(vol: Volumes, goals, reachable, goal_allowed, cfg: PlanningConfig, agent=None, values=None, travel_scale: float = 0.0, region_size: float = 0.0, lookat_views: int = 0) -> GoalSearchResult:
     """One goal search (fixed shapes, jitted).
 
     vol: Volumes; goals: (G, 3) from ``goal_space``; reachable: (X, Y, Z) bool; goal_allowed:
@@ -152,7 +174,9 @@ def goal_search(vol: Volumes, goals, reachable, goal_allowed, cfg: PlanningConfi
     surface band's sigma^2 (the efficient planner), or None; travel_scale: metres (0: none), the
     score is divided by 1 + |g - agent| / travel_scale (information per step of travel; needs agent);
     region_size: metres (0: the paper's plain sum), the score sums sqrt(sum of the counted values) per
-    region (the targets' region_size cells), so one large cluster does not outweigh several rooms.
+    region (the targets' region_size cells), so one large cluster does not outweigh several rooms;
+    lookat_views: 0 (the paper): the look-at points are the goal's n_lookat most uncertain counted
+    targets; > 0: they are chosen among the targets that this many views from the goal see (``view_cover``).
     -> GoalSearchResult.
     """
     _check_config(cfg)
@@ -207,6 +231,8 @@ def goal_search(vol: Volumes, goals, reachable, goal_allowed, cfg: PlanningConfi
     best = jnp.argmax(scores).astype(jnp.int32)
     goal = goals[best]
     counted = jax.vmap(lambda t, v: pair_counts(vol, goal, goal_ok[best], t, v, cfg))(targets, target_valid)
+    if lookat_views > 0:
+        counted = view_cover(goal, targets, counted, target_unc, cfg, lookat_views)
     n_lookat = min(cfg.n_lookat, targets.shape[0])
     values, index = jax.lax.top_k(jnp.where(counted, target_unc, -jnp.inf), n_lookat)
     lookat_valid = values > -jnp.inf
