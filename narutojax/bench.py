@@ -47,9 +47,9 @@ def run(groups) -> dict:
     if "render" in groups:
         figures.update(bench_render())
     if "map" in groups:
-        from narutojax.mapping.bench import bench_map_iter
+        from narutojax.mapping.bench import bench_map
 
-        figures.update(bench_map_iter())
+        figures.update(bench_map())
     if "plan" in groups:
         from narutojax.planning import bench as plan_bench
 

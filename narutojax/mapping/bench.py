@@ -1,4 +1,8 @@
-"""Speed of one mapping iteration (for ``narutojax bench --json``: ``map_iter_ms``, ``map_compile_s``).
+"""Speed of one mapping iteration and of the hash encoding (for ``narutojax bench --json``).
+
+``bench_map`` gives ``map_iter_ms`` (default ``encoding_backend``), ``map_iter_xla_ms`` (forced XLA),
+``encode_ms`` / ``encode_xla_ms`` (forward + table gradient of the encoding alone) and the figures
+of ``bench_map_iter``.
 
 The iteration is the real one (``Mapper.iterate``): active ray sampling, B = n_rays +
 min_current_rays rays of n_stratified + n_importance samples, the smoothness lattice, one
@@ -8,6 +12,7 @@ office0 bound (values do not change the cost; fixed shapes do).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import jax
@@ -74,7 +79,56 @@ def bench_map_iter(mapping_cfg: MappingConfig | None = None, camera_cfg: CameraC
     }
 
 
+def ray_points(key, n_rays: int, n_samples: int, bound=OFFICE0_BOUND) -> jax.Array:
+    """Points as the mapper samples them: n_samples sorted depths on each of n_rays rays from the
+    bound's centre, within a 90 degree cone (neighbouring points share cells as in a real batch).
+    -> (n_rays * n_samples, 3) float32."""
+    k_dir, k_z = jax.random.split(key)
+    bound = jnp.asarray(bound, jnp.float32)
+    centre = bound.mean(axis=1)
+    xy = jax.random.uniform(k_dir, (n_rays, 2), jnp.float32, -1.0, 1.0)
+    dirs = jnp.concatenate([xy, jnp.ones((n_rays, 1), jnp.float32)], axis=1)[:, jnp.array([0, 2, 1])]
+    dirs = dirs / jnp.linalg.norm(dirs, axis=1, keepdims=True)
+    z = jnp.sort(jax.random.uniform(k_z, (n_rays, n_samples), jnp.float32, 0.05, 3.0), axis=1)
+    return (centre + z[..., None] * dirs[:, None, :]).reshape(-1, 3)
+
+
+def bench_encode(mapping_cfg: MappingConfig | None = None, bound=OFFICE0_BOUND, repeats: int = 5) -> float:
+    """Median ms of the hash encoding's forward + table gradient on one iteration's ray points
+    (B rays x (n_stratified + n_importance) samples, ``ray_points``) with ``mapping_cfg``'s backend."""
+    from narutojax.mapping import encoding
+    from narutojax.mapping.sampling import batch_size
+    from narutojax.timing import median_ms
+
+    mapping_cfg = mapping_cfg or MappingConfig()
+    spec = encoding.make_hash_spec(mapping_cfg, bound)
+    key = jax.random.PRNGKey(0)
+    table = encoding.init_table(key, spec, 0.1)
+    points = ray_points(jax.random.fold_in(key, 1), batch_size(mapping_cfg), mapping_cfg.n_stratified + mapping_cfg.n_importance, bound)
+    probe = jax.random.normal(jax.random.fold_in(key, 2), (points.shape[0], spec.out_dim), jnp.float32)
+    step = jax.jit(jax.value_and_grad(lambda t, p: jnp.sum(encoding.hash_encode_batch(spec, t, p) * probe)))
+    return median_ms(lambda: jax.block_until_ready(step(table, points)), repeats=repeats)
+
+
+def bench_map(mapping_cfg: MappingConfig | None = None, repeats: int = 5) -> dict:
+    """``bench_map_iter`` with the default backend, plus the forced-XLA iteration and the encoding alone.
+
+    -> bench_map_iter's figures and {"map_iter_xla_ms", "encode_ms", "encode_xla_ms", "encode_backend"}.
+    """
+    from narutojax.mapping import encoding
+
+    mapping_cfg = mapping_cfg or MappingConfig()
+    xla_cfg = dataclasses.replace(mapping_cfg, encoding_backend="xla")
+    out = bench_map_iter(mapping_cfg, repeats=repeats)
+    out["map_iter_xla_ms"] = bench_map_iter(xla_cfg, repeats=repeats)["map_iter_ms"]
+    out["encode_ms"] = round(bench_encode(mapping_cfg, repeats=repeats), 1)
+    out["encode_xla_ms"] = round(bench_encode(xla_cfg, repeats=repeats), 1)
+    native = encoding.uses_native(encoding.make_hash_spec(mapping_cfg, OFFICE0_BOUND))
+    out["encode_backend"] = "native" if native else "xla"  # what the default backend resolved to
+    return out
+
+
 if __name__ == "__main__":
     import json
 
-    print(json.dumps(bench_map_iter()))
+    print(json.dumps(bench_map()))
