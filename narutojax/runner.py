@@ -285,6 +285,7 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
     """Final mesh, metrics, timing and figures of a finished run of ``config`` (stopped: where
     ``loop.stop_when_done`` ended it early, recorded as ``stopped_early``). -> (metrics, timing)."""
     from narutojax.eval.evaluate import evaluate
+    from narutojax.eval.exploration import exploration_stats
     from narutojax.eval.report import to_json_ready
     from narutojax.mapping import uncertainty_file
     from narutojax.mapping.mesh import extract_mesh, map_queries
@@ -310,6 +311,7 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
         final_uncertainty_sum=float(records["uncertainty_sum"][-1]),
         keyframes=int(state.mapper.keyframes.count),
         outside_poses=outside_poses(sensor, poses),
+        exploration=exploration_stats(sensor, records["action"], poses),
         wall_time_s=time.perf_counter() - wall_start,
         peak_memory_gb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2,
     )
