@@ -160,6 +160,7 @@ class PlanningConfig:
     lookat_view_share: float = 0.7  # efficient: a look-at point counts as seen once it lies within this share of the half fields of view (and view_range): the agent turns until it is in view, not until it faces it
     lookat_views: int = 2  # efficient: look-at points are taken among the targets that this many views from the goal see (greedy cover by value; 0: the goal's n_lookat most uncertain targets, the paper)
     lookat_view_gain: float = 0.25  # efficient: a second (third ...) view counts only if it adds at least this share of the first view's value
+    min_goal_travel: float = 0.5  # efficient: a goal at least this far from the agent is preferred whenever one scores (look on the way, not turn in place again; 0: none)
     view_rays: tuple = (24, 14)  # efficient: rays (across, down) cast through the map each step for the observation counts
     retire_after: int = 30  # efficient: a target observed this many steps without its sigma^2 dropping is retired
     retire_ratio: float = 0.8  # efficient: "not dropping" = sigma^2 still >= this share of its value at the first observation
@@ -195,6 +196,52 @@ class Config:
     mapping: MappingConfig = field(default_factory=MappingConfig)  # the neural map
     planning: PlanningConfig = field(default_factory=PlanningConfig)  # goals, E-RRT, motion
     loop: LoopConfig = field(default_factory=LoopConfig)  # the active loop
+
+
+# ----------------------------------------------------------------------------- traced fields
+
+# Continuous settings that change no shape, no Python branch and no static argument: the compiled
+# loop takes them as data (``LoopState.knobs``), so runs that differ only in them (a sweep over a
+# loss weight) share one compiled program. Each is used only arithmetically inside jitted code.
+# Left out: beta1 / beta2 (optax computes 1 - beta from them: a Python float gives the
+# float64-then-rounded value, a float32 tracer another rounding), the init-only values
+# (hash_init_scale, uncertainty_init: the eager init reads them) and uncertainty_min (the host's
+# uncertainty file reads it from the field), and every planning field (goal_search takes
+# the planning config as a static argument). docs/ARCHITECTURE.md, "Traced settings".
+TRACED_FIELDS: dict[str, tuple[str, ...]] = {
+    "mapping": (
+        "w_rgb", "w_rgb_no_depth", "w_depth", "w_sdf", "w_free", "w_smooth", "w_uncertainty",
+        "lr", "eps", "decoder_eps", "decoder_weight_decay", "uncertainty_lr", "uncertainty_net_lr", "uncertainty_eps",
+        "sharpness", "truncation", "smooth_spacing", "smooth_margin",
+    ),
+}
+TRACED_PLACEHOLDER = "<traced>"  # what ``untraced`` puts in place of a traced value (a cache key, never a setting)
+_SECTION_CLASSES = {"camera": CameraConfig, "scene": SceneConfig, "mapping": MappingConfig, "planning": PlanningConfig, "loop": LoopConfig}
+
+
+def traced_values(config: Config) -> dict[str, dict[str, float]]:
+    """The values of ``config``'s traced fields: {section: {field: float}} (``TRACED_FIELDS``)."""
+    return {section: {name: float(getattr(getattr(config, section), name)) for name in names} for section, names in TRACED_FIELDS.items()}
+
+
+def with_traced(section_cfg, values: dict):
+    """A copy of one section's config (e.g. a ``MappingConfig``) whose traced fields hold ``values``
+    (``{field: value}``, e.g. float32 tracers inside a jitted function; fields not given keep theirs).
+    Such a copy is not hashable while it holds tracers: it must not become a static argument.
+    -> the section's config; ValueError names a field that is not traced."""
+    section = next((s for s, cls in _SECTION_CLASSES.items() if isinstance(section_cfg, cls)), None)
+    allowed = TRACED_FIELDS.get(section, ())
+    unknown = sorted(set(values) - set(allowed))
+    if unknown:
+        raise ValueError(f"with_traced: {type(section_cfg).__name__} field(s) {', '.join(unknown)} are not traced; traced: {', '.join(allowed) or 'none'}")
+    return dataclasses.replace(section_cfg, **values)
+
+
+def untraced(config: Config) -> Config:
+    """``config`` with every traced field set to ``TRACED_PLACEHOLDER``: equal for configs that differ
+    only in traced values (the compiled loop's cache key). Not a config to run."""
+    sections = {section: dataclasses.replace(getattr(config, section), **{name: TRACED_PLACEHOLDER for name in names}) for section, names in TRACED_FIELDS.items()}
+    return dataclasses.replace(config, **sections)
 
 
 # ----------------------------------------------------------------------------- presets

@@ -7,6 +7,10 @@ callback, only the pixels the mapper uses, and only on the steps that use a fram
 (goal search and E-RRT when a plan is required, Move / Observe / Stay otherwise). The simulator
 refuses a move that would enter ground-truth geometry; the pose then stays and the planner is
 told (it replans). The state is one pytree, so a chunk of steps is one compiled ``scan``.
+
+The config's traced fields (``config.TRACED_FIELDS``: loss weights, learning rates, ...) ride in the
+state as data (``LoopState.knobs``), not as constants of the compiled code: loops of configs that
+differ only in them compile the same program, and a checkpoint carries them.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from narutojax.config import Config
+from narutojax.config import Config, traced_values
 from narutojax.mapping.frame import Frame
 from narutojax.mapping.mapper import METRIC_KEYS, Mapper, MapperState, make_mapper
 from narutojax.observation import HostSimulator, Simulator, gt_move_free, observe_frame, stratified_pixels
@@ -37,6 +41,12 @@ class LoopState:
     key: jax.Array  # PRNG key
     step: jax.Array  # () int32 steps done
     gt_refusals: jax.Array  # () int32 moves the simulator refused (would have entered GT geometry)
+    knobs: dict  # {section: {field: () float32}} the config's traced fields (``loop_knobs``), constant through a run
+
+
+def loop_knobs(config: Config) -> dict:
+    """The traced fields of ``config`` as the loop carries them: {section: {field: () float32}}."""
+    return jax.tree.map(jnp.float32, traced_values(config))
 
 
 @struct.dataclass
@@ -60,8 +70,8 @@ class ActiveLoop:
     mapper: Mapper
     planner: Any
     host: Simulator  # the simulator observed through (``HostSimulator`` on a MuJoCo sensor)
-    refresh_volumes: Callable  # (field params) -> Volumes
-    init: Callable  # (key, start_pose) -> (LoopState, first-frame metrics)
+    refresh_volumes: Callable  # (field params, mapping knobs) -> Volumes  [jitted]
+    init: Callable  # (key, start_pose, knobs=None) -> (LoopState, first-frame metrics); knobs None: ``loop_knobs(config)``
     state_template: Callable  # (key, start_pose) -> LoopState of ShapeDtypeStructs
     step: Callable  # (LoopState) -> (LoopState, StepRecord)
     run_chunk: Callable  # (LoopState, n_steps static) -> (LoopState, StepRecord stacked)  [jitted]
@@ -87,6 +97,10 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
     planner_factory: (planning_cfg, bound) -> planner with pure ``init(pose) -> state``,
     ``step(state, key, volumes, pose) -> (state, next_pose (4, 4), action ())`` and
     ``refused(state) -> state``; None: the NARUTO planner.
+
+    The compiled functions read the traced fields of ``config`` (``config.TRACED_FIELDS``) only from
+    ``LoopState.knobs``: ``init(key, pose, loop_knobs(other))`` runs this loop as a config ``other``
+    that differs from ``config`` only in traced values would, without compiling anything again.
     """
     from narutojax.planning.planner import make_planner
 
@@ -99,13 +113,13 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
     refused = getattr(planner, "refused", None) or _replan_after_refusal
     n_total = mapper.camera.width * mapper.camera.height
 
-    def refresh_volumes(params) -> Volumes:
+    def refresh_volumes(params, knobs) -> Volumes:
         return make_volumes(
             lambda p: mapper.field.sdf_and_color_batch(params, p)[0],
             lambda p: mapper.field.uncertainty_batch(params, p),
             bound,
             config.planning.voxel,
-            sdf_scale=cfg.truncation,
+            sdf_scale=knobs["truncation"],
         )
 
     refresh_jit = jax.jit(refresh_volumes)
@@ -117,36 +131,37 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
     def first_pixels(key):
         return stratified_pixels(jax.random.split(key, 4)[1], n_total, mapper.n_pixels)
 
-    def init_from_frame(key, start_pose, frame):
+    def init_from_frame(key, start_pose, frame, knobs):
         k_map, _, k_first, k_loop = jax.random.split(key, 4)
         mapper_state = mapper.init(k_map)
-        mapper_state, metrics = mapper.first_frame(mapper_state, k_first, frame)
+        mapper_state, metrics = mapper.first_frame(mapper_state, k_first, frame, knobs["mapping"])
         state = LoopState(
             mapper=mapper_state,
-            volumes=refresh_jit(mapper_state.params),
+            volumes=refresh_jit(mapper_state.params, knobs["mapping"]),
             planner=planner.init(start_pose),
             pose=start_pose,
             key=k_loop,
             step=jnp.int32(1),
             gt_refusals=jnp.int32(0),
+            knobs=knobs,
         )
         return state, metrics
 
-    def init(key, start_pose):
+    def init(key, start_pose, knobs=None):
         # composed on the host from jitted parts (the first-frame update is the same compiled
         # ``mapper.update`` the timing report reuses), so no separate fused program compiles
         start_pose = jnp.asarray(start_pose, jnp.float32)
         pixel_index = first_pixels(key)
         rgb, depth = host.observe(np.asarray(start_pose), np.asarray(pixel_index), np.asarray(jax.random.fold_in(key, 7)))
         frame = Frame(c2w=start_pose, pixel_index=pixel_index, rgb=jnp.asarray(rgb), depth=jnp.asarray(depth))
-        return init_from_frame(key, start_pose, frame)
+        return init_from_frame(key, start_pose, frame, loop_knobs(config) if knobs is None else knobs)
 
     def state_template(key, start_pose):
         """The LoopState's shapes and dtypes (for restoring a checkpoint), without running."""
         start_pose = jnp.asarray(start_pose, jnp.float32)
         n = mapper.n_pixels
         frame = Frame(c2w=start_pose, pixel_index=jnp.zeros((n,), jnp.int32), rgb=jnp.zeros((n, 3)), depth=jnp.zeros((n,)))
-        return jax.eval_shape(init_from_frame, key, start_pose, frame)[0]
+        return jax.eval_shape(init_from_frame, key, start_pose, frame, loop_knobs(config))[0]
 
     def step(state: LoopState):
         key, k_pix, k_map, k_plan = jax.random.split(state.key, 4)
@@ -160,8 +175,8 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
         do_map = t % cfg.map_every == 0
 
         def mapped(s):
-            s, metrics = mapper.update(s, k_map, frame, cfg.map_iters)
-            return s, refresh_volumes(s.params), metrics["loss"], metrics["finite"]
+            s, metrics = mapper.update(s, k_map, frame, cfg.map_iters, state.knobs["mapping"])
+            return s, refresh_volumes(s.params, state.knobs["mapping"]), metrics["loss"], metrics["finite"]
 
         def unmapped(s):
             return s, state.volumes, jnp.zeros((), jnp.float32), jnp.ones((), bool)
@@ -179,6 +194,7 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
             key=key,
             step=t + 1,
             gt_refusals=state.gt_refusals + (~free).astype(jnp.int32),
+            knobs=state.knobs,
         )
         record = StepRecord(
             pose=next_pose,
@@ -214,4 +230,4 @@ def _replan_after_refusal(planner_state):
     return planner_state.replace(mode=jnp.int32(STAY), plan_required=jnp.bool_(True))
 
 
-__all__ = ["METRIC_KEYS", "ActiveLoop", "LoopState", "StepRecord", "make_loop"]
+__all__ = ["METRIC_KEYS", "ActiveLoop", "LoopState", "StepRecord", "loop_knobs", "make_loop"]

@@ -23,7 +23,7 @@ import numpy as np
 
 from narutojax import config as C
 from narutojax import geometry, scenes, trajectories
-from narutojax.loop import make_loop
+from narutojax.loop import loop_knobs, make_loop
 from narutojax.mapping.mapper import check_finite
 from narutojax.planning.protocol import ACTION_NAMES, action_name
 from narutojax.scenes import orient
@@ -128,6 +128,10 @@ class _Checkpoints:
 
     def restore(self, step: int, template):
         state = self.manager.restore(step, args=self.ocp.args.StandardRestore(template))
+        # orbax hands back arrays committed to a device: jit would lower them with sharding annotations,
+        # another program than the uninterrupted run's (a second compile, and no promise of the same
+        # numerics). Uncommitted, a resumed run reuses the very program (and compile-cache entry) of the live state.
+        state = jax.tree.map(lambda leaf: jnp.asarray(np.asarray(leaf)), state)
         with np.load(self.dir / f"records_{step}.npz") as data:
             records = {k: data[k] for k in data.files}
         return state, records
@@ -142,11 +146,12 @@ def latest_checkpoint(out_dir) -> int | None:
     return _Checkpoints(Path(out_dir)).latest()
 
 
-def _snapshot(loop, state, scene, voxel: float, n_points: int, seed: int):
-    """A coarse mesh of the current map and its completion ratio against the GT (uncropped). -> (mesh, ratio, seconds)."""
+def _snapshot(loop, state, mapping_cfg, scene, voxel: float, n_points: int, seed: int):
+    """A coarse mesh of the current map and its completion ratio against the GT (uncropped); mapping_cfg:
+    the run's (a cached loop's own config may hold other traced values). -> (mesh, ratio, seconds)."""
     from narutojax.eval.snapshots import snapshot
 
-    return snapshot(loop.mapper.field, state.mapper.params, loop.mapper.bound, loop.config.mapping, scene, n_points, seed, voxel)
+    return snapshot(loop.mapper.field, state.mapper.params, loop.mapper.bound, mapping_cfg, scene, n_points, seed, voxel)
 
 
 _LOOPS: dict = {}
@@ -162,10 +167,13 @@ _HOST_ONLY_LOOP_FIELDS = dict(
 def _cached_loop(config: C.Config, planner_factory):
     """The compiled loop of a config, reused across runs that differ only in host-side loop settings
     (the seed enters the jitted code as data; start, checkpoints, snapshots, evaluation points and the
-    early stop are the host loop's), so a rerun, a resume or another trial does not recompile."""
+    early stop are the host loop's) or in traced fields (``config.TRACED_FIELDS``, data in
+    ``LoopState.knobs``), so a rerun, a resume, another trial or a sweep over a loss weight does not
+    recompile. The loop's own ``config`` is the first such config's: the run passes its knobs and
+    reads its host-side values from its own config."""
     from narutojax.sim import Sensor
 
-    key = (dataclasses.replace(config, loop=dataclasses.replace(config.loop, **_HOST_ONLY_LOOP_FIELDS)), planner_factory)
+    key = (C.untraced(dataclasses.replace(config, loop=dataclasses.replace(config.loop, **_HOST_ONLY_LOOP_FIELDS))), planner_factory)
     if key not in _LOOPS:
         if len(_LOOPS) >= 2:
             old = _LOOPS.pop(next(iter(_LOOPS)))
@@ -218,7 +226,7 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
         parts = [records]
         snapshots = json.loads((ckpt.dir / "snapshots.json").read_text()) if (ckpt.dir / "snapshots.json").is_file() else snapshots
     else:
-        state, first_metrics = loop.init(key, jnp.asarray(first_pose))
+        state, first_metrics = loop.init(key, jnp.asarray(first_pose), loop_knobs(config))
         check_finite(first_metrics, 0)
     init_seconds = time.perf_counter() - compile_start
     done = int(state.step) - 1
@@ -249,7 +257,7 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
             bar.update(chunk)
             every = config.loop.snapshot_every
             if out is not None and every and done % every < chunk:
-                mesh, ratio, seconds = _snapshot(loop, state, scene, 0.05, config.loop.eval_points, config.loop.seed)
+                mesh, ratio, seconds = _snapshot(loop, state, config.mapping, scene, 0.05, config.loop.eval_points, config.loop.seed)
                 snapshots.setdefault("seconds", []).append(seconds)
                 (out / "snapshots").mkdir(exist_ok=True)
                 mesh.export(out / "snapshots" / f"mesh_{done:05d}.ply")
@@ -386,8 +394,8 @@ def module_timing(loop, state, records) -> dict:
     frame = _last_frame(loop, state)
     update = loop.mapper.update
     key = jax.random.PRNGKey(1)
-    out["mapping_update_ms"] = median_ms(lambda: jax.block_until_ready(update(state.mapper, key, frame, cfg.map_iters)[0].iteration), repeats=3)
-    out["volume_refresh_ms"] = median_ms(lambda: jax.block_until_ready(loop.refresh_volumes(state.mapper.params).sdf), repeats=3)
+    out["mapping_update_ms"] = median_ms(lambda: jax.block_until_ready(update(state.mapper, key, frame, cfg.map_iters, state.knobs["mapping"])[0].iteration), repeats=3)
+    out["volume_refresh_ms"] = median_ms(lambda: jax.block_until_ready(loop.refresh_volumes(state.mapper.params, state.knobs["mapping"]).sdf), repeats=3)
     planner_timing = getattr(loop.planner, "timing", None)
     if planner_timing is not None:
         out.update(planner_timing(state.planner, state.volumes, state.pose))

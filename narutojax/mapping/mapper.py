@@ -14,10 +14,17 @@ One iteration: draw a ray batch (active or random, ``sampling``), render it, sum
 (``losses``), take one gradient of everything, step the optimisers. An iteration whose loss or
 gradient is not finite is skipped (parameters and optimiser states unchanged) and reported in
 ``metrics["finite"]``; so is a frame with non-finite values. ``check_finite`` raises on the host.
+
+Traced settings: ``iterate`` and ``update`` take optional ``knobs``, {field: () float32} of the
+mapping fields in ``config.TRACED_FIELDS`` (loss weights, learning rates, epsilons, weight decay,
+sharpness, truncation, the smoothness lattice's spacing and margin). Given, those values enter the
+compiled update as data, so one compilation serves every value; None: the config's values, baked in
+as constants.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 from typing import Any, Callable
@@ -28,7 +35,7 @@ import numpy as np
 import optax
 from flax import struct
 
-from narutojax.config import CameraConfig, MappingConfig
+from narutojax.config import CameraConfig, MappingConfig, with_traced
 from narutojax.mapping import keyframes, losses, sampling
 from narutojax.mapping.field import Field, FieldParams, make_field
 from narutojax.mapping.frame import CameraModel, Frame, keyframe_pixel_count, make_camera
@@ -66,13 +73,16 @@ class Mapper:
     uncertainty_tx: Any  # optax transformation of the uncertainty
     init: Callable  # (key) -> MapperState
     add_keyframe: Callable  # (state, frame) -> state  [jitted]
-    iterate: Callable  # (state, key, frame) -> (state, metrics) one iteration  [pure, not jitted]
-    update: Callable  # (state, key, frame, n_iters) -> (state, metrics)  [jitted, n_iters traced]
+    iterate: Callable  # (state, key, frame, knobs=None) -> (state, metrics) one iteration  [pure, not jitted]
+    update: Callable  # (state, key, frame, n_iters, knobs=None) -> (state, metrics)  [jitted, n_iters and knobs traced]
 
-    def first_frame(self, state: MapperState, key, frame: Frame):
-        """Add the first frame as keyframe and run ``first_frame_iters`` iterations. -> (state, metrics)."""
+    def first_frame(self, state: MapperState, key, frame: Frame, knobs=None):
+        """Add the first frame as keyframe and run ``first_frame_iters`` iterations.
+
+        knobs: None or {field: () float32} of the traced mapping fields (see the module doc). -> (state, metrics).
+        """
         state = self.add_keyframe(state, frame)
-        return self.update(state, key, frame, self.cfg.first_frame_iters)
+        return self.update(state, key, frame, self.cfg.first_frame_iters, knobs)
 
 
 def _finite_tree(tree) -> jax.Array:
@@ -83,6 +93,17 @@ def _finite_tree(tree) -> jax.Array:
 def frame_finite(frame: Frame) -> jax.Array:
     """() bool: pose, colour and depth of a frame are all finite."""
     return jnp.all(jnp.isfinite(frame.c2w)) & jnp.all(jnp.isfinite(frame.rgb)) & jnp.all(jnp.isfinite(frame.depth))
+
+
+def optimisers(cfg: MappingConfig, uses_grid: bool) -> tuple[Any, Any, Any]:
+    """The three optax transformations of ``cfg`` (its numbers may be tracers): hash table Adam,
+    decoder AdamW and the uncertainty's MultiSteps(Adam) (``uncertainty_lr`` for the grid,
+    ``uncertainty_net_lr`` for the net). -> (grid_tx, decoder_tx, uncertainty_tx)."""
+    grid_tx = optax.adam(cfg.lr, b1=cfg.beta1, b2=cfg.beta2, eps=cfg.eps)
+    decoder_tx = optax.adamw(cfg.lr, b1=cfg.beta1, b2=cfg.beta2, eps=cfg.decoder_eps, weight_decay=cfg.decoder_weight_decay)
+    unc_lr = cfg.uncertainty_lr if uses_grid else cfg.uncertainty_net_lr
+    uncertainty_tx = optax.MultiSteps(optax.adam(unc_lr, b1=cfg.beta1, b2=cfg.beta2, eps=cfg.uncertainty_eps), every_k_schedule=cfg.uncertainty_every)
+    return grid_tx, decoder_tx, uncertainty_tx
 
 
 def make_mapper(mapping_cfg: MappingConfig, camera_cfg: CameraConfig, bound, capacity: int | None = None) -> Mapper:
@@ -104,10 +125,14 @@ def make_mapper(mapping_cfg: MappingConfig, camera_cfg: CameraConfig, bound, cap
     n_pixels = keyframe_pixel_count(cfg, camera)
     far = float(camera_cfg.far)
 
-    grid_tx = optax.adam(cfg.lr, b1=cfg.beta1, b2=cfg.beta2, eps=cfg.eps)
-    decoder_tx = optax.adamw(cfg.lr, b1=cfg.beta1, b2=cfg.beta2, eps=cfg.decoder_eps, weight_decay=cfg.decoder_weight_decay)
-    unc_lr = cfg.uncertainty_lr if field.uses_grid else cfg.uncertainty_net_lr
-    uncertainty_tx = optax.MultiSteps(optax.adam(unc_lr, b1=cfg.beta1, b2=cfg.beta2, eps=cfg.uncertainty_eps), every_k_schedule=cfg.uncertainty_every)
+    grid_tx, decoder_tx, uncertainty_tx = optimisers(cfg, field.uses_grid)  # the config's values (init; optimiser states do not depend on them)
+
+    def configured(knobs):
+        """The config, field and optimisers an iteration uses: ``cfg``'s, or with ``knobs``' values."""
+        if knobs is None:
+            return cfg, field, (grid_tx, decoder_tx, uncertainty_tx)
+        c = with_traced(cfg, knobs)
+        return c, dataclasses.replace(field, cfg=c), optimisers(c, field.uses_grid)
 
     def init(key) -> MapperState:
         params = field.init(key)
@@ -123,7 +148,7 @@ def make_mapper(mapping_cfg: MappingConfig, camera_cfg: CameraConfig, bound, cap
     def add_keyframe(state: MapperState, frame: Frame) -> MapperState:
         return state.replace(keyframes=keyframes.add(state.keyframes, frame))
 
-    def loss_fn(params: FieldParams, key, rays, lattice):
+    def loss_fn(params: FieldParams, key, rays, lattice, cfg, field):
         rendered = render_rays(field, params, key, rays, far, geometry_in_sigma2=cfg.kendall_geometry)
         terms = losses.mapping_losses(cfg, rendered, rays)
         terms["smooth"] = losses.smoothness_loss(field.hash_spec, params.table, lattice)
@@ -132,7 +157,8 @@ def make_mapper(mapping_cfg: MappingConfig, camera_cfg: CameraConfig, bound, cap
         terms["sigma2_hat"] = jnp.sum(jnp.where(valid, rendered.sigma2, 0.0)) / jnp.maximum(jnp.sum(valid), 1)
         return total, terms
 
-    def iterate(state: MapperState, key, frame: Frame):
+    def iterate(state: MapperState, key, frame: Frame, knobs=None):
+        cfg, field, (grid_tx, decoder_tx, uncertainty_tx) = configured(knobs)
         k_batch, k_render, k_smooth = jax.random.split(key, 3)
         params = state.params
         db = state.keyframes
@@ -141,7 +167,7 @@ def make_mapper(mapping_cfg: MappingConfig, camera_cfg: CameraConfig, bound, cap
         else:
             rays = sampling.random_batch(k_batch, cfg, db, frame)
         lattice = losses.smoothness_lattice(k_smooth, bound, cfg.smooth_lattice, cfg.smooth_spacing, cfg.smooth_margin)
-        (total, terms), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, k_render, rays, lattice)
+        (total, terms), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, k_render, rays, lattice, cfg, field)
         finite = jnp.isfinite(total) & _finite_tree(grads)
 
         g_up, grid_opt = grid_tx.update(grads.table, state.grid_opt, params.table)
@@ -157,12 +183,12 @@ def make_mapper(mapping_cfg: MappingConfig, camera_cfg: CameraConfig, bound, cap
         metrics = {"loss": total, **terms, "finite": finite}
         return kept, metrics
 
-    def update(state: MapperState, key, frame: Frame, n_iters):
+    def update(state: MapperState, key, frame: Frame, n_iters, knobs=None):
         zero = {k: jnp.zeros((), jnp.float32) for k in METRIC_KEYS}
 
         def body(i, carry):
             st, _, all_finite = carry
-            st, metrics = iterate(st, jax.random.fold_in(key, i), frame)
+            st, metrics = iterate(st, jax.random.fold_in(key, i), frame, knobs)
             return st, {k: metrics[k] for k in METRIC_KEYS}, all_finite & metrics["finite"]
 
         state, last, all_finite = jax.lax.fori_loop(0, n_iters, body, (state, zero, jnp.ones((), bool)))
