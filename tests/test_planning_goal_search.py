@@ -207,3 +207,22 @@ def test_view_cover_against_a_python_greedy_cover():
         assert got.tolist() == want.tolist(), n_views
         assert not np.any(got & ~counted)
     assert reference(1).sum() < reference(3).sum() < counted.sum()  # the case is not trivial
+
+
+def test_min_travel_prefers_a_goal_away_from_the_agent(small_volume):
+    sdf, unc, reachable, bound = small_volume
+    vol = volumes_from_arrays(sdf, unc, bound, 0.1)
+    goals = jnp.asarray(goal_space(bound, BASE))
+    allowed = jnp.ones((goals.shape[0],), bool)
+    plain = goal_search(vol, goals, jnp.asarray(reachable), allowed, BASE)
+    agent = plain.goal  # the agent stands on the best goal
+    near = goal_search(vol, goals, jnp.asarray(reachable), allowed, BASE, agent)
+    away = goal_search(vol, goals, jnp.asarray(reachable), allowed, BASE, agent, min_travel=0.5)
+    assert np.allclose(np.asarray(near.goal), np.asarray(agent))
+    scores = np.asarray(away.scores)
+    far = np.linalg.norm(np.asarray(goals) - np.asarray(agent), axis=1) >= 0.5
+    assert np.linalg.norm(np.asarray(away.goal - agent)) >= 0.5 and int(away.goal_index) == int(np.argmax(np.where(far, scores, -1.0)))
+    # only the agent's own goal allowed: nothing scores away from it, so it is kept
+    only = jnp.zeros_like(allowed).at[plain.goal_index].set(True)
+    kept = goal_search(vol, goals, jnp.asarray(reachable), only, BASE, agent, min_travel=0.5)
+    assert int(kept.goal_index) == int(plain.goal_index) and bool(kept.found)

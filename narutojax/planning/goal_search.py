@@ -164,8 +164,11 @@ def view_cover(goal, targets, counted, value, cfg: PlanningConfig, n_views: int)
     return covered
 
 
-@functools.partial(jax.jit, static_argnames=("cfg", "travel_scale", "region_size", "lookat_views"))
-def goal_search(vol: Volumes, goals, reachable, goal_allowed, cfg: PlanningConfig, agent=None, values=None, travel_scale: float = 0.0, region_size: float = 0.0, lookat_views: int = 0) -> GoalSearchResult:
+@functools.partial(jax.jit, static_argnames=("cfg", "travel_scale", "region_size", "lookat_views", "min_travel"))
+def goal_search(
+    vol: Volumes, goals, reachable, goal_allowed, cfg: PlanningConfig, agent=None, values=None,
+    travel_scale: float = 0.0, region_size: float = 0.0, lookat_views: int = 0, min_travel: float = 0.0,
+) -> GoalSearchResult:
     """One goal search (fixed shapes, jitted).
 
     vol: Volumes; goals: (G, 3) from ``goal_space``; reachable: (X, Y, Z) bool; goal_allowed:
@@ -229,6 +232,10 @@ def goal_search(vol: Volumes, goals, reachable, goal_allowed, cfg: PlanningConfi
     scores = jnp.where(goal_allowed, scores, -1.0)
 
     best = jnp.argmax(scores).astype(jnp.int32)
+    if min_travel > 0 and agent is not None:
+        away = jnp.linalg.norm(goals - jnp.asarray(agent, jnp.float32)[None, :], axis=-1) >= min_travel
+        far_scores = jnp.where(away, scores, -1.0)
+        best = jnp.where(jnp.max(far_scores) > 0.0, jnp.argmax(far_scores), best).astype(jnp.int32)
     goal = goals[best]
     counted = jax.vmap(lambda t, v: pair_counts(vol, goal, goal_ok[best], t, v, cfg))(targets, target_valid)
     if lookat_views > 0:

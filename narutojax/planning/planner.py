@@ -221,7 +221,7 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
             values, front = target_values(state.seen_count, state.first_sigma2, vol, cfg.surface_band, clearance(cfg), cfg.retire_after, cfg.retire_ratio)
             # a frontier target sits in unknown space: its own voxel does not block the view of it
             search_vol = vol.replace(sdf=jnp.where(front, jnp.maximum(vol.sdf, 1e-3), vol.sdf))
-            found = goal_search(search_vol, goals, reachable, allowed, cfg, position, values, cfg.travel_scale, cfg.region_size, cfg.lookat_views)
+            found = goal_search(search_vol, goals, reachable, allowed, cfg, position, values, cfg.travel_scale, cfg.region_size, cfg.lookat_views, cfg.min_goal_travel)
         else:
             found = goal_search(vol, goals, reachable, allowed, cfg, agent)
         res = jax.lax.cond(
