@@ -161,7 +161,6 @@ class PlanningConfig:
     lookat_views: int = 2  # efficient: look-at points are taken among the targets that this many views from the goal see (greedy cover by value; 0: the goal's n_lookat most uncertain targets, the paper)
     lookat_view_gain: float = 0.25  # efficient: a second (third ...) view counts only if it adds at least this share of the first view's value
     min_goal_travel: float = 0.5  # efficient: a goal at least this far from the agent is preferred whenever one scores (look on the way, not turn in place again; 0: none)
-    min_goal_travel: float = 0.5  # efficient: a goal at least this far from the agent is preferred whenever one scores (look on the way, not turn in place again; 0: none)
     view_rays: tuple = (24, 14)  # efficient: rays (across, down) cast through the map each step for the observation counts
     retire_after: int = 30  # efficient: a target observed this many steps without its sigma^2 dropping is retired
     retire_ratio: float = 0.8  # efficient: "not dropping" = sigma^2 still >= this share of its value at the first observation
