@@ -183,14 +183,44 @@ def init_ray(address: str = "local", num_cpus: int | None = None) -> bool:
         return False
     if not isinstance(address, str) or not address.strip():
         raise ValueError(f"--ray: expected 'local' or a cluster address (host:port, ray://host:port, auto), got {address!r}")
-    if address == "local":
-        cpus = 1 if num_cpus is None else int(num_cpus)
-        if cpus < 1:
-            raise ValueError(f"init_ray: num_cpus must be >= 1, got {num_cpus!r}")
-        ray.init(address="local", num_cpus=cpus, include_dashboard=False, _node_ip_address="127.0.0.1", logging_level="warning")
-    else:
+    if address != "local":
         ray.init(address=address, logging_level="warning")
+        return True
+    cpus = 1 if num_cpus is None else int(num_cpus)
+    if cpus < 1:
+        raise ValueError(f"init_ray: num_cpus must be >= 1, got {num_cpus!r}")
+    _init_loopback(ray, cpus)
+    node = ray.nodes()[0]["NodeManagerAddress"]
+    if node != "127.0.0.1":
+        ray.shutdown()
+        raise RuntimeError(f"--ray local: the local Ray cluster came up on {node}, not 127.0.0.1 (Ray {ray.__version__}); start one yourself and pass its address")
     return True
+
+
+# On Linux Ray turns 127.0.0.1 into the machine's reachable address unless this is "0" (its switch for
+# one-machine clusters); the processes the local cluster spawns read it from their environment.
+_RAY_LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+
+
+def _init_loopback(ray, cpus: int) -> None:
+    """``ray.init`` of a new one-machine cluster with every process bound to 127.0.0.1."""
+    try:
+        from ray._private import ray_constants
+    except ImportError:  # another Ray layout: init_ray checks the address it got
+        ray_constants = None
+    saved_env, saved_flag = os.environ.get(_RAY_LOOPBACK_ENV), getattr(ray_constants, "ENABLE_RAY_CLUSTER", None)
+    os.environ[_RAY_LOOPBACK_ENV] = "0"
+    if saved_flag is not None:
+        ray_constants.ENABLE_RAY_CLUSTER = False  # this process read the variable when it imported ray
+    try:
+        ray.init(address="local", num_cpus=cpus, include_dashboard=False, _node_ip_address="127.0.0.1", logging_level="warning")
+    finally:
+        if saved_env is None:
+            os.environ.pop(_RAY_LOOPBACK_ENV, None)
+        else:
+            os.environ[_RAY_LOOPBACK_ENV] = saved_env
+        if saved_flag is not None:
+            ray_constants.ENABLE_RAY_CLUSTER = saved_flag
 
 
 def _ray_task(fn, job: dict) -> dict:
@@ -199,25 +229,30 @@ def _ray_task(fn, job: dict) -> dict:
     return fn(job)
 
 
-def run_ray(jobs: list[dict], address: str | None = None, num_cpus: int | None = None, retries: int = RAY_RETRIES, fn=None) -> list[dict]:
+def run_ray(jobs: list[dict], address: str | None = None, num_cpus: int | None = None, retries: int = RAY_RETRIES, fn=None, timeout_s: float | None = None) -> list[dict]:
     """Run the same job list on Ray (``pip install 'narutojax[cluster]'``), one CPU per job.
 
     address: ``init_ray``'s (None: ``"local"``), used only when this process is not connected yet
     (a cluster this call started is shut down at the end); num_cpus: the local cluster's CPUs;
     retries: how often a job whose worker process died is started again (Ray ``max_retries``;
     it resumes from the job's checkpoint, so the result is the uninterrupted one); fn: the function
-    run per job (default ``run_job``; a wrapper takes and returns the same dicts). A job that still
-    fails is reported as ``"failed"``. -> results in job order, as ``run_local``.
+    run per job (default ``run_job``; a wrapper takes and returns the same dicts); timeout_s: a bound
+    on the whole list (jobs still running then are cancelled). A job that still fails, or did not
+    finish in time, is reported as ``"failed"``. -> results in job order, as ``run_local``.
     """
     ray = _import_ray()
     started = init_ray("local" if address is None else address, num_cpus)
     try:
         task = ray.remote(_ray_task).options(num_cpus=1, max_retries=int(retries), retry_exceptions=False)
         refs = [task.remote(fn or run_job, job) for job in jobs]
+        deadline = None if timeout_s is None else time.monotonic() + float(timeout_s)
         results = []
         for job, ref in zip(jobs, refs):
             try:
-                results.append(ray.get(ref))
+                results.append(ray.get(ref, timeout=None if deadline is None else max(0.0, deadline - time.monotonic())))
+            except ray.exceptions.GetTimeoutError:
+                ray.cancel(ref, force=True)
+                results.append({"job": job, "status": "failed", "error": f"not finished within run_ray's timeout_s={timeout_s}"})
             except ray.exceptions.RayError as err:  # the worker died more often than retries allow, or the node went
                 results.append({"job": job, "status": "failed", "error": f"{type(err).__name__}: {err}"})
         return results
