@@ -140,7 +140,8 @@ def config_markdown() -> str:
         "",
         "Components receive only their section (`make_mapper(cfg.mapping, cfg.camera, bound)`, the planner",
         "`cfg.planning`); nothing reads a global config. Configs are hashable, so a whole section can be a static",
-        "argument of a jitted function.",
+        "argument of a jitted function. The fields marked *(traced)* (`config.TRACED_FIELDS`) enter the compiled",
+        "loop as data instead: runs that differ only in them share one compilation (docs/ARCHITECTURE.md, Traced settings).",
         "",
         "## Sections",
         "",
@@ -156,7 +157,8 @@ def config_markdown() -> str:
     for name, cls, comment in sections():
         lines += ["", f"## {name} ({cls.__name__})", "", f"{comment[:1].upper()}{comment[1:]}.", ""]
         lines += ["| field | type | default | meaning |", "| --- | --- | --- | --- |"]
-        lines += [f"| `{d.name}` | {_code(d.type)} | {_code(d.default)} | {_cell(d.comment)} |" for d in field_docs(cls)]
+        traced = set(C.TRACED_FIELDS.get(name, ()))
+        lines += [f"| `{d.name}` | {_code(d.type)} | {_code(d.default)} | {'*(traced)* ' if d.name in traced else ''}{_cell(d.comment)} |" for d in field_docs(cls)]
     lines += [
         "",
         "## Presets",
