@@ -3,12 +3,13 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+STAMP_CLUSTER := $(VENV)/.installed-cluster
 SCENE ?= office0
 TRIALS ?= 1
 STEPS ?=
 OUT ?= runs
 
-.PHONY: install test lint bench clean demo replica mp3d
+.PHONY: install test test-integration lint bench clean demo replica mp3d
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -19,7 +20,15 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 test: $(STAMP)
-	$(PY) -m pytest -q -n 2 --dist loadgroup --durations=15 tests
+	$(PY) -m pytest -q -n 2 --dist loadgroup --durations=15 -m "not integration" tests
+
+# the cluster extra (Ray) on top of the dev install, then the tests that start a local Ray cluster
+$(STAMP_CLUSTER): $(STAMP) pyproject.toml
+	$(PY) -m pip install -q -e '.[dev,cluster]'
+	@touch $(STAMP_CLUSTER)
+
+test-integration: $(STAMP_CLUSTER)
+	$(PY) -m pytest -q -m integration --durations=5 tests/integration
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check narutojax tests experiments
