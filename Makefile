@@ -11,7 +11,7 @@ OUT ?= runs
 
 .PHONY: install test test-integration lint bench clean demo replica mp3d
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml setup.py narutojax/mapping/hashgrid_cpu.cc
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[dev]'

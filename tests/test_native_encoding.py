@@ -1,6 +1,7 @@
 """The native CPU hash encoding (narutojax/mapping/native_encoding.py) against the XLA path."""
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -111,8 +112,8 @@ def test_composes_with_jit_grad_scan_cond_and_vmap():
         return jax.lax.scan(body, jnp.zeros(()), points)
 
     for fn in (lambda s, t, p: scanned(s, t, p)[0], lambda s, t, p: jnp.sum(scanned(s, t, p)[1] ** 2)):
-        got_val, got_grad = jax.jit(jax.value_and_grad(lambda t, p: fn(native, t, p)))(table, pts)
-        want_val, want_grad = jax.jit(jax.value_and_grad(lambda t, p: fn(xla, t, p)))(table, pts)
+        got_val, got_grad = jax.jit(jax.value_and_grad(functools.partial(fn, native)))(table, pts)
+        want_val, want_grad = jax.jit(jax.value_and_grad(functools.partial(fn, xla)))(table, pts)
         np.testing.assert_allclose(float(got_val), float(want_val), rtol=1e-5)
         assert np.abs(np.asarray(got_grad - want_grad)).max() <= 1e-5 * np.abs(np.asarray(want_grad)).max()
 
