@@ -46,4 +46,4 @@ mp3d: $(STAMP)
 	$(VENV)/bin/narutojax run mp3d:$(SCENE) --preset mp3d --trials $(TRIALS) $(if $(STEPS),--steps $(STEPS)) --out $(OUT)/mp3d_$(SCENE)
 
 clean:
-	rm -rf $(VENV) build dist *.egg-info .pytest_cache .ruff_cache
+	rm -rf $(VENV) build dist *.egg-info .pytest_cache .ruff_cache narutojax/mapping/_hashgrid_cpu*.so
