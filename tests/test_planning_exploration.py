@@ -186,6 +186,7 @@ def test_a_goal_whose_look_at_points_were_all_seen_on_the_way_is_replanned():
 
 
 def test_observe_skips_look_at_points_whose_sigma2_halved():
+    from narutojax.planning.motion import in_view
     from narutojax.planning.planner import OBSERVE
 
     vol, bound = small_world()
@@ -198,6 +199,28 @@ def test_observe_skips_look_at_points_whose_sigma2_halved():
     observing = state.replace(mode=jnp.int32(OBSERVE), path_cursor=state.path_length, lookat=state.lookat.replace(visited=jnp.zeros_like(state.lookat.visited)))
     resolved = vol.replace(uncertainty=vol.uncertainty * 0.3)  # every target's sigma^2 dropped below half
     after, _, action = step(observing, jax.random.PRNGKey(1), resolved, pose)
-    assert int(action) == OBSERVE and bool(after.plan_required)  # nothing left to turn to: replan
-    kept, _, _ = step(observing, jax.random.PRNGKey(1), vol, pose)
-    assert not bool(kept.plan_required) or int(np.sum(np.asarray(kept.lookat.valid))) <= 1
+    assert int(after.n_plans) == int(observing.n_plans) + 1  # nothing left to turn to: replanned in the same step
+    behind = observing.lookat.valid & ~np.asarray(in_view(pose, observing.lookat.points, CFG))
+    assert np.any(np.asarray(behind))  # some look-at points need a turn ...
+    kept, _, action = step(observing, jax.random.PRNGKey(1), vol, pose)
+    assert int(kept.n_plans) == int(observing.n_plans) and int(action) == OBSERVE  # ... so, unresolved, the agent turns
+
+
+def test_at_a_goal_with_every_look_at_point_in_view_the_planner_moves_on_in_the_same_step():
+    from narutojax.planning.motion import observe_queue
+    from narutojax.planning.planner import OBSERVE
+
+    vol, bound = small_world()
+    planner = make_planner(CFG, bound)
+    step = jax.jit(planner.step)
+    pose = look_at(jnp.array([0.8, 1.0, 1.0]), jnp.array([2.0, 1.0, 1.0]))
+    state = planner.init(pose)
+    ahead = jnp.array([[1.8, 1.0, 1.0], [1.8, 1.1, 0.9]])  # straight ahead: in view from the start
+    queue = observe_queue(jnp.zeros((CFG.n_lookat, 3)).at[:2].set(ahead), jnp.zeros((CFG.n_lookat,), bool).at[:2].set(True))
+    observing = state.replace(mode=jnp.int32(OBSERVE), plan_required=jnp.bool_(False), lookat=queue, n_plans=jnp.int32(1))
+    after, new_pose, action = step(observing, jax.random.PRNGKey(1), vol, pose)
+    assert int(after.n_plans) == 2 and int(action) == MOVE  # planned and moved, no idle Observe step
+    assert np.linalg.norm(np.asarray(new_pose[:3, 3] - pose[:3, 3])) > 0.0
+    behind = observe_queue(jnp.zeros((CFG.n_lookat, 3)).at[0].set(jnp.array([0.2, 1.0, 1.0])), jnp.zeros((CFG.n_lookat,), bool).at[0].set(True))
+    turning, _, action = step(observing.replace(lookat=behind), jax.random.PRNGKey(1), vol, pose)
+    assert int(turning.n_plans) == 1 and int(action) == OBSERVE  # a point behind the agent: it turns first

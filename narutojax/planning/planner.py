@@ -35,7 +35,7 @@ from narutojax.timing import median_ms
 from .escape import escape_path, nearest_free_point
 from .exploration import observe_counts, target_values, view_directions
 from .goal_search import goal_search, goal_space
-from .motion import ObserveQueue, look_while_moving, move_step, observe_queue, observe_step
+from .motion import ObserveQueue, in_view, look_while_moving, move_step, observe_queue, observe_step
 from .protocol import MOVE, OBSERVE, STAY
 from .reachability import reachability_mask
 from .rrt import clearance, failed_plan, plan_with_retry
@@ -85,9 +85,11 @@ class PlannerState:
 class Planner:
     """The NARUTO planner; implements ``planning.protocol.Planner`` with its ``timing`` hook.
     With ``variant="efficient"`` (ours, ``planning.exploration``): observation counts, retiring and
-    frontier targets, diminishing returns and travel cost in the goal score, looking at the look-at
-    points while moving, skipping those whose sigma^2 has halved since the plan, and replanning as
-    soon as all of them were seen.
+    frontier targets, diminishing returns and travel cost in the goal score, a goal away from the
+    agent preferred (``min_goal_travel``), look-at points from at most ``lookat_views`` views
+    (``goal_search.view_cover``), looked at while moving and in Observe until each is in view
+    (``motion.in_view``, in a short tour), skipping those whose sigma^2 has halved since the plan,
+    and replanning in the same step as soon as none is left.
 
     goals: (G, 3) goal space; init(pose (4, 4)) -> PlannerState;
     step(state, key, volumes, pose (4, 4)) -> (state, next_pose (4, 4), action () int32);
@@ -307,13 +309,15 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
         )
         return new_state, jnp.where(collision, pose, moved), jnp.where(collision, STAY, MOVE).astype(jnp.int32)
 
-    def do_observe(state: PlannerState, vol: Volumes, pose):
+    def mark_seen(state: PlannerState, vol: Volumes, pose) -> ObserveQueue:
+        # efficient: a look-at point in view now, or whose sigma^2 has halved since the plan, needs no turn
         lookat = state.lookat
-        if efficient:  # a look-at point whose sigma^2 has halved since the plan is done: no need to turn to it
-            now = jax.vmap(lambda q: uncertainty_at(vol, q))(lookat.points)
-            resolved = lookat.valid & (state.lookat_sigma2 > 0) & (now < 0.5 * state.lookat_sigma2)
-            lookat = lookat.replace(visited=lookat.visited | resolved)
-        new_pose, queue, done = observe_step(pose, lookat, cfg, in_view_counts=efficient)
+        now = jax.vmap(lambda q: uncertainty_at(vol, q))(lookat.points)
+        resolved = lookat.valid & (state.lookat_sigma2 > 0) & (now < 0.5 * state.lookat_sigma2)
+        return lookat.replace(visited=lookat.visited | resolved | (lookat.valid & in_view(pose, lookat.points, cfg)))
+
+    def do_observe(state: PlannerState, vol: Volumes, pose):
+        new_pose, queue, done = observe_step(pose, state.lookat, cfg, in_view_counts=efficient)
         new_state = state.replace(
             lookat=queue, plan_required=state.plan_required | done, mode=jnp.where(done, STAY, OBSERVE).astype(jnp.int32)
         )
@@ -329,6 +333,11 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
         if efficient:
             counts, first = observe_counts(state.seen_count, state.first_sigma2, vol, pose, view_dirs, cfg.view_range, n_view_samples)
             state = state.replace(seen_count=counts, first_sigma2=first)
+            # at the goal with nothing left to turn to: plan (and move) in this step instead of idling one
+            lookat = mark_seen(state, vol, pose)
+            at_goal = (state.mode == OBSERVE) | ((state.mode == MOVE) & (state.path_cursor >= state.path_length))
+            idle = at_goal & ~jnp.any(lookat.valid & ~lookat.visited)
+            state = state.replace(lookat=lookat, plan_required=state.plan_required | idle)
         should_plan = state.plan_required & (state.stay_countdown <= 0)
         state = jax.lax.cond(should_plan, lambda s: plan_or_escape(s, key, vol, pose), lambda s: s, state)
         mode = jnp.where((state.mode == MOVE) & (state.path_cursor >= state.path_length), OBSERVE, state.mode)
