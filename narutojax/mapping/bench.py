@@ -1,6 +1,7 @@
 """Speed of one mapping iteration and of the hash encoding (for ``narutojax bench --json``).
 
-``bench_map`` gives ``map_iter_ms`` (default ``encoding_backend``), ``map_iter_xla_ms`` (forced XLA),
+``bench_map`` gives ``map_iter_ms`` (default ``encoding_backend``), ``map_iter_xla_ms`` (forced XLA;
+``map_iter_xla_cpu_ms`` its CPU time),
 ``encode_ms`` / ``encode_xla_ms`` (forward + table gradient of the encoding alone) and the figures
 of ``bench_map_iter``.
 
@@ -113,14 +114,15 @@ def bench_encode(mapping_cfg: MappingConfig | None = None, bound=OFFICE0_BOUND, 
 def bench_map(mapping_cfg: MappingConfig | None = None, repeats: int = 5) -> dict:
     """``bench_map_iter`` with the default backend, plus the forced-XLA iteration and the encoding alone.
 
-    -> bench_map_iter's figures and {"map_iter_xla_ms", "encode_ms", "encode_xla_ms", "encode_backend"}.
+    -> bench_map_iter's figures and {"map_iter_xla_ms", "map_iter_xla_cpu_ms", "encode_ms", "encode_xla_ms", "encode_backend"}.
     """
     from narutojax.mapping import encoding
 
     mapping_cfg = mapping_cfg or MappingConfig()
     xla_cfg = dataclasses.replace(mapping_cfg, encoding_backend="xla")
     out = bench_map_iter(mapping_cfg, repeats=repeats)
-    out["map_iter_xla_ms"] = bench_map_iter(xla_cfg, repeats=repeats)["map_iter_ms"]
+    xla = bench_map_iter(xla_cfg, repeats=repeats)
+    out["map_iter_xla_ms"], out["map_iter_xla_cpu_ms"] = xla["map_iter_ms"], xla["map_iter_cpu_ms"]
     out["encode_ms"] = round(bench_encode(mapping_cfg, repeats=repeats), 1)
     out["encode_xla_ms"] = round(bench_encode(xla_cfg, repeats=repeats), 1)
     native = encoding.uses_native(encoding.make_hash_spec(mapping_cfg, OFFICE0_BOUND))
