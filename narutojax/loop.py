@@ -15,6 +15,7 @@ differ only in them compile the same program, and a checkpoint carries them.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -75,6 +76,7 @@ class ActiveLoop:
     state_template: Callable  # (key, start_pose) -> LoopState of ShapeDtypeStructs
     step: Callable  # (LoopState) -> (LoopState, StepRecord)
     run_chunk: Callable  # (LoopState, n_steps static) -> (LoopState, StepRecord stacked)  [jitted]
+    compiled_chunks: dict = dataclasses.field(default_factory=dict)  # n_steps -> run_chunk compiled ahead (runner.compiled_chunk)
 
 
 def simulator_for(config: Config, sensor) -> Simulator:

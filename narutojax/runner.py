@@ -231,7 +231,7 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
     init_seconds = time.perf_counter() - compile_start
     done = int(state.step) - 1
     bar = tqdm(total=steps, initial=done, disable=not progress, unit="step", dynamic_ncols=True)
-    loop_seconds = 0.0
+    loop_seconds = compile_seconds = 0.0
     interrupted = False
     stopped = None  # {"step", "max_target_sigma2"} when loop.stop_when_done ended the run early
     try:
@@ -239,8 +239,10 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
             if stop_after is not None and done >= stop_after:
                 interrupted = True
                 break
+            run_chunk, seconds = compiled_chunk(loop, state, chunk)
+            compile_seconds += seconds
             t0 = time.perf_counter()
-            state, records = loop.run_chunk(state, chunk)
+            state, records = run_chunk(state)
             host = _records_to_host(records)
             loop_seconds += time.perf_counter() - t0
             parts.append(host)
@@ -285,13 +287,26 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
     poses = np.concatenate([first_pose[None], records["pose"]]) if records else first_pose[None]
     if interrupted:
         return RunResult(out, {"steps_done": done, "interrupted": True}, {}, poses, records)
-    metrics, timing = finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped)
+    metrics, timing = finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped, compile_seconds)
     return RunResult(out, metrics, timing, poses, records)
 
 
-def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped=None):
+def compiled_chunk(loop, state, n_steps: int):
+    """The loop's chunk of ``n_steps`` compiled ahead of time (once per loop and chunk size, kept in
+    ``loop.compiled_chunks``), so the compile is timed apart from the steps.
+    -> (callable LoopState -> (LoopState, records), compile seconds (0 when reused))."""
+    if n_steps in loop.compiled_chunks:
+        return loop.compiled_chunks[n_steps], 0.0
+    t0 = time.perf_counter()
+    compiled = loop.run_chunk.lower(state, n_steps).compile()
+    loop.compiled_chunks[n_steps] = compiled
+    return compiled, time.perf_counter() - t0
+
+
+def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped=None, compile_seconds=0.0):
     """Final mesh, metrics, timing and figures of a finished run of ``config`` (stopped: where
-    ``loop.stop_when_done`` ended it early, recorded as ``stopped_early``). -> (metrics, timing)."""
+    ``loop.stop_when_done`` ended it early, recorded as ``stopped_early``; loop_seconds: the chunks'
+    run time, compile_seconds: their ahead-of-time compile, 0 for a reused loop). -> (metrics, timing)."""
     from narutojax.eval.evaluate import evaluate
     from narutojax.eval.exploration import exploration_stats
     from narutojax.eval.report import to_json_ready
@@ -330,8 +345,9 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
     timing = module_timing(loop, state, records)
     timing.update(
         init_and_first_frame_s=init_seconds,
+        loop_compile_s=compile_seconds,
         loop_s=loop_seconds,
-        loop_ms_per_step=1e3 * loop_seconds / max(steps, 1),
+        loop_ms_per_step=1e3 * loop_seconds / max(steps, 1),  # compile excluded (loop_compile_s)
         mesh_extract_s=mesh_seconds,
         evaluate_s=eval_seconds,
     )

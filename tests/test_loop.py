@@ -45,6 +45,10 @@ def test_run_writes_every_output(uninterrupted):
     assert timing["sim_ms_per_frame"] > 0 and timing["mapping_update_ms"] > 0
     assert timing["sim_frames"] == 1 + 20 // 5  # the first frame and the 4 keyframe / map-update steps, nothing else
     assert timing["planning_step_ms"] > 0 and timing["goal_search_ms"] > 0 and timing["reachability_ms"] > 0
+    # the chunk's compile is timed apart from its steps: 0 where the loop (and its compiled chunk) was reused
+    assert timing["loop_compile_s"] >= 0.0 and timing["loop_s"] > 0 and timing["loop_ms_per_step"] == pytest.approx(1e3 * timing["loop_s"] / 20)
+    ex = metrics["exploration"]
+    assert ex["observe_share"] == pytest.approx(metrics["actions"]["observe"] / 20) and ex["stops"] >= 0
 
 
 def test_uncertainty_file_holds_the_grid(uninterrupted):
