@@ -1,10 +1,14 @@
-"""The one bound validator: [[xmin, xmax], [ymin, ymax], [zmin, zmax]] in metres (SPEC section 3).
+"""The one bound validator: [[xmin, xmax], [ymin, ymax], [zmin, zmax]] in metres (SPEC section 3),
+and the one lattice size rule over a bound.
 
 Scenes, the mapper's grids and the planner's volumes all take their bound through ``check_bound``;
-a bad one gets one message that names where it came from and what is wrong.
+a bad one gets one message that names where it came from and what is wrong. The planner's volumes
+and the mesh lattice both size their lattices with ``lattice_shape``.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -25,3 +29,12 @@ def check_bound(bound, where: str = "bound", error: type = ValueError) -> np.nda
     if np.any(arr[:, 1] <= arr[:, 0]):
         raise error(f"{where}: bound is empty (min >= max on some axis): {arr.tolist()}")
     return arr
+
+
+def lattice_shape(bound, voxel: float, where: str = "lattice") -> tuple[int, int, int]:
+    """Lattice points per axis for ``voxel`` spacing from the bound's minimum corner, not past its
+    maximum (1e-3 voxel of slack for float rounding). bound: (3, 2) -> (X, Y, Z)."""
+    if not (isinstance(voxel, (int, float, np.floating)) and voxel > 0 and math.isfinite(voxel)):
+        raise ValueError(f"{where}: voxel must be a positive number, got {voxel!r}")
+    arr = check_bound(bound, where)
+    return tuple(int(math.floor((hi - lo) / voxel + 1e-3)) + 1 for lo, hi in arr)

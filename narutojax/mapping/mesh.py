@@ -16,6 +16,8 @@ import numpy as np
 import trimesh
 from skimage.measure import marching_cubes
 
+from narutojax import bounds
+
 QueryFn = Callable[[np.ndarray], tuple]
 
 
@@ -34,15 +36,10 @@ def map_queries(field, params, truncation: float) -> tuple[QueryFn, Callable]:
 
 
 def lattice_shape(bound, voxel: float) -> tuple[int, int, int]:
-    """Number of lattice points per axis for ``voxel`` spacing inside ``bound`` (3, 2).
-
-    The lattice starts at the bound's minimum corner and does not go past its maximum.
-    """
+    """Number of lattice points per axis for ``voxel`` spacing inside ``bound`` (3, 2): the one rule
+    of ``bounds.lattice_shape`` (from the minimum corner, not past the maximum), at least 2 per axis."""
     bound = check_mesh_bound(bound)
-    if not voxel > 0:
-        raise ValueError(f"extract_mesh: voxel must be > 0, got {voxel}")
-    extent = bound[:, 1] - bound[:, 0]
-    shape = tuple(int(np.floor(e / voxel + 1e-6)) + 1 for e in extent)
+    shape = bounds.lattice_shape(bound, voxel, "extract_mesh")
     if min(shape) < 2:
         raise ValueError(f"extract_mesh: bound {bound.tolist()} is thinner than one voxel of {voxel} m on some axis")
     return shape

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from narutojax.bounds import check_bound
+from narutojax.bounds import check_bound, lattice_shape
 
 
 @struct.dataclass
@@ -44,11 +44,8 @@ def _concrete_bound(bound) -> np.ndarray:
 
 
 def grid_shape(bound, voxel: float) -> tuple[int, int, int]:
-    """Lattice size per axis for a bound (3, 2) and a voxel size -> (X, Y, Z)."""
-    if not (voxel > 0 and math.isfinite(voxel)):
-        raise ValueError(f"volumes: voxel must be a positive number, got {voxel!r}")
-    arr = _concrete_bound(bound)
-    return tuple(int(math.floor((hi - lo) / voxel + 1e-3)) + 1 for lo, hi in arr)
+    """Lattice size per axis for a bound (3, 2) and a voxel size -> (X, Y, Z) (``bounds.lattice_shape``)."""
+    return lattice_shape(_concrete_bound(bound), voxel, "volumes")
 
 
 def voxel_centres(bound, voxel: float) -> np.ndarray:
