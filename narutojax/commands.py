@@ -20,6 +20,7 @@ def register(sub, add_common) -> None:
     passive.add_argument("--preset", default="demo", choices=["replica", "mp3d", "demo", "debug"], help="config preset")
     passive.add_argument("--active-rays", dest="active_rays", action="store_true", default=None, help="active ray sampling on")
     passive.add_argument("--no-active-rays", dest="active_rays", action="store_false", help="active ray sampling off")
+    passive.add_argument("--tracking", action="store_true", help="Neural SLAM: track every frame's pose with the map frozen (tracking.enabled=true)")
     add_common(passive)
     HANDLERS["map"] = cmd_map
     _add_run_parser(sub, add_common)
@@ -56,8 +57,12 @@ def cmd_map(args) -> int:
     if args.steps < 1:
         raise ValueError(f"--steps must be >= 1, got {args.steps}")
     cfg = config_from_args(args, args.spec, args.preset)
+    if args.tracking:
+        from narutojax.config import override
+
+        cfg = override(cfg, ["tracking.enabled=true"])
     metrics = run_passive(cfg, args.trajectory, args.steps, args.out, active_rays=args.active_rays)
-    keys = ("accuracy_cm", "completion_cm", "completion_ratio", "mad_cm", "trajectory_length_m", "mapping_wall_s")
+    keys = ("accuracy_cm", "completion_cm", "completion_ratio", "mad_cm", "ate_rmse_cm", "ate_rmse_aligned_cm", "trajectory_length_m", "mapping_wall_s")
     print(json.dumps({k: metrics.get(k) for k in keys}, indent=2))
     return 0
 

@@ -27,7 +27,7 @@ class CameraConfig:
     far: float = 5.0  # far plane of ray sampling in metres
     max_depth: float = 10.0  # the sensor reads nothing beyond this range (depth 0)
     min_depth: float = 0.0  # returns closer than this are invalid (depth 0, no evidence; a real sensor's dead zone)
-    depth_noise_std: float = 0.0  # std of additive Gaussian depth noise in metres (0: none)
+    depth_noise_std: float = 0.0  # deprecated alias of noise.depth_std (an error if both are set)
     shading: bool = False  # multiply colour by a simple headlight Lambert term
 
     @property
@@ -189,6 +189,52 @@ class LoopConfig:
 
 
 @dataclass(frozen=True)
+class TrackingConfig:
+    enabled: bool = False  # track each frame's pose with the map frozen (Neural SLAM); False: the agent's pose is what it commanded
+    iters: int = 10  # Adam iterations per frame (Co-SLAM Replica: 10)
+    n_pixels: int = 1024  # pixels rendered per iteration (Co-SLAM: 1024)
+    pool_pixels: int = 2048  # pixels cast per tracked frame (each with its depth-edge stencil); every iteration draws n_pixels of the usable ones
+    lr_rot: float = 1e-3  # Adam learning rate of the rotation update (axis-angle, radians; Co-SLAM Replica 1e-3)
+    lr_trans: float = 1e-3  # Adam learning rate of the translation update (metres; Co-SLAM Replica 1e-3)
+    w_rgb: float = 5.0  # colour loss weight (Co-SLAM tracks with its training weights)
+    w_depth: float = 0.1  # depth loss weight
+    w_sdf: float = 1000.0  # SDF (band) loss weight
+    w_free: float = 10.0  # free-space loss weight
+    pivot: bool = True  # rotate about the centroid of the frame's observed points (ours: decouples rotation from translation for Adam's per-axis steps); False: about the camera centre (Co-SLAM)
+    keep_best: bool = True  # return the evaluated pose of lowest loss (Co-SLAM's tracking.best); False: the last iterate
+    border: int = 20  # pixels at the image border left out, at full resolution (Co-SLAM ignore_edge_W / ignore_edge_H)
+    edge_radius: int = 1  # depth-edge stencil: a pixel's 4 neighbours this many (downsampled) pixels away are cast with it
+    edge_jump: float = 0.1  # a pixel is near a depth edge (left out) when a neighbour's depth differs by more than this (metres) or is invalid
+    min_pixels: int = 64  # a frame with fewer usable pixels is not tracked (the prior pose is kept)
+    motion_prior: str = "command"  # initial pose: command (the commanded relative move composed onto the last estimate: odometry), velocity (Co-SLAM's constant velocity) or previous
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    translation_std: float = 0.0  # actuation noise: std (metres) of a Gaussian on each axis of each executed move's translation
+    rotation_std_deg: float = 0.0  # actuation noise: std (degrees) of a Gaussian on each axis of each executed move's rotation (axis-angle, camera frame)
+    depth_std: float = 0.0  # std (metres) of additive Gaussian noise on each depth return (camera.depth_noise_std: its deprecated alias)
+    depth_std_per_m: float = 0.0  # depth-proportional term (Kinect-like): the depth noise std grows by this many metres per metre of depth
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            check_std(f"noise.{f.name}", getattr(self, f.name))
+
+    @property
+    def moves(self) -> bool:
+        """Whether executed moves are perturbed (a translation or rotation std > 0)."""
+        return self.translation_std > 0 or self.rotation_std_deg > 0
+
+
+def check_std(name: str, value) -> None:
+    """Raise ValueError naming ``name`` unless ``value`` is a finite number >= 0 (a placeholder string passes)."""
+    if isinstance(value, str) and value == TRACED_PLACEHOLDER:
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+        raise ValueError(f"config field {name} must be a finite number >= 0, got {value!r}")
+
+
+@dataclass(frozen=True)
 class Config:
     name: str = "replica"  # preset name
     camera: CameraConfig = field(default_factory=CameraConfig)  # the RGB-D camera
@@ -196,6 +242,27 @@ class Config:
     mapping: MappingConfig = field(default_factory=MappingConfig)  # the neural map
     planning: PlanningConfig = field(default_factory=PlanningConfig)  # goals, E-RRT, motion
     loop: LoopConfig = field(default_factory=LoopConfig)  # the active loop
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)  # camera tracking (Neural SLAM)
+    noise: NoiseConfig = field(default_factory=NoiseConfig)  # actuation and depth noise of the simulator
+
+    def __post_init__(self):
+        check_std("camera.depth_noise_std", self.camera.depth_noise_std)
+        if _positive(self.camera.depth_noise_std) and _positive(self.noise.depth_std):
+            raise ValueError(
+                f"config fields camera.depth_noise_std ({self.camera.depth_noise_std}) and noise.depth_std ({self.noise.depth_std}) are both set; "
+                "camera.depth_noise_std is a deprecated alias of noise.depth_std: set only noise.depth_std"
+            )
+
+
+def _positive(value) -> bool:
+    return isinstance(value, (int, float)) and value > 0
+
+
+def depth_noise(config: Config) -> tuple[float, float]:
+    """The simulator's depth noise of ``config``: (std in metres, extra std per metre of depth);
+    ``noise.depth_std``, or its deprecated alias ``camera.depth_noise_std``."""
+    std = config.noise.depth_std if config.noise.depth_std > 0 else config.camera.depth_noise_std
+    return float(std), float(config.noise.depth_std_per_m)
 
 
 # ----------------------------------------------------------------------------- traced fields
@@ -216,7 +283,10 @@ TRACED_FIELDS: dict[str, tuple[str, ...]] = {
     ),
 }
 TRACED_PLACEHOLDER = "<traced>"  # what ``untraced`` puts in place of a traced value (a cache key, never a setting)
-_SECTION_CLASSES = {"camera": CameraConfig, "scene": SceneConfig, "mapping": MappingConfig, "planning": PlanningConfig, "loop": LoopConfig}
+_SECTION_CLASSES = {
+    "camera": CameraConfig, "scene": SceneConfig, "mapping": MappingConfig, "planning": PlanningConfig, "loop": LoopConfig,
+    "tracking": TrackingConfig, "noise": NoiseConfig,
+}
 
 
 def traced_values(config: Config) -> dict[str, dict[str, float]]:

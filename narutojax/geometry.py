@@ -159,3 +159,51 @@ def rotate_toward(r_from, r_to, max_angle):
     angle = quat_angle(q0, q1)
     t = jnp.where(angle > max_angle, max_angle / jnp.maximum(angle, 1e-12), 1.0)
     return quat_to_rotmat(slerp(q0, q1, t))
+
+
+# ----------------------------------------------------------------------------- tangent space
+
+
+def so3_exp(omega):
+    """Rotation matrix of an axis-angle vector (Rodrigues). omega: (3,) radians -> (3, 3).
+
+    Exact gradients at omega = 0 (second-order Taylor terms below 1e-8 rad^2)."""
+    omega = jnp.asarray(omega, jnp.float32)
+    theta2 = jnp.dot(omega, omega)
+    small = theta2 < 1e-8
+    safe2 = jnp.where(small, 1.0, theta2)
+    theta = jnp.sqrt(safe2)
+    a = jnp.where(small, 1.0 - theta2 / 6.0, jnp.sin(theta) / theta)
+    b = jnp.where(small, 0.5 - theta2 / 24.0, (1.0 - jnp.cos(theta)) / safe2)
+    wx, wy, wz = omega[0], omega[1], omega[2]
+    k = jnp.array([[0.0, -wz, wy], [wz, 0.0, -wx], [-wy, wx, 0.0]], jnp.float32)
+    return jnp.eye(3, dtype=jnp.float32) + a * k + b * (k @ k)
+
+
+def so3_log(r):
+    """Axis-angle vector of a rotation matrix. r: (3, 3) -> (3,) radians (angle in [0, pi])."""
+    q = rotmat_to_quat(r)
+    w = jnp.clip(q[0], -1.0, 1.0)
+    v = q[1:]
+    s = jnp.linalg.norm(v)
+    angle = 2.0 * jnp.arctan2(s, w)
+    scale = jnp.where(s < 1e-8, 2.0, angle / jnp.maximum(s, 1e-12))
+    return scale * v
+
+
+def pose_inverse(pose):
+    """Inverse of a rigid pose. pose: (4, 4) -> (4, 4)."""
+    rot = pose[:3, :3]
+    return pose_from(rot.T, -rot.T @ pose[:3, 3])
+
+
+def tangent_update(pose, xi, pivot=None):
+    """A pose moved in its tangent space: rotation R Exp(omega) (camera-frame axis-angle) about the
+    world point ``pivot`` (None: the camera centre), then translation + v (world).
+
+    pose: (4, 4), xi: (6,) = (omega (3,) rad, v (3,) m), pivot: (3,) or None -> (4, 4).
+    With a pivot p the centre moves to p + R Exp(omega) R^T (t - p) + v (the same rotation)."""
+    rot = pose[:3, :3]
+    turn = so3_exp(xi[:3])
+    centre = pose[:3, 3] if pivot is None else pivot + rot @ (turn @ (rot.T @ (pose[:3, 3] - pivot)))
+    return pose_from(rot @ turn, centre + xi[3:])

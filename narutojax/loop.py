@@ -8,6 +8,15 @@ callback, only the pixels the mapper uses, and only on the steps that use a fram
 refuses a move that would enter ground-truth geometry; the pose then stays and the planner is
 told (it replans). The state is one pytree, so a chunk of steps is one compiled ``scan``.
 
+Neural SLAM (``tracking.enabled``) and actuation noise (``noise``): the world's pose (``gt_pose``)
+lives on the simulator's side of the state; the agent's pose (``pose``) is what it commanded, or what
+it tracked. With tracking on, each step first casts a tracking frame at the true pose and tracks it
+against the frozen map (``mapping.tracking``) from the motion prior; keyframes, map updates and the
+planner then use the tracked pose. The commanded move is executed from the true pose with the
+noise of ``actuation.executed_move`` (drawn from the step's key) and refused by the simulator if it
+would enter GT geometry. With tracking off and no actuation noise the true pose is the agent's pose
+and the step is the same program as before both existed.
+
 The config's traced fields (``config.TRACED_FIELDS``: loss weights, learning rates, ...) ride in the
 state as data (``LoopState.knobs``), not as constants of the compiled code: loops of configs that
 differ only in them compile the same program, and a checkpoint carries them.
@@ -24,9 +33,11 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from narutojax.config import Config, traced_values
+from narutojax import actuation
+from narutojax.config import Config, depth_noise, traced_values
 from narutojax.mapping.frame import Frame
 from narutojax.mapping.mapper import METRIC_KEYS, Mapper, MapperState, make_mapper
+from narutojax.mapping.tracking import make_tracker, motion_prior
 from narutojax.observation import HostSimulator, Simulator, gt_move_free, observe_frame, stratified_pixels
 from narutojax.planning.volumes import Volumes, make_volumes, target_uncertainty
 
@@ -38,7 +49,9 @@ class LoopState:
     mapper: MapperState  # map parameters, optimiser states, keyframe database
     volumes: Volumes  # SDF / uncertainty volumes the planner reads (refreshed every map update)
     planner: Any  # planner state (goal, path, look-at queue, mode, unreachable mask)
-    pose: jax.Array  # (4, 4) camera-to-world pose of the agent
+    pose: jax.Array  # (4, 4) camera-to-world pose the agent believes (commanded, or tracked; the prior until this step tracks it)
+    gt_pose: jax.Array  # (4, 4) the true pose (the simulator's side: only the observation, the GT move check and the metrics read it)
+    prev_pose: jax.Array  # (4, 4) the agent's estimate one step before (the constant-velocity prior)
     key: jax.Array  # PRNG key
     step: jax.Array  # () int32 steps done
     gt_refusals: jax.Array  # () int32 moves the simulator refused (would have entered GT geometry)
@@ -54,7 +67,10 @@ def loop_knobs(config: Config) -> dict:
 class StepRecord:
     """What one step reports (stacked over a chunk by ``scan``)."""
 
-    pose: jax.Array  # (4, 4) pose after the step
+    pose: jax.Array  # (4, 4) pose after the step (as the agent believes it: commanded)
+    gt_pose: jax.Array  # (4, 4) true pose after the step (equal to ``pose`` without tracking and actuation noise)
+    tracked_pose: jax.Array  # (4, 4) the agent's estimate of the pose its step's frames were taken at (tracked, or the prior)
+    track_loss: jax.Array  # () tracking loss of the step's tracked pose (0 without tracking)
     action: jax.Array  # () int32 planner action of the step
     refused: jax.Array  # () bool the simulator refused the planned move
     uncertainty_sum: jax.Array  # () sum of sigma^2 over voxels near surfaces
@@ -71,6 +87,7 @@ class ActiveLoop:
     mapper: Mapper
     planner: Any
     host: Simulator  # the simulator observed through (``HostSimulator`` on a MuJoCo sensor)
+    tracker: Any  # ``mapping.tracking.Tracker`` when tracking.enabled, else None
     refresh_volumes: Callable  # (field params, mapping knobs) -> Volumes  [jitted]
     init: Callable  # (key, start_pose, knobs=None) -> (LoopState, first-frame metrics); knobs None: ``loop_knobs(config)``
     state_template: Callable  # (key, start_pose) -> LoopState of ShapeDtypeStructs
@@ -86,6 +103,8 @@ def simulator_for(config: Config, sensor) -> Simulator:
 
     miss = MISS_DEPTH if config.mapping.miss_free_space else 0.0
     sim = sensor if isinstance(sensor, Simulator) else HostSimulator(sensor, config.planning.agent_radius, miss, config.loop.egress_max_escape)
+    if isinstance(sim, HostSimulator) and tuple(getattr(sim.sensor, "depth_noise", ())) != depth_noise(config):
+        raise ValueError(f"make_loop: the sensor's depth noise {getattr(sim.sensor, 'depth_noise', None)} differs from the config's {depth_noise(config)}; build it with Sensor(scene, config.camera, depth_noise=config.depth_noise(config))")
     if sim.camera != config.camera:
         raise ValueError(f"make_loop: the simulator's camera {sim.camera} differs from config.camera {config.camera}; build the sensor with config.camera")
     return sim
@@ -114,6 +133,9 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
     planner = (planner_factory or make_planner)(config.planning, bound)
     refused = getattr(planner, "refused", None) or _replan_after_refusal
     n_total = mapper.camera.width * mapper.camera.height
+    tracking_on = config.tracking.enabled
+    tracker = make_tracker(config.tracking, config.camera, mapper.field, config.camera.far) if tracking_on else None
+    sim_side = tracking_on or config.noise.moves  # the true pose can differ from the agent's
 
     def refresh_volumes(params, knobs) -> Volumes:
         return make_volumes(
@@ -142,6 +164,8 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
             volumes=refresh_jit(mapper_state.params, knobs["mapping"]),
             planner=planner.init(start_pose),
             pose=start_pose,
+            gt_pose=start_pose,
+            prev_pose=start_pose,
             key=k_loop,
             step=jnp.int32(1),
             gt_refusals=jnp.int32(0),
@@ -165,14 +189,29 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
         frame = Frame(c2w=start_pose, pixel_index=jnp.zeros((n,), jnp.int32), rgb=jnp.zeros((n, 3)), depth=jnp.zeros((n,)))
         return jax.eval_shape(init_from_frame, key, start_pose, frame, loop_knobs(config))[0]
 
+    def track_step(state: LoopState, k_pix):
+        """The agent's pose for this step's frames: the prior, tracked against the frozen map (first step: known)."""
+        if not tracking_on:
+            return state.pose, jnp.zeros((), jnp.float32)
+        k_tpix, k_tobs, k_track = jax.random.split(jax.random.fold_in(k_pix, 1), 3)
+        stencil = tracker.pixels(k_tpix)
+        cast = observe_frame(host, state.gt_pose, stencil, k_tobs, timer="track_sim")
+        tracked, metrics = tracker.track_fn(state.mapper.params, tracker.frame_from(stencil, cast.rgb, cast.depth), state.pose, k_track)
+        first = state.step == 1  # the start pose is known
+        return jnp.where(first, state.pose, tracked), jnp.where(first, 0.0, metrics["loss"])
+
     def step(state: LoopState):
         key, k_pix, k_map, k_plan = jax.random.split(state.key, 4)
         t = state.step
+        pose, track_loss = track_step(state, k_pix)
         # only keyframe and map-update steps use a frame: the others cast nothing (same keys either way)
         used = (t % cfg.keyframe_every == 0) | (t % cfg.map_every == 0)
         n_pix = mapper.n_pixels
-        blank = Frame(c2w=state.pose, pixel_index=jnp.zeros((n_pix,), jnp.int32), rgb=jnp.zeros((n_pix, 3), jnp.float32), depth=jnp.zeros((n_pix,), jnp.float32))
-        frame = jax.lax.cond(used, lambda: frame_at(k_pix, state.pose), lambda: blank)
+        blank = Frame(c2w=pose, pixel_index=jnp.zeros((n_pix,), jnp.int32), rgb=jnp.zeros((n_pix, 3), jnp.float32), depth=jnp.zeros((n_pix,), jnp.float32))
+        if sim_side:  # observed at the true pose, mapped at the agent's
+            frame = jax.lax.cond(used, lambda: frame_at(k_pix, state.gt_pose).replace(c2w=pose), lambda: blank)
+        else:
+            frame = jax.lax.cond(used, lambda: frame_at(k_pix, state.pose), lambda: blank)
         mapper_state = jax.lax.cond(t % cfg.keyframe_every == 0, lambda s: mapper.add_keyframe(s, frame), lambda s: s, state.mapper)
         do_map = t % cfg.map_every == 0
 
@@ -184,15 +223,26 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
             return s, state.volumes, jnp.zeros((), jnp.float32), jnp.ones((), bool)
 
         mapper_state, volumes, loss, finite = jax.lax.cond(do_map, mapped, unmapped, mapper_state)
-        planner_state, next_pose, action = planner.step(state.planner, k_plan, volumes, state.pose)
-        free = gt_move_free(host, state.pose[:3, 3], next_pose[:3, 3])
-        next_pose = jnp.where(free, next_pose, state.pose)
+        planner_state, next_pose, action = planner.step(state.planner, k_plan, volumes, pose)
+        if sim_side:
+            executed = actuation.executed_move(jax.random.fold_in(k_plan, 1), state.gt_pose, pose, next_pose, config.noise)
+            free = gt_move_free(host, state.gt_pose[:3, 3], executed[:3, 3])
+            gt_next = jnp.where(free, executed, state.gt_pose)
+            believed = jnp.where(free, next_pose, pose)
+            prior = config.tracking.motion_prior if tracking_on else "command"
+            next_pose = believed if prior == "command" else motion_prior(prior, pose, state.prev_pose, pose, believed)
+        else:
+            free = gt_move_free(host, state.pose[:3, 3], next_pose[:3, 3])
+            next_pose = jnp.where(free, next_pose, state.pose)
+            gt_next = next_pose
         planner_state = jax.lax.cond(free, lambda p: p, refused, planner_state)
         new_state = LoopState(
             mapper=mapper_state,
             volumes=volumes,
             planner=planner_state,
             pose=next_pose,
+            gt_pose=gt_next,
+            prev_pose=pose,
             key=key,
             step=t + 1,
             gt_refusals=state.gt_refusals + (~free).astype(jnp.int32),
@@ -200,6 +250,9 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
         )
         record = StepRecord(
             pose=next_pose,
+            gt_pose=gt_next,
+            tracked_pose=pose,
+            track_loss=track_loss,
             action=jnp.asarray(action, jnp.int32),
             refused=~free,
             uncertainty_sum=jnp.sum(target_uncertainty(volumes, config.planning.surface_band)),
@@ -217,6 +270,7 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
         mapper=mapper,
         planner=planner,
         host=host,
+        tracker=tracker,
         refresh_volumes=refresh_jit,
         init=init,
         state_template=state_template,

@@ -109,12 +109,23 @@ class HostSimulator:
         return np.asarray(free, np.bool_)
 
 
-def observe_frame(sim: Simulator, c2w, pixel_index, key) -> Frame:
-    """Observe the given pixels of pose c2w (4, 4) through the host. pixel_index: (P,), key: PRNG key -> Frame."""
+def observe_frame(sim: Simulator, c2w, pixel_index, key, timer: str | None = None) -> Frame:
+    """Observe the given pixels of pose c2w (4, 4) through the host. pixel_index: (P,), key: PRNG key -> Frame.
+
+    timer: the name under which the simulator's ``seconds`` record this call (None: its own "sim"),
+    e.g. "track_sim" for the tracking frames."""
     n = pixel_index.shape[0]
     shapes = (jax.ShapeDtypeStruct((n, 3), jnp.float32), jax.ShapeDtypeStruct((n,), jnp.float32))
     data = jax.random.key_data(key) if jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key) else key
-    rgb, depth = io_callback(lambda p, i, k: sim.observe(p, i, k), shapes, c2w, pixel_index, data, ordered=False)
+
+    def observe(p, i, k):
+        out = sim.observe(p, i, k)
+        seconds = getattr(sim, "seconds", None)
+        if timer is not None and seconds and seconds.get("sim"):
+            seconds.setdefault(timer, []).append(seconds["sim"].pop())
+        return out
+
+    rgb, depth = io_callback(observe, shapes, c2w, pixel_index, data, ordered=False)
     return Frame(c2w=c2w, pixel_index=pixel_index, rgb=rgb, depth=depth)
 
 

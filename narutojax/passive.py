@@ -4,6 +4,12 @@ Frames are rendered along a given trajectory (a TUM / 4x4 pose file, or a built-
 lawn-mower scan of the free space) and mapped on the same schedule as the active loop: the first
 frame with ``first_frame_iters`` iterations, a keyframe every ``keyframe_every`` steps, a map update
 of ``map_iters`` iterations every ``map_every`` steps.
+
+Neural SLAM (``tracking.enabled``, ``narutojax map --tracking``): the trajectory is what the camera is
+commanded to do; the world executes each move with the actuation noise of ``noise`` (refused when it
+would enter GT geometry), every frame is tracked against the frozen map from the motion prior, and
+frames are mapped at the tracked poses (Co-SLAM's tracking rows of the paper's Table 2). Without
+tracking and actuation noise the poses are the trajectory's, as before.
 """
 
 from __future__ import annotations
@@ -17,10 +23,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from narutojax import scenes, trajectories
+from narutojax import actuation, scenes, trajectories
+from narutojax import config as config_module
 from narutojax.config import Config
 from narutojax.mapping.frame import MISS_DEPTH, Frame
 from narutojax.mapping.mapper import check_finite, make_mapper
+from narutojax.mapping.tracking import make_tracker, motion_prior
 from narutojax.observation import stratified_pixels
 from narutojax.scenes import orient
 from narutojax.sim import Sensor
@@ -40,25 +48,35 @@ def passive_poses(sensor, trajectory: str, steps: int) -> np.ndarray:
     return poses[:steps]
 
 
-def map_frames(config: Config, sensor, poses: np.ndarray, key, progress=None, on_frame=None):
+def map_frames(config: Config, sensor, poses: np.ndarray, key, progress=None, on_frame=None, trajectory: dict | None = None):
     """Map frames rendered at ``poses`` (T, 4, 4). -> (mapper, final MapperState, per-update losses).
 
-    progress(t, metrics) after each map update; on_frame(t, mapper, state) after each frame."""
+    progress(t, metrics) after each map update; on_frame(t, mapper, state) after each frame;
+    trajectory: a dict that receives "est" and "gt" (T, 4, 4) (the poses frames were mapped at and the
+    true ones; both ``poses`` without tracking and actuation noise) and "track_seconds" (per tracked frame)."""
     cfg = config.mapping
     steps = len(poses)
     mapper = make_mapper(cfg, config.camera, sensor.scene.bound, capacity=steps // cfg.keyframe_every + 1)
     k_init, k_pix, k_map = jax.random.split(key, 3)
     state = mapper.init(k_init)
     n_total = mapper.camera.width * mapper.camera.height
+    miss = MISS_DEPTH if cfg.miss_free_space else 0.0
+    tracker = make_tracker(config.tracking, config.camera, mapper.field, config.camera.far) if config.tracking.enabled else None
+    est, gt = np.array(poses, np.float32), np.array(poses, np.float32)
+    track_seconds = []
     losses = []
     for t in range(steps):
+        if t > 0 and (tracker is not None or config.noise.moves):
+            gt[t], est[t], seconds = _slam_pose(config, sensor, tracker, state.params, poses, gt, est, t, jax.random.fold_in(jax.random.fold_in(key, 7), t), miss)
+            if seconds is not None:
+                track_seconds.append(seconds)
         if not (t == 0 or t % cfg.keyframe_every == 0 or t % cfg.map_every == 0):  # a frame nobody uses is not cast
             if on_frame is not None:
                 on_frame(t, mapper, state)
             continue
         pixel_index = np.asarray(stratified_pixels(jax.random.fold_in(k_pix, t), n_total, mapper.n_pixels))
-        rgb, depth = sensor.render_pixels(poses[t], pixel_index, noise_seed=config.loop.seed * 1_000_003 + t, miss_depth=MISS_DEPTH if cfg.miss_free_space else 0.0)
-        frame = Frame(c2w=jnp.asarray(poses[t]), pixel_index=jnp.asarray(pixel_index), rgb=jnp.asarray(rgb), depth=jnp.asarray(depth))
+        rgb, depth = sensor.render_pixels(gt[t], pixel_index, noise_seed=config.loop.seed * 1_000_003 + t, miss_depth=miss)
+        frame = Frame(c2w=jnp.asarray(est[t]), pixel_index=jnp.asarray(pixel_index), rgb=jnp.asarray(rgb), depth=jnp.asarray(depth))
         k_t = jax.random.fold_in(k_map, t)
         if t == 0:
             state, metrics = mapper.first_frame(state, k_t, frame)
@@ -73,7 +91,31 @@ def map_frames(config: Config, sensor, poses: np.ndarray, key, progress=None, on
                 progress(t, metrics)
         if on_frame is not None:
             on_frame(t, mapper, state)
+    if trajectory is not None:
+        trajectory.update(est=est, gt=gt, track_seconds=track_seconds)
     return mapper, state, losses
+
+
+def _slam_pose(config: Config, sensor, tracker, params, commanded, gt, est, t: int, key, miss: float):
+    """Frame t's true pose (the commanded move executed with actuation noise from the last true pose,
+    refused into GT geometry) and the agent's estimate (tracked from the motion prior, or the prior).
+    -> (gt (4, 4), est (4, 4), tracking seconds or None)."""
+    k_move, k_pix, k_track = jax.random.split(key, 3)
+    executed = np.asarray(actuation.executed_move(k_move, jnp.asarray(gt[t - 1]), jnp.asarray(commanded[t - 1]), jnp.asarray(commanded[t]), config.noise))
+    refused = config.noise.moves and not sensor.segment_free(gt[t - 1][:3, 3], executed[:3, 3], config.planning.agent_radius)
+    true_pose = gt[t - 1] if refused else executed
+    target = commanded[t - 1] if refused else commanded[t]
+    kind = config.tracking.motion_prior if tracker is not None else "command"
+    prior = motion_prior(kind, jnp.asarray(est[t - 1]), jnp.asarray(est[max(t - 2, 0)]), jnp.asarray(commanded[t - 1]), jnp.asarray(target))
+    if tracker is None:
+        return true_pose, np.asarray(prior), None
+    stencil = np.asarray(tracker.pixels(k_pix))
+    rgb, depth = sensor.render_pixels(true_pose, stencil, noise_seed=[config.loop.seed, t, 1], miss_depth=miss)
+    frame = tracker.frame_from(jnp.asarray(stencil), jnp.asarray(rgb), jnp.asarray(depth))
+    start = time.perf_counter()
+    pose, _ = tracker.track(params, frame, prior, k_track)
+    pose = np.asarray(pose)
+    return true_pose, pose, time.perf_counter() - start
 
 
 def run_passive(config: Config, trajectory: str, steps: int, out_dir, active_rays: bool | None = None) -> dict:
@@ -94,9 +136,8 @@ def run_passive(config: Config, trajectory: str, steps: int, out_dir, active_ray
     out.mkdir(parents=True, exist_ok=True)
     scene = scenes.load(config.scene.spec, config.scene)
     C.save(config, out / "config.json", derived=orient.scene_record(scene))
-    sensor = Sensor(scene, config.camera)
+    sensor = Sensor(scene, config.camera, depth_noise=config_module.depth_noise(config))
     poses = passive_poses(sensor, trajectory, steps)
-    trajectories.write_tum(out / "trajectory.txt", poses)
     start = time.perf_counter()
     snapshots = {"steps": [], "ratio": [], "seconds": []}
     every = config.loop.snapshot_every
@@ -110,20 +151,31 @@ def run_passive(config: Config, trajectory: str, steps: int, out_dir, active_ray
             snapshots["ratio"].append(ratio)
             snapshots["seconds"].append(seconds)
 
-    mapper, state, losses = map_frames(config, sensor, poses, jax.random.PRNGKey(config.loop.seed), on_frame=on_frame)
+    slam: dict = {}
+    mapper, state, losses = map_frames(config, sensor, poses, jax.random.PRNGKey(config.loop.seed), on_frame=on_frame, trajectory=slam)
+    est, gt = slam["est"], slam["gt"]
+    for name, values in (("trajectory.txt", est), ("trajectory_est.txt", est), ("trajectory_gt.txt", gt)):
+        trajectories.write_tum(out / name, values)
     map_seconds = time.perf_counter() - start - sum(snapshots["seconds"])
     mesh, volumes = extract_outputs(mapper, state, config)
     mesh.export(out / "mesh.ply")
     uncertainty_file.save(out / "uncertainty.npz", mapper.field, state.params)
     save_slices(out / "slices.png", np.asarray(volumes.sdf), np.asarray(volumes.uncertainty), scene.bound, title=f"{scene.name} passive {trajectory}")
     _, sdf_m = map_queries(mapper.field, state.params, config.mapping.truncation)
-    metrics = evaluate(mesh, scene, poses, config.camera, cull=True, sdf_fn=sdf_m, n_points=config.loop.eval_points, seed=config.loop.seed)
+    metrics = evaluate(mesh, scene, est, config.camera, cull=True, sdf_fn=sdf_m, n_points=config.loop.eval_points, seed=config.loop.seed)
+    from narutojax.eval.trajectory_error import trajectory_metrics
+
+    metrics.update(trajectory_metrics(est, gt))
+    track_seconds = slam["track_seconds"][1:]  # the first call compiles
     metrics.update(
+        tracking=config.tracking.enabled,
+        tracking_ms_per_frame=1e3 * float(np.median(track_seconds)) if track_seconds else None,
+        noise=dataclasses.asdict(config.noise),
         mode="passive",
         trajectory=trajectory,
         steps=steps,
         active_rays=config.mapping.active_rays,
-        trajectory_length_m=trajectories.path_length(poses),
+        trajectory_length_m=trajectories.path_length(gt),
         mapping_wall_s=map_seconds,
         final_loss=losses[-1] if losses else None,
         scene=scene.name,

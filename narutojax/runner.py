@@ -4,7 +4,8 @@
 a tqdm progress bar, orbax checkpoints every ``loop.checkpoint_every`` steps, on Ctrl-C and at the
 end, exact resume from a run folder, mesh snapshots, and the run's files:
 config.json, mesh.ply, uncertainty.npz, trajectory.txt (TUM), trajectory.png, curves.png, slices.png,
-metrics.json and timing.json.
+metrics.json and timing.json; trajectory_est.txt (the agent's poses: commanded or tracked, as
+trajectory.txt) and trajectory_gt.txt (the true poses) beside them.
 """
 
 from __future__ import annotations
@@ -36,8 +37,9 @@ class RunResult:
     out_dir: Path | None
     metrics: dict
     timing: dict
-    poses: np.ndarray  # (T + 1, 4, 4) start pose then one per step
+    poses: np.ndarray  # (T + 1, 4, 4) start pose then one per step, as the agent believes them (commanded, or tracked)
     records: dict  # name -> (T, ...) arrays of the StepRecord fields
+    gt_poses: np.ndarray | None = None  # (T + 1, 4, 4) the true poses (equal to ``poses`` without tracking and actuation noise)
 
 
 def start_pose(sensor, seed: int, loop_cfg: C.LoopConfig | None = None, agent_radius: float = 0.05) -> np.ndarray:
@@ -179,7 +181,7 @@ def _cached_loop(config: C.Config, planner_factory):
             old = _LOOPS.pop(next(iter(_LOOPS)))
             old.host.sensor.close()
         scene = scenes.load(config.scene.spec, config.scene)
-        _LOOPS[key] = make_loop(config, Sensor(scene, config.camera), planner_factory)
+        _LOOPS[key] = make_loop(config, Sensor(scene, config.camera, depth_noise=C.depth_noise(config)), planner_factory)
     loop = _LOOPS[key]  # sensor noise comes from the loop's keys, so nothing on the host depends on the seed
     loop.host.seconds = {name: [] for name in loop.host.seconds}
     return loop
@@ -284,11 +286,21 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
             ckpt.save(done, state, _concat_records(parts))
             (ckpt.dir / "snapshots.json").write_text(json.dumps(snapshots))
     records = _concat_records(parts)
-    poses = np.concatenate([first_pose[None], records["pose"]]) if records else first_pose[None]
+    poses, gt_poses = run_poses(first_pose, records)
     if interrupted:
-        return RunResult(out, {"steps_done": done, "interrupted": True}, {}, poses, records)
-    metrics, timing = finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped, compile_seconds)
-    return RunResult(out, metrics, timing, poses, records)
+        return RunResult(out, {"steps_done": done, "interrupted": True}, {}, poses, records, gt_poses)
+    metrics, timing = finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped, compile_seconds, gt_poses)
+    return RunResult(out, metrics, timing, poses, records, gt_poses)
+
+
+def run_poses(first_pose: np.ndarray, records: dict) -> tuple[np.ndarray, np.ndarray]:
+    """The run's poses (T + 1, 4, 4) from its step records: the agent's estimates (the known start, then
+    each executed pose as tracked by the step that took frames there, the last one as commanded) and
+    the true ones. Without tracking the estimates are the commanded poses."""
+    if not records:
+        return first_pose[None], first_pose[None]
+    est = np.concatenate([first_pose[None], records["tracked_pose"][1:], records["pose"][-1:]])
+    return est, np.concatenate([first_pose[None], records["gt_pose"]])
 
 
 def compiled_chunk(loop, state, n_steps: int):
@@ -303,10 +315,13 @@ def compiled_chunk(loop, state, n_steps: int):
     return compiled, time.perf_counter() - t0
 
 
-def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped=None, compile_seconds=0.0):
+def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped=None, compile_seconds=0.0, gt_poses=None):
     """Final mesh, metrics, timing and figures of a finished run of ``config`` (stopped: where
     ``loop.stop_when_done`` ended it early, recorded as ``stopped_early``; loop_seconds: the chunks'
-    run time, compile_seconds: their ahead-of-time compile, 0 for a reused loop). -> (metrics, timing)."""
+    run time, compile_seconds: their ahead-of-time compile, 0 for a reused loop). poses: the agent's
+    (T + 1, 4, 4), the culling's cameras; gt_poses: the true ones (None: the same), on which path
+    length, collisions and exploration are measured. -> (metrics, timing)."""
+    from narutojax.eval.trajectory_error import trajectory_metrics
     from narutojax.eval.evaluate import evaluate
     from narutojax.eval.exploration import exploration_stats
     from narutojax.eval.report import to_json_ready
@@ -323,18 +338,19 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
     metrics = evaluate(mesh, scene, poses, config.camera, cull=True, sdf_fn=sdf_m, n_points=config.loop.eval_points, seed=config.loop.seed)
     eval_seconds = time.perf_counter() - t0
     steps = len(records["pose"])
+    gt_poses = poses if gt_poses is None else gt_poses
     metrics.update(
         scene=scene.name,
         seed=config.loop.seed,
         steps=steps,
-        trajectory_length_m=trajectories.path_length(poses),
-        gt_collisions=gt_collisions(sensor, poses, config.planning.agent_radius),
+        trajectory_length_m=trajectories.path_length(gt_poses),
+        gt_collisions=gt_collisions(sensor, gt_poses, config.planning.agent_radius),
         gt_refused_moves=int(np.sum(records["refused"])),
         actions={name: int(np.sum(records["action"] == i)) for i, name in enumerate(ACTION_NAMES)},
         final_uncertainty_sum=float(records["uncertainty_sum"][-1]),
         keyframes=int(state.mapper.keyframes.count),
-        outside_poses=outside_poses(sensor, poses),
-        exploration=exploration_stats(sensor, records["action"], poses),
+        outside_poses=outside_poses(sensor, gt_poses),
+        exploration=exploration_stats(sensor, records["action"], gt_poses),
         wall_time_s=time.perf_counter() - wall_start,
         peak_memory_gb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2,
     )
@@ -342,6 +358,8 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
     if summary is not None:
         metrics["planner"] = summary(state.planner)
     metrics["stopped_early"] = stopped
+    metrics.update(trajectory_metrics(poses, gt_poses))
+    metrics.update(tracking=config.tracking.enabled, noise=dataclasses.asdict(config.noise))
     timing = module_timing(loop, state, records)
     timing.update(
         init_and_first_frame_s=init_seconds,
@@ -358,8 +376,11 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
         np.savez(out / "records.npz", **records)
         uncertainty_file.save(out / "uncertainty.npz", loop.mapper.field, state.mapper.params)
         trajectories.write_tum(out / "trajectory.txt", poses)
+        trajectories.write_tum(out / "trajectory_est.txt", poses)
+        trajectories.write_tum(out / "trajectory_gt.txt", gt_poses)
         image, extent = floor_plan(sensor, resolution=0.03)
-        save_floor_plan(out / "trajectory.png", image, extent, title=f"{scene.name}: {steps} steps, {metrics['trajectory_length_m']:.1f} m", trajectory=poses[:, :3, 3])
+        title = f"{scene.name}: {steps} steps, {metrics['trajectory_length_m']:.1f} m, ATE {metrics['ate_rmse_cm']:.1f} cm"
+        save_floor_plan(out / "trajectory.png", image, extent, title=title, trajectory=gt_poses[:, :3, 3], estimate=poses[:, :3, 3])
         completion = snapshots if snapshots["steps"] else None
         save_curves(out / "curves.png", np.arange(1, steps + 1), records["uncertainty_sum"], completion, title=scene.name)
         save_slices(out / "slices.png", np.asarray(state.volumes.sdf), np.asarray(state.volumes.uncertainty), scene.bound, title=scene.name)
@@ -411,11 +432,25 @@ def module_timing(loop, state, records) -> dict:
     update = loop.mapper.update
     key = jax.random.PRNGKey(1)
     out["mapping_update_ms"] = median_ms(lambda: jax.block_until_ready(update(state.mapper, key, frame, cfg.map_iters, state.knobs["mapping"])[0].iteration), repeats=3)
+    if loop.tracker is not None:  # one frame's tracking (iters iterations) on the final map, and its cast
+        tframe = _tracking_frame(loop, state)
+        track = loop.tracker.track
+        out["tracking_ms_per_frame"] = median_ms(lambda: jax.block_until_ready(track(state.mapper.params, tframe, state.pose, key)[0]), repeats=3)
+        cast = host.get("track_sim", [])
+        out["tracking_sim_ms_per_frame"] = 1e3 * float(np.median(cast)) if cast else math.nan
+        out["tracking_frames"] = len(cast)
     out["volume_refresh_ms"] = median_ms(lambda: jax.block_until_ready(loop.refresh_volumes(state.mapper.params, state.knobs["mapping"]).sdf), repeats=3)
     planner_timing = getattr(loop.planner, "timing", None)
     if planner_timing is not None:
         out.update(planner_timing(state.planner, state.volumes, state.pose))
     return out
+
+
+def _tracking_frame(loop, state):
+    tracker = loop.tracker
+    stencil = np.asarray(tracker.pixels(jax.random.PRNGKey(2)))
+    rgb, depth = loop.host.sensor.render_pixels(np.asarray(state.gt_pose), stencil, miss_depth=loop.host.miss_depth)
+    return tracker.frame_from(jnp.asarray(stencil), jnp.asarray(rgb), jnp.asarray(depth))
 
 
 def _last_frame(loop, state):

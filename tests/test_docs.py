@@ -112,7 +112,7 @@ def test_every_config_field_has_a_comment():
             if not doc.comment:
                 missing.append(f"{cls.__name__}.{doc.name}")
     assert not missing, f"config fields without a '# comment': {', '.join(missing)}"
-    assert {s[1] for s in docs_gen.sections()} == {C.CameraConfig, C.SceneConfig, C.MappingConfig, C.PlanningConfig, C.LoopConfig}
+    assert {s[1] for s in docs_gen.sections()} == {C.CameraConfig, C.SceneConfig, C.MappingConfig, C.PlanningConfig, C.LoopConfig, C.TrackingConfig, C.NoiseConfig}
 
 
 def test_field_docs_reads_comments_types_and_defaults_from_source():

@@ -36,13 +36,17 @@ class RayHits:
 class Sensor:
     """Posed RGB-D camera and ground-truth queries on a Scene.
 
-    scene: the mesh; camera: intrinsics, image size (after ``downsample``), range and noise;
-    threads: ray-casting threads (one MjData each).
+    scene: the mesh; camera: intrinsics, image size (after ``downsample``) and range;
+    threads: ray-casting threads (one MjData each); depth_noise: (std m, std per m of depth) of the
+    returns' Gaussian noise (None: ``camera.depth_noise_std``, the deprecated alias).
     """
 
-    def __init__(self, scene: Scene, camera: CameraConfig | None = None, threads: int = 2, max_faces_per_geom: int = 1_000_000):
+    def __init__(self, scene: Scene, camera: CameraConfig | None = None, threads: int = 2, max_faces_per_geom: int = 1_000_000, depth_noise: tuple | None = None):
         self.scene = scene
         self.camera = camera or CameraConfig()
+        # (std in metres, extra std per metre of depth) of the returns' Gaussian noise (``config.depth_noise``);
+        # None: the camera's deprecated ``depth_noise_std``
+        self.depth_noise = (float(self.camera.depth_noise_std), 0.0) if depth_noise is None else tuple(float(v) for v in depth_noise)
         self.model = build_model(scene, max_faces_per_geom)
         self.threads = max(1, int(threads))
         self._datas = [mujoco.MjData(self.model) for _ in range(self.threads)]
@@ -140,9 +144,11 @@ class Sensor:
         hits = self.cast(c2w[:3, 3], dirs_cam @ c2w[:3, :3].T)
         depth = hits.depth
         miss = depth <= 0
-        if self.camera.depth_noise_std > 0:
+        std, per_m = self.depth_noise
+        if std > 0 or per_m > 0:
             rng = np.random.default_rng(noise_seed)
-            noisy = depth + rng.normal(0.0, self.camera.depth_noise_std, depth.shape).astype(np.float32)
+            draw = rng.normal(0.0, std, depth.shape) if per_m == 0 else rng.normal(0.0, 1.0, depth.shape) * (std + per_m * depth)
+            noisy = depth + draw.astype(np.float32)
             depth = np.where(depth > 0, np.maximum(noisy, 1e-3), 0.0).astype(np.float32)
         depth = np.where(~miss & (depth < self.camera.min_depth), 0.0, depth)
         depth = np.where(miss, np.float32(miss_depth), depth).astype(np.float32)

@@ -47,15 +47,18 @@ def save_rgbd(path, rgb: np.ndarray, depth: np.ndarray, title: str = "") -> None
     fig.savefig(path, dpi=100)
 
 
-def save_floor_plan(path, image: np.ndarray, extent, title: str = "", trajectory: np.ndarray | None = None) -> None:
-    """Write a floor plan PNG, optionally with a trajectory (T, 3) drawn on top."""
+def save_floor_plan(path, image: np.ndarray, extent, title: str = "", trajectory: np.ndarray | None = None, estimate: np.ndarray | None = None) -> None:
+    """Write a floor plan PNG, optionally with a trajectory (T, 3) drawn on top, and the agent's
+    estimate of it (T, 3; drawn dashed when it differs from the trajectory)."""
     from narutojax.viz.plots import new_figure
 
     fig = new_figure((8, 8 * (extent[3] - extent[2]) / max(extent[1] - extent[0], 1e-6) + 0.5))
     ax = fig.subplots()
     ax.imshow(image, extent=extent)
     if trajectory is not None and len(trajectory):
-        ax.plot(trajectory[:, 0], trajectory[:, 1], "-", color="crimson", lw=1.5, label="trajectory")
+        ax.plot(trajectory[:, 0], trajectory[:, 1], "-", color="crimson", lw=1.5, label="trajectory" if estimate is None else "trajectory (true)")
+        if estimate is not None and len(estimate) and not np.array_equal(estimate, trajectory):
+            ax.plot(estimate[:, 0], estimate[:, 1], "--", color="royalblue", lw=1.2, label="estimate")
         ax.plot(trajectory[0, 0], trajectory[0, 1], "o", color="lime", ms=8, label="start")
         ax.plot(trajectory[-1, 0], trajectory[-1, 1], "s", color="black", ms=7, label="end")
         ax.legend(loc="upper right")

@@ -1,0 +1,191 @@
+"""Camera tracking with the map frozen (Co-SLAM's tracker; the Neural SLAM rows of the paper's Table 2).
+
+The pose of a new frame is optimised against the frozen map: an update xi = (omega, v) in the pose's
+tangent space (``geometry.tangent_update``: rotation R Exp(omega) about the camera centre, camera-frame
+axis-angle in radians; translation t + v in metres), starting at 0 from the prior pose (the motion
+prior: ``motion_prior``). Each of ``iters`` iterations renders ``n_pixels`` rays drawn from the frame's
+usable pixels, sums Co-SLAM's tracking losses (its training terms without smoothness: rgb, depth, sdf
+band and free space with ``w_rgb`` / ``w_depth`` / ``w_sdf`` / ``w_free``), takes the gradient with
+respect to xi only and steps two Adams (``lr_rot`` on omega, ``lr_trans`` on v; torch's default betas
+(0.9, 0.999) and eps 1e-8, as Co-SLAM's torch.optim.Adam). With ``keep_best`` the evaluated pose of
+lowest loss is returned (Co-SLAM's ``tracking.best``); an iteration with a non-finite loss or gradient
+is skipped.
+
+Pixels: a tracked frame casts ``pool_pixels`` random pixels at least ``border`` (full-resolution)
+pixels inside the image, each with its 4-neighbour stencil ``edge_radius`` pixels away (5 pool rays;
+``pixels``). ``frame_from`` keeps a pixel only when it and its neighbours have a return and no
+neighbour's depth differs by more than ``edge_jump`` (pixels near depth edges and with invalid depth
+are left out: their depth becomes 0). A frame with fewer than ``min_pixels`` usable pixels keeps the
+prior pose.
+
+The hash encoding is differentiated with respect to the points here, so the tracker's field uses the
+XLA encoding (the native CPU kernel has no point gradient).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from narutojax import geometry
+from narutojax.config import CameraConfig, TrackingConfig
+from narutojax.mapping import losses
+from narutojax.mapping.field import Field
+from narutojax.mapping.frame import Frame, RayBatch, make_camera
+from narutojax.mapping.render import render_rays
+
+STENCIL = ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1))  # (du, dv) of a pixel's depth-edge stencil, centre first
+MOTION_PRIORS = ("command", "velocity", "previous")
+METRIC_KEYS = ("loss_init", "loss", "usable", "tracked")
+
+
+def check_tracking(cfg: TrackingConfig, camera_cfg: CameraConfig) -> int:
+    """Validate ``cfg`` for the camera; -> the border in downsampled pixels. ValueError names the field."""
+    for name in ("iters", "n_pixels", "pool_pixels", "edge_radius"):
+        if getattr(cfg, name) < 1:
+            raise ValueError(f"config field tracking.{name} must be >= 1, got {getattr(cfg, name)}")
+    if cfg.n_pixels > cfg.pool_pixels:
+        raise ValueError(f"config field tracking.n_pixels ({cfg.n_pixels}) must be <= tracking.pool_pixels ({cfg.pool_pixels})")
+    for name in ("lr_rot", "lr_trans", "w_rgb", "w_depth", "w_sdf", "w_free", "edge_jump"):
+        value = getattr(cfg, name)
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"config field tracking.{name} must be a finite number >= 0, got {value!r}")
+    if cfg.motion_prior not in MOTION_PRIORS:
+        raise ValueError(f"config field tracking.motion_prior must be one of {', '.join(MOTION_PRIORS)}, got {cfg.motion_prior!r}")
+    border = max(int(math.ceil(max(cfg.border, 0) / camera_cfg.downsample)), cfg.edge_radius)
+    camera = make_camera(camera_cfg)
+    if camera.width <= 2 * border or camera.height <= 2 * border:
+        raise ValueError(f"config field tracking.border ({cfg.border} px at full resolution) leaves no pixels of the {camera.width} x {camera.height} image")
+    return border
+
+
+@dataclass(frozen=True)
+class Tracker:
+    """Pure tracking functions of one configuration, camera and field (see ``make_tracker``)."""
+
+    cfg: TrackingConfig
+    field: Field  # the mapper's field on the XLA encoding
+    far: float  # sampling range (metres)
+    n_cast: int  # rays cast per tracked frame: 5 pool_pixels
+    pixels: Callable  # (key) -> (n_cast,) int32 stencil pixel indices, pool-major: [centres, +u, -u, +v, -v]
+    frame_from: Callable  # (pixel_index (n_cast,), rgb (n_cast, 3), depth (n_cast,)) -> Frame of pool_pixels (depth 0: left out)
+    track_fn: Callable  # (params, frame, init_pose, key) -> (pose, metrics)  [pure, not jitted]
+    track: Callable  # the same, jitted
+
+
+def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, far: float) -> Tracker:
+    """Build the tracker of ``cfg`` for frames of ``camera_cfg`` on the mapper's ``field`` (far: metres)."""
+    border = check_tracking(cfg, camera_cfg)
+    camera = make_camera(camera_cfg)
+    field = dataclasses.replace(field, hash_spec=dataclasses.replace(field.hash_spec, backend="xla"))
+    far = float(far)
+    pool, n = cfg.pool_pixels, cfg.n_pixels
+    width, height = camera.width, camera.height
+    rot_tx = optax.adam(cfg.lr_rot)
+    trans_tx = optax.adam(cfg.lr_trans)
+
+    def pixels(key) -> jax.Array:
+        k_u, k_v = jax.random.split(key)
+        u = jax.random.randint(k_u, (pool,), border, width - border, jnp.int32)
+        v = jax.random.randint(k_v, (pool,), border, height - border, jnp.int32)
+        r = cfg.edge_radius
+        return jnp.concatenate([(v + dv * r) * width + (u + du * r) for du, dv in STENCIL])
+
+    def frame_from(pixel_index, rgb, depth) -> Frame:
+        depth = jnp.asarray(depth, jnp.float32).reshape(len(STENCIL), pool)
+        centre = depth[0]
+        ok = jnp.all(jnp.isfinite(depth) & (depth > 0), axis=0) & jnp.all(jnp.abs(depth[1:] - centre[None]) <= cfg.edge_jump, axis=0)
+        return Frame(
+            c2w=jnp.eye(4, dtype=jnp.float32),
+            pixel_index=jnp.asarray(pixel_index, jnp.int32)[:pool],
+            rgb=jnp.asarray(rgb, jnp.float32)[:pool],
+            depth=jnp.where(ok, centre, 0.0),
+        )
+
+    def loss_fn(xi, params, key, init_pose, pivot, dirs_cam, rgb, depth):
+        pose = geometry.tangent_update(init_pose, xi, pivot)
+        origins, directions = geometry.rays_to_world(pose, dirs_cam)
+        rendered = render_rays(field, params, key, RayBatch(origins, directions, rgb, depth), far, geometry_in_sigma2=False)
+        return tracking_loss(cfg, field.cfg.truncation, rendered, rgb, depth)
+
+    def track_fn(params, frame: Frame, init_pose, key):
+        params = jax.lax.stop_gradient(params)
+        init_pose = jnp.asarray(init_pose, jnp.float32)
+        usable = losses.valid_depth(frame.depth)
+        n_usable = jnp.sum(usable)
+        uv = jnp.stack([frame.pixel_index % width, frame.pixel_index // width], axis=-1).astype(jnp.float32)
+        dirs_all = geometry.pixel_directions(uv, camera.intrinsics)  # (pool, 3)
+        p = jnp.where(n_usable > 0, usable / jnp.maximum(n_usable, 1), 1.0 / pool)
+        pivot = None
+        if cfg.pivot:  # the centroid of the usable pixels' points at the prior pose
+            cam_points = dirs_all * frame.depth[:, None]
+            centroid = jnp.sum(jnp.where(usable[:, None], cam_points, 0.0), axis=0) / jnp.maximum(n_usable, 1)
+            pivot = init_pose[:3, :3] @ centroid + init_pose[:3, 3]
+        value_and_grad = jax.value_and_grad(loss_fn)
+
+        def body(i, carry):
+            xi, rot_opt, trans_opt, best_xi, best_loss, first_loss = carry
+            k_sel, k_render = jax.random.split(jax.random.fold_in(key, i))
+            idx = jnp.arange(pool) if n == pool else jax.random.choice(k_sel, pool, (n,), replace=False, p=p)
+            loss, grad = value_and_grad(xi, params, k_render, init_pose, pivot, dirs_all[idx], frame.rgb[idx], frame.depth[idx])
+            finite = jnp.isfinite(loss) & jnp.all(jnp.isfinite(grad))
+            better = finite & (loss < best_loss)
+            best_xi = jnp.where(better, xi, best_xi)
+            best_loss = jnp.where(better, loss, best_loss)
+            first_loss = jnp.where(i == 0, loss, first_loss)
+            grad = jnp.where(finite, grad, 0.0)
+            up_rot, new_rot = rot_tx.update(grad[:3], rot_opt)
+            up_trans, new_trans = trans_tx.update(grad[3:], trans_opt)
+            new_xi = jnp.concatenate([xi[:3] + up_rot, xi[3:] + up_trans])
+            keep = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(finite, a, b), new, old)
+            return keep(new_xi, xi), keep(new_rot, rot_opt), keep(new_trans, trans_opt), best_xi, best_loss, first_loss
+
+        zero = jnp.zeros((6,), jnp.float32)
+        carry = (zero, rot_tx.init(zero[:3]), trans_tx.init(zero[3:]), zero, jnp.float32(jnp.inf), jnp.float32(jnp.nan))
+        xi, _, _, best_xi, best_loss, first_loss = jax.lax.fori_loop(0, cfg.iters, body, carry)
+        chosen = best_xi if cfg.keep_best else xi
+        tracked = n_usable >= cfg.min_pixels
+        pose = jnp.where(tracked, orthonormal(geometry.tangent_update(init_pose, chosen, pivot)), init_pose)
+        metrics = {"loss_init": first_loss, "loss": best_loss, "usable": n_usable.astype(jnp.float32) / pool, "tracked": tracked}
+        return pose, metrics
+
+    return Tracker(cfg=cfg, field=field, far=far, n_cast=len(STENCIL) * pool, pixels=pixels, frame_from=frame_from, track_fn=track_fn, track=jax.jit(track_fn))
+
+
+def tracking_loss(cfg: TrackingConfig, truncation, rendered, rgb, depth) -> jax.Array:
+    """Co-SLAM's tracking loss of a ray batch whose rays all count where depth is valid (the others: 0).
+
+    rendered: ``render.Rendered`` of N rays, rgb: (N, 3), depth: (N,) (0: left out) -> ()."""
+    valid = losses.valid_depth(depth)
+    n_valid = jnp.maximum(jnp.sum(valid), 1)
+    rgb_term = jnp.sum(jnp.where(valid[:, None], (rendered.rgb - rgb) ** 2, 0.0)) / (3 * n_valid)
+    depth_term = losses.depth_loss(rendered.depth, depth)
+    sdf_term, free_term = losses.sdf_losses(rendered.z, rendered.sdf, depth, truncation)
+    return cfg.w_rgb * rgb_term + cfg.w_depth * depth_term + cfg.w_sdf * sdf_term + cfg.w_free * free_term
+
+
+def orthonormal(pose) -> jax.Array:
+    """The pose with its rotation re-orthonormalised (through its quaternion). (4, 4) -> (4, 4)."""
+    return geometry.pose_from(geometry.quat_to_rotmat(geometry.rotmat_to_quat(pose[:3, :3])), pose[:3, 3])
+
+
+def motion_prior(kind: str, estimate, previous, commanded_from, commanded_to) -> jax.Array:
+    """The initial pose of the next frame's tracking (4, 4).
+
+    estimate: (4, 4) the latest estimate (tracked, or the prior when untracked), previous: (4, 4) the
+    estimate one frame before; commanded_from / commanded_to: (4, 4) the commanded poses of the move.
+    command: estimate inv(commanded_from) commanded_to (the commanded relative move, odometry);
+    velocity: (estimate inv(previous)) estimate (Co-SLAM's constant velocity); previous: estimate."""
+    if kind == "command":
+        return estimate @ geometry.pose_inverse(commanded_from) @ commanded_to
+    if kind == "velocity":
+        return (estimate @ geometry.pose_inverse(previous)) @ estimate
+    if kind == "previous":
+        return estimate
+    raise ValueError(f"config field tracking.motion_prior must be one of {', '.join(MOTION_PRIORS)}, got {kind!r}")

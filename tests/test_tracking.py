@@ -1,0 +1,165 @@
+"""Camera tracking (Neural SLAM), actuation / depth noise and trajectory errors."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from narutojax import actuation, geometry
+from narutojax import config as C
+from narutojax.eval.trajectory_error import align_se3, ate_rmse, relative_pose_error, trajectory_metrics
+from narutojax.mapping import tracking
+
+
+def _pose(rotvec, t):
+    out = np.eye(4)
+    out[:3, :3] = Rotation.from_rotvec(rotvec).as_matrix()
+    out[:3, 3] = t
+    return out
+
+
+# ----------------------------------------------------------------------------- tangent space
+
+
+@pytest.mark.parametrize("omega", [(0.0, 0.0, 0.0), (1e-5, -2e-5, 3e-6), (0.3, -0.2, 0.1), (2.0, 1.0, -0.5)])
+def test_so3_exp_and_log_match_scipy(omega):
+    omega = np.asarray(omega)
+    np.testing.assert_allclose(np.asarray(geometry.so3_exp(jnp.asarray(omega))), Rotation.from_rotvec(omega).as_matrix(), atol=2e-6)
+    rot = Rotation.from_rotvec(omega).as_matrix()
+    np.testing.assert_allclose(np.asarray(geometry.so3_log(jnp.asarray(rot))), omega, atol=2e-5)
+
+
+def test_so3_exp_gradient_at_zero_is_the_hat_map():
+    # d/d omega of Exp(omega) v at 0 is -[v]x: the Jacobian of omega x v
+    v = jnp.array([0.3, -1.2, 2.0])
+    jac = jax.jacobian(lambda w: geometry.so3_exp(w) @ v)(jnp.zeros(3))
+    np.testing.assert_allclose(np.asarray(jac), -np.asarray([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]]), atol=1e-6)
+
+
+def test_tangent_update_against_a_slow_reference():
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        pose = _pose(rng.normal(size=3), rng.normal(size=3))
+        xi = rng.normal(scale=0.2, size=6)
+        pivot = rng.normal(size=3)
+        ref = np.eye(4)
+        ref[:3, :3] = pose[:3, :3] @ Rotation.from_rotvec(xi[:3]).as_matrix()
+        ref[:3, 3] = pose[:3, 3] + xi[3:]
+        got = np.asarray(geometry.tangent_update(jnp.asarray(pose, jnp.float32), jnp.asarray(xi, jnp.float32)))
+        np.testing.assert_allclose(got, ref, atol=2e-5)
+        # about a pivot: the same rotation, the centre rotated about the pivot (world rotation R Exp R^T)
+        world = pose[:3, :3] @ Rotation.from_rotvec(xi[:3]).as_matrix() @ pose[:3, :3].T
+        ref[:3, 3] = pivot + world @ (pose[:3, 3] - pivot) + xi[3:]
+        got = np.asarray(geometry.tangent_update(jnp.asarray(pose, jnp.float32), jnp.asarray(xi, jnp.float32), jnp.asarray(pivot, jnp.float32)))
+        np.testing.assert_allclose(got, ref, atol=2e-5)
+    inv = np.asarray(geometry.pose_inverse(jnp.asarray(pose, jnp.float32)))
+    np.testing.assert_allclose(inv, np.linalg.inv(pose), atol=1e-5)
+
+
+def test_motion_priors():
+    a, b, c = _pose([0, 0, 0.1], [0, 0, 0]), _pose([0, 0, 0.2], [0.1, 0, 0]), _pose([0.05, 0, 0.3], [0.2, 0.1, 0])
+    est = _pose([0, 0.01, 0.2], [0.11, 0.0, 0.01])
+    j = lambda x: jnp.asarray(x, jnp.float32)
+    command = np.asarray(tracking.motion_prior("command", j(est), j(a), j(b), j(c)))
+    np.testing.assert_allclose(command, est @ np.linalg.inv(b) @ c, atol=1e-5)
+    velocity = np.asarray(tracking.motion_prior("velocity", j(b), j(a), j(b), j(c)))
+    np.testing.assert_allclose(velocity, b @ np.linalg.inv(a) @ b, atol=1e-5)
+    with pytest.raises(ValueError, match="tracking.motion_prior"):
+        tracking.motion_prior("psychic", j(a), j(a), j(a), j(a))
+
+
+# ----------------------------------------------------------------------------- noise
+
+
+def test_actuation_noise_comes_from_the_key():
+    noise = C.NoiseConfig(translation_std=0.01, rotation_std_deg=1.0)
+    true_pose, belief = jnp.asarray(_pose([0, 0, 0.5], [1, 2, 1]), jnp.float32), jnp.asarray(_pose([0, 0, 0.4], [1.1, 2, 1]), jnp.float32)
+    commanded = jnp.asarray(_pose([0, 0, 0.5], [1.15, 2.05, 1]), jnp.float32)
+    key = jax.random.PRNGKey(3)
+    a = actuation.executed_move(key, true_pose, belief, commanded, noise)
+    b = actuation.executed_move(key, true_pose, belief, commanded, noise)
+    c = actuation.executed_move(jax.random.PRNGKey(4), true_pose, belief, commanded, noise)
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert not np.array_equal(np.asarray(a), np.asarray(c))
+    exact = actuation.executed_move(key, true_pose, belief, commanded, C.NoiseConfig())
+    np.testing.assert_allclose(np.asarray(exact), np.asarray(true_pose @ geometry.pose_inverse(belief) @ commanded), atol=1e-6)
+    # a step that commands nothing executes exactly, noise or not
+    np.testing.assert_array_equal(np.asarray(actuation.executed_move(key, true_pose, belief, belief, noise)), np.asarray(true_pose))
+    # the statistics: per-axis stds as configured
+    draws = np.asarray(jax.vmap(lambda k: actuation.move_noise(k, noise))(jax.random.split(key, 4000)))
+    np.testing.assert_allclose(draws[:, :3].std(axis=0), np.radians(1.0), rtol=0.08)
+    np.testing.assert_allclose(draws[:, 3:].std(axis=0), 0.01, rtol=0.08)
+
+
+@pytest.mark.parametrize("field", ["translation_std", "rotation_std_deg", "depth_std", "depth_std_per_m"])
+@pytest.mark.parametrize("value", [-0.01, float("nan"), float("inf")])
+def test_a_bad_std_is_refused_naming_the_field(field, value):
+    with pytest.raises(ValueError, match=f"noise.{field}"):
+        C.NoiseConfig(**{field: value})
+    with pytest.raises(ValueError, match=f"noise.{field}"):
+        C.override(C.debug(), [f"noise.{field}={value}"])
+
+
+def test_depth_noise_alias():
+    cfg = C.override(C.debug(), ["camera.depth_noise_std=0.01"])
+    assert C.depth_noise(cfg) == (0.01, 0.0)
+    cfg = C.override(C.debug(), ["noise.depth_std=0.005", "noise.depth_std_per_m=0.002"])
+    assert C.depth_noise(cfg) == (0.005, 0.002)
+    with pytest.raises(ValueError, match="camera.depth_noise_std.*noise.depth_std.*both set"):
+        C.override(C.debug(), ["camera.depth_noise_std=0.01", "noise.depth_std=0.005"])
+    with pytest.raises(ValueError, match="camera.depth_noise_std"):
+        C.override(C.debug(), ["camera.depth_noise_std=-1"])
+
+
+def test_depth_noise_is_drawn_from_the_seed_and_grows_with_depth():
+    from narutojax import scenes
+    from narutojax.sim import Sensor
+
+    cfg = C.debug()
+    scene = scenes.load(cfg.scene.spec, cfg.scene)
+    clean = Sensor(scene, cfg.camera)
+    noisy = Sensor(scene, cfg.camera, depth_noise=(0.0, 0.02))
+    pose = np.asarray(geometry.look_at(np.asarray(scene.bound).mean(axis=1), np.asarray(scene.bound).mean(axis=1) + np.array([1.0, 0.0, 0.0])))
+    pixels = np.arange(0, clean.width * clean.height, 3)
+    _, d0 = clean.render_pixels(pose, pixels)
+    _, d1 = noisy.render_pixels(pose, pixels, noise_seed=[1, 2])
+    _, d2 = noisy.render_pixels(pose, pixels, noise_seed=[1, 2])
+    np.testing.assert_array_equal(d1, d2)
+    hit = d0 > 0
+    ratio = np.std((d1 - d0)[hit] / d0[hit])
+    assert ratio == pytest.approx(0.02, rel=0.15)
+
+
+# ----------------------------------------------------------------------------- trajectory errors
+
+
+def test_trajectory_errors_against_known_offsets():
+    rng = np.random.default_rng(1)
+    gt = np.stack([_pose(rng.normal(scale=0.5, size=3), rng.normal(size=3)) for _ in range(20)])
+    shifted = gt.copy()
+    shifted[:, :3, 3] += np.array([0.03, 0.0, -0.04])  # a constant 5 cm offset
+    assert ate_rmse(shifted, gt) == pytest.approx(0.05, rel=1e-9)
+    assert ate_rmse(shifted, gt, align=True) == pytest.approx(0.0, abs=1e-9)
+    rpe_t, rpe_r = relative_pose_error(gt, gt)
+    assert rpe_t == pytest.approx(0.0, abs=1e-9) and rpe_r == pytest.approx(0.0, abs=1e-6)
+    # a rigid motion of the whole estimate: aligned away exactly, RPE unchanged
+    motion = _pose([0.1, -0.2, 0.3], [1.0, -2.0, 0.5])
+    moved = np.einsum("ij,tjk->tik", motion, gt)
+    rot, t = align_se3(moved[:, :3, 3], gt[:, :3, 3])
+    np.testing.assert_allclose(rot, motion[:3, :3].T, atol=1e-9)
+    metrics = trajectory_metrics(moved, gt)
+    assert metrics["ate_rmse_aligned_cm"] == pytest.approx(0.0, abs=1e-6) and metrics["ate_rmse_cm"] > 10
+    assert metrics["rpe_trans_cm"] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_tracking_config_errors_name_the_field():
+    cam = C.debug().camera
+    with pytest.raises(ValueError, match="tracking.n_pixels"):
+        tracking.check_tracking(dataclasses.replace(C.TrackingConfig(), n_pixels=4096, pool_pixels=2048), cam)
+    with pytest.raises(ValueError, match="tracking.border"):
+        tracking.check_tracking(dataclasses.replace(C.TrackingConfig(), border=1000), cam)
+    with pytest.raises(ValueError, match="tracking.motion_prior"):
+        tracking.check_tracking(dataclasses.replace(C.TrackingConfig(), motion_prior="magic"), cam)
