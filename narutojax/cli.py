@@ -1,4 +1,4 @@
-"""Command line: ``narutojax run|demo|map|eval|scene|bench``.
+"""Command line: ``narutojax run|demo|map|eval|scene|bench|view``.
 
 Every command prints one clear line and exits non-zero on bad input (a missing dataset, a bad
 ``--set``), never a deep traceback.
@@ -30,6 +30,12 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="print named speed figures")
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.add_argument("--only", default="", help="comma list of groups: render, map, plan (default: all)")
+
+    view = sub.add_parser("view", help="serve an interactive 3D view of a run folder (the viewer extra)")
+    view.add_argument("run_dir", help="run folder (config.json, trajectory.txt; mesh.ply, snapshots/, records.npz, uncertainty.npz, metrics.json when present)")
+    view.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    view.add_argument("--port", type=int, default=8080, help="port (default 8080; taken: the next free one)")
+    view.add_argument("--step", type=int, default=None, help="the step slider's first position (default: the last step)")
 
     from narutojax import commands
 
@@ -83,6 +89,14 @@ def write_scene_mesh(scene, path) -> None:
     mesh.export(path)
 
 
+def cmd_view(args) -> int:
+    """narutojax view: serve a run folder's 3D view until Ctrl-C."""
+    from narutojax.viz.viewer import view_run
+
+    view_run(args.run_dir, host=args.host, port=args.port, step=args.step)
+    return 0
+
+
 def cmd_bench(args) -> int:
     """narutojax bench: print the named speed figures (JSON with --json)."""
     from narutojax import bench
@@ -106,15 +120,16 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     from narutojax import commands
     from narutojax.scenes import SceneError
+    from narutojax.viz.run_data import ViewerMissing
 
-    handlers = {"scene": cmd_scene, "bench": cmd_bench, **commands.HANDLERS}
+    handlers = {"scene": cmd_scene, "bench": cmd_bench, "view": cmd_view, **commands.HANDLERS}
     try:
         if args.command != "bench":  # bench measures compile times
             from narutojax import compile_cache
 
             compile_cache.enable()
         return int(handlers[args.command](args) or 0)
-    except (SceneError, ValueError, FileNotFoundError) as err:
+    except (SceneError, ValueError, FileNotFoundError, ViewerMissing) as err:
         print(f"narutojax {args.command}: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

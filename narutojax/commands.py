@@ -79,10 +79,12 @@ def _add_run_parser(sub, add_common) -> None:
     run.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument("--start", default=None, type=parse_start, metavar="X,Y,Z[,YAW]", help="start pose in metres (yaw in degrees about +z from +x); default: sampled from the seed")
+    _add_viewer_args(run)
     add_common(run)
     demo = sub.add_parser("demo", help="the demo preset on a built-in scene, then a summary")
     demo.add_argument("--out", default="runs/demo", help="run folder")
     demo.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_viewer_args(demo)
     add_common(demo)
     ev = sub.add_parser("eval", help="evaluate a finished run folder against its GT mesh")
     ev.add_argument("run_dir", help="run folder with mesh.ply, trajectory.txt and config.json")
@@ -93,6 +95,36 @@ def _add_run_parser(sub, add_common) -> None:
     ev.add_argument("--export-frame", default=None, choices=["input"], help="also write mesh_input.ply and trajectory_input.txt in the input mesh's own frame and units")
     add_common(ev)
     HANDLERS.update(run=cmd_run, demo=cmd_demo, eval=cmd_eval)
+
+
+def _add_viewer_args(parser) -> None:
+    parser.add_argument("--viewer", action="store_true", help="serve a live 3D view of the run, updated after each chunk (the viewer extra)")
+    parser.add_argument("--viewer-port", type=int, default=8080, help="port of the live view on 127.0.0.1 (default 8080; taken: the next free one)")
+
+
+def live_viewer(args):
+    """The LiveViewer that ``--viewer`` asks for (None without it); a clear error without the extra."""
+    if not getattr(args, "viewer", False):
+        return None
+    from narutojax.viz.viewer import LiveViewer
+
+    return LiveViewer(port=args.viewer_port)
+
+
+def keep_serving(viewer) -> None:
+    """After a ``--viewer`` run: keep the view up until Ctrl-C (nothing without a viewer)."""
+    if viewer is None:
+        return
+    import time
+
+    print(f"narutojax: the run is done; its view stays at {viewer.viewer.url} (Ctrl-C to stop)", flush=True)
+    try:
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        viewer.close()
 
 
 def export_input_frame(run_dir, recon, poses, to_world) -> None:
@@ -114,13 +146,16 @@ def cmd_run(args) -> int:
     """narutojax run: active reconstruction, one run per trial; prints a summary table."""
     cfg = config_from_args(args, args.spec, args.preset, ablation=args.ablation, steps=args.steps, seed=args.seed, trials=args.trials, start=args.start)
     out = args.out or f"runs/{args.spec.replace(':', '_').replace('/', '_')}"
-    results = run_trials(cfg, out, resume=args.resume, progress=not args.no_progress)
+    viewer = live_viewer(args)
+    results = run_trials(cfg, out, resume=args.resume, progress=not args.no_progress, viewer=viewer)
     print(summary_table(results))
+    keep_serving(viewer)
     return 0
 
 
-def run_trials(cfg, out: str, resume: bool = False, progress: bool = True) -> list:
-    """One run per trial (seeds seed .. seed + trials - 1), one after another; -> RunResults."""
+def run_trials(cfg, out: str, resume: bool = False, progress: bool = True, viewer=None) -> list:
+    """One run per trial (seeds seed .. seed + trials - 1), one after another (viewer: a live viewer
+    each shows in turn, or None); -> RunResults."""
     import dataclasses
     from pathlib import Path
 
@@ -131,7 +166,7 @@ def run_trials(cfg, out: str, resume: bool = False, progress: bool = True) -> li
     for trial in range(trials):
         trial_cfg = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, seed=cfg.loop.seed + trial, trials=1))
         folder = Path(out) if trials == 1 else Path(out) / f"trial_{trial}"
-        results.append(run(trial_cfg, folder, resume=resume, progress=progress))
+        results.append(run(trial_cfg, folder, resume=resume, progress=progress, viewer=viewer))
     return results
 
 
@@ -156,12 +191,16 @@ def cmd_demo(args) -> int:
     from narutojax.runner import run
 
     cfg = config_from_args(args, None, "demo")
-    result = run(cfg, args.out, progress=not args.no_progress)
+    viewer = live_viewer(args)
+    result = run(cfg, args.out, progress=not args.no_progress, viewer=viewer)
     print(summary_table([result]))
     timing = result.timing
     keys = ("sim_ms_per_frame", "mapping_update_ms", "planning_step_ms", "goal_search_ms", "rrt_plan_ms", "gt_collision_ms", "loop_ms_per_step")
     print("timing (ms): " + ", ".join(f"{k}={timing[k]:.1f}" for k in keys if k in timing))
+    if "viewer_s" in timing:
+        print(f"live viewer: {timing['viewer_s']:.2f} s of host time, {100 * timing['viewer_share']:.2f} % of the wall time")
     print(f"outputs in {args.out}: config.json mesh.ply uncertainty.npz trajectory.txt trajectory.png curves.png slices.png metrics.json timing.json records.npz")
+    keep_serving(viewer)
     return 0
 
 

@@ -187,13 +187,15 @@ def _cached_loop(config: C.Config, planner_factory):
     return loop
 
 
-def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = True, stop_after: int | None = None, planner_factory=None) -> RunResult:
+def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = True, stop_after: int | None = None, planner_factory=None, viewer=None) -> RunResult:
     """Run NARUTO active reconstruction with ``config``.
 
     out_dir: run folder (None: nothing is written, no checkpoints); resume: continue from the
     latest checkpoint in ``out_dir`` (its config.json must match); stop_after: stop (with a
     checkpoint) once this many steps are done, as an interruption would; planner_factory: a
-    planner variant for ``make_loop`` (None: the NARUTO planner). -> RunResult.
+    planner variant for ``make_loop`` (None: the NARUTO planner); viewer: a live viewer
+    (``viz.viewer.LiveViewer``: begin, update after each chunk, end), its host time timed into
+    timing.json ``viewer_s`` and ``viewer_share`` (of the wall time). -> RunResult.
     """
     from tqdm import tqdm
 
@@ -231,6 +233,9 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
         state, first_metrics = loop.init(key, jnp.asarray(first_pose), loop_knobs(config))
         check_finite(first_metrics, 0)
     init_seconds = time.perf_counter() - compile_start
+    viewer_seconds = _timed(viewer, "begin", out, first_pose, config)
+    if parts:  # resumed: the steps done so far
+        viewer_seconds += _timed(viewer, "update", int(state.step) - 1, parts[0], state)
     done = int(state.step) - 1
     bar = tqdm(total=steps, initial=done, disable=not progress, unit="step", dynamic_ncols=True)
     loop_seconds = compile_seconds = 0.0
@@ -267,6 +272,7 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
                 mesh.export(out / "snapshots" / f"mesh_{done:05d}.ply")
                 snapshots["steps"].append(done)
                 snapshots["ratio"].append(ratio)
+            viewer_seconds += _timed(viewer, "update", done, host, state)
             if ckpt is not None and config.loop.checkpoint_every and done % config.loop.checkpoint_every < chunk and done < steps:
                 ckpt.save(done, state, _concat_records(parts))
                 (ckpt.dir / "snapshots.json").write_text(json.dumps(snapshots))
@@ -290,6 +296,13 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
     if interrupted:
         return RunResult(out, {"steps_done": done, "interrupted": True}, {}, poses, records, gt_poses)
     metrics, timing = finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped, compile_seconds, gt_poses)
+    if viewer is not None:
+        viewer_seconds += _timed(viewer, "end", out)
+        timing.update(viewer_s=viewer_seconds, viewer_share=viewer_seconds / (time.perf_counter() - wall_start))
+        if out is not None:
+            from narutojax.eval.report import to_json_ready
+
+            (out / "timing.json").write_text(json.dumps(to_json_ready(timing), indent=2) + "\n")
     return RunResult(out, metrics, timing, poses, records, gt_poses)
 
 
@@ -301,6 +314,15 @@ def run_poses(first_pose: np.ndarray, records: dict) -> tuple[np.ndarray, np.nda
         return first_pose[None], first_pose[None]
     est = np.concatenate([first_pose[None], records["tracked_pose"][1:], records["pose"][-1:]])
     return est, np.concatenate([first_pose[None], records["gt_pose"]])
+
+
+def _timed(viewer, method: str, *args) -> float:
+    """Call ``viewer.<method>(*args)`` (nothing without a viewer). -> its host seconds."""
+    if viewer is None:
+        return 0.0
+    t0 = time.perf_counter()
+    getattr(viewer, method)(*args)
+    return time.perf_counter() - t0
 
 
 def compiled_chunk(loop, state, n_steps: int):
