@@ -50,7 +50,8 @@ def write_run(out: Path, spec: str = "procedural:room:0:open_ceiling") -> Path:
     shape = tuple(int(np.ceil((hi - lo) / voxel)) + 1 for lo, hi in bound)
     rng = np.random.default_rng(0)
     sigma2 = np.full(shape, 1.0, np.float32)
-    sigma2[:, :, : shape[2] // 2] = rng.uniform(0.01, 0.5, (shape[0], shape[1], shape[2] // 2))
+    observed = rng.random(shape) < 0.03  # a sparse set of observed vertices, not to hide the mesh
+    sigma2[observed] = rng.uniform(0.01, 0.5, int(observed.sum()))
     np.savez(out / "uncertainty.npz", sigma2=sigma2, origin=bound[:, 0].astype(np.float32), voxel=np.float32(voxel), initial_sigma2=np.float32(1.0))
     metrics = {"steps": STEPS, "completion_curve": {"steps": [SNAPSHOT_STEP, STEPS], "ratio": [45.0, 90.0]}}
     (out / "metrics.json").write_text(json.dumps(metrics))

@@ -29,6 +29,7 @@ CAMERA_RGB = (220, 30, 30)
 HISTORY_RGB = (90, 90, 90)
 STOP_RGB = (30, 120, 230)
 MAX_HISTORY_FRUSTUMS = 60
+STEP_AXIS = {"x": {"time": False}}  # uPlot reads x as time stamps unless told
 
 
 def require_viser():
@@ -86,7 +87,7 @@ class RunViewer:
         if data.uncertainty_sum is not None and len(data.uncertainty_sum) >= 2:
             series = (np.arange(1, len(data.uncertainty_sum) + 1, dtype=np.float64), np.asarray(data.uncertainty_sum, np.float64))
             if self.curves is None:
-                self.curves = gui.add_uplot(series, ({"label": "step"}, {"label": "uncertainty sum", "stroke": "#e0561e", "width": 2}), title="uncertainty sum near surfaces", aspect=1.6)
+                self.curves = gui.add_uplot(series, ({"label": "step"}, {"label": "uncertainty sum", "stroke": "#e0561e", "width": 2}), title="uncertainty sum near surfaces", aspect=1.6, scales=STEP_AXIS)
             else:
                 self.curves.data = series
         steps, ratio = data.completion.get("steps", []), data.completion.get("ratio", [])
@@ -94,7 +95,7 @@ class RunViewer:
             series = (np.asarray(steps, np.float64), np.asarray(ratio, np.float64))
             if self.completion_plot is None:
                 spec = ({"label": "step"}, {"label": "completion ratio (%)", "stroke": "#1e78e6", "width": 2, "points": {"show": True}})
-                self.completion_plot = gui.add_uplot(series, spec, title="completion ratio (%)", aspect=1.6)
+                self.completion_plot = gui.add_uplot(series, spec, title="completion ratio (%)", aspect=1.6, scales=STEP_AXIS)
             else:
                 self.completion_plot.data = series
 
@@ -147,7 +148,7 @@ class RunViewer:
             centre, extent = 0.5 * (lo + hi), max(float(np.max(hi[:2] - lo[:2])), 1.0)
         camera = self.server.initial_camera
         camera.look_at = tuple(centre)
-        camera.position = tuple(centre + np.array([0.0, -0.9 * extent, 1.1 * extent]))
+        camera.position = tuple(centre + np.array([0.0, -0.6 * extent, 0.85 * extent]))
         camera.up = (0.0, 0.0, 1.0)
 
     def _wxyz(self, pose: np.ndarray) -> np.ndarray:
