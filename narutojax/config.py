@@ -200,7 +200,7 @@ class TrackingConfig:
     w_depth: float = 0.1  # depth loss weight
     w_sdf: float = 1000.0  # SDF (band) loss weight
     w_free: float = 10.0  # free-space loss weight
-    pivot: bool = True  # rotate about the centroid of the frame's observed points (ours: decouples rotation from translation for Adam's per-axis steps); False: about the camera centre (Co-SLAM)
+    pivot: bool = False  # rotate about the centroid of the frame's observed points (ours; on a small map better from 3 cm / 2 deg in 100 iterations, worse in 10); False: about the camera centre (Co-SLAM)
     keep_best: bool = True  # return the evaluated pose of lowest loss (Co-SLAM's tracking.best); False: the last iterate
     border: int = 20  # pixels at the image border left out, at full resolution (Co-SLAM ignore_edge_W / ignore_edge_H)
     edge_radius: int = 1  # depth-edge stencil: a pixel's 4 neighbours this many (downsampled) pixels away are cast with it

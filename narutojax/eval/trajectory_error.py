@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 
 def align_se3(est: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -51,7 +52,7 @@ def relative_pose_error(est_poses: np.ndarray, gt_poses: np.ndarray) -> tuple[fl
     for i in range(len(est) - 1):
         err = _inverse(_inverse(gt[i]) @ gt[i + 1]) @ (_inverse(est[i]) @ est[i + 1])
         trans.append(np.sum(err[:3, 3] ** 2))
-        angles.append(np.degrees(np.arccos(np.clip((np.trace(err[:3, :3]) - 1.0) / 2.0, -1.0, 1.0))))
+        angles.append(np.degrees(Rotation.from_matrix(err[:3, :3]).magnitude()))  # not arccos of the trace: imprecise near 0
     return float(np.sqrt(np.mean(trans))), float(np.mean(angles))
 
 
