@@ -4,12 +4,14 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 STAMP_CLUSTER := $(VENV)/.installed-cluster
+STAMP_VIEWER := $(VENV)/.installed-viewer
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 SCENE ?= office0
 TRIALS ?= 1
 STEPS ?=
 OUT ?= runs
 
-.PHONY: install test test-integration lint bench clean demo replica mp3d
+.PHONY: install test test-integration test-browser lint bench clean demo replica mp3d
 
 $(STAMP): pyproject.toml setup.py narutojax/mapping/hashgrid_cpu.cc
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -20,7 +22,7 @@ $(STAMP): pyproject.toml setup.py narutojax/mapping/hashgrid_cpu.cc
 install: $(STAMP)
 
 test: $(STAMP)
-	$(PY) -m pytest -q -n 2 --dist loadgroup --durations=15 -m "not integration" tests
+	$(PY) -m pytest -q -n 2 --dist loadgroup --durations=15 -m "not integration and not browser" --ignore=tests/browser tests
 
 # the cluster extra (Ray) on top of the dev install, then the tests that start a local Ray cluster
 $(STAMP_CLUSTER): $(STAMP) pyproject.toml
@@ -29,6 +31,16 @@ $(STAMP_CLUSTER): $(STAMP) pyproject.toml
 
 test-integration: $(STAMP_CLUSTER)
 	$(PY) -m pytest -q -m integration --durations=5 tests/integration
+
+# the viewer extra (viser) on top of the dev install, Debian's chromium when missing, then the
+# headless-browser test of the run viewer (WebGL through SwiftShader; bounded: under 5 minutes)
+$(STAMP_VIEWER): $(STAMP) pyproject.toml
+	$(PY) -m pip install -q -e '.[dev,viewer]'
+	@touch $(STAMP_VIEWER)
+
+test-browser: $(STAMP_VIEWER)
+	@command -v chromium >/dev/null 2>&1 || { $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq chromium; }
+	timeout 300 $(PY) -m pytest -q -m browser --durations=5 tests/browser
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check narutojax tests experiments
