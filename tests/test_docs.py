@@ -71,6 +71,8 @@ DOCUMENTED_MODULES = [
     "narutojax.viz",
     "narutojax.viz.plots",
     "narutojax.viz.preview",
+    "narutojax.viz.run_data",
+    "narutojax.viz.viewer",
 ]
 
 

@@ -1,5 +1,6 @@
 """Every notebook executes headless (nbclient) on the tiny debug configuration."""
 
+import importlib.util
 from pathlib import Path
 
 import nbformat
@@ -29,3 +30,6 @@ def test_notebook_executes(path, tmp_path, monkeypatch):
     assert not errors
     images = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []) if "image/png" in o.get("data", {})]
     assert len(images) >= MIN_FIGURES[path.stem]  # the figures were drawn
+    if path.stem == "01_quickstart" and importlib.util.find_spec("viser") is not None:  # with the viewer extra: the inline 3D view
+        html = [o["data"]["text/html"] for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []) if "text/html" in o.get("data", {})]
+        assert any("<iframe" in h for h in html)
