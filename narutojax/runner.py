@@ -28,6 +28,7 @@ from narutojax.loop import loop_knobs, make_loop
 from narutojax.mapping.mapper import check_finite
 from narutojax.planning.protocol import ACTION_NAMES, action_name
 from narutojax.scenes import orient
+from narutojax.viz.run_data import planner_sample
 
 
 @dataclass(frozen=True)
@@ -233,6 +234,7 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
         state, first_metrics = loop.init(key, jnp.asarray(first_pose), loop_knobs(config))
         check_finite(first_metrics, 0)
     init_seconds = time.perf_counter() - compile_start
+    goals = []  # (step, viz.run_data.planner_sample) after each chunk run here: goals.npz
     viewer_seconds = _timed(viewer, "begin", out, first_pose, config)
     if parts:  # resumed: the steps done so far
         viewer_seconds += _timed(viewer, "update", int(state.step) - 1, parts[0], state)
@@ -272,6 +274,7 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
                 mesh.export(out / "snapshots" / f"mesh_{done:05d}.ply")
                 snapshots["steps"].append(done)
                 snapshots["ratio"].append(ratio)
+            goals.append((done, planner_sample(state.planner)))
             viewer_seconds += _timed(viewer, "update", done, host, state)
             if ckpt is not None and config.loop.checkpoint_every and done % config.loop.checkpoint_every < chunk and done < steps:
                 ckpt.save(done, state, _concat_records(parts))
@@ -296,6 +299,8 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
     if interrupted:
         return RunResult(out, {"steps_done": done, "interrupted": True}, {}, poses, records, gt_poses)
     metrics, timing = finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped, compile_seconds, gt_poses)
+    if out is not None and goals and goals[0][1] is not None:  # the viewer shows them (older folders lack them)
+        np.savez(out / "goals.npz", step=np.array([g[0] for g in goals]), **{k: np.stack([g[1][k] for g in goals]) for k in goals[0][1]})
     if viewer is not None:
         viewer_seconds += _timed(viewer, "end", out)
         timing.update(viewer_s=viewer_seconds, viewer_share=viewer_seconds / (time.perf_counter() - wall_start))

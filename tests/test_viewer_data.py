@@ -53,6 +53,29 @@ def test_uncertainty_points_are_the_observed_vertices(run_dir):
     assert colours.shape == (len(values), 3) and colours.dtype == np.uint8
 
 
+def test_the_goal_at_a_step_is_the_latest_sample(run_dir):
+    data = rd.load_run(run_dir)
+    assert data.goal_at(SNAPSHOT_STEP - 1) is None
+    at5 = data.goal_at(SNAPSHOT_STEP)
+    assert at5["goal"] is None and len(at5["targets"]) == 2  # NaN goal: none searched yet
+    at10 = data.goal_at(STEPS)
+    assert at10["step"] == STEPS and at10["goal"].shape == (3,) and at10["targets"].shape == (2, 3)
+
+
+def test_planner_sample_reads_goal_and_look_at_targets():
+    from types import SimpleNamespace
+
+    queue = SimpleNamespace(points=np.arange(12.0).reshape(4, 3), valid=np.array([True, False, True, False]))
+    sample = rd.planner_sample(SimpleNamespace(goal=np.ones(3), goal_index=np.int32(2), lookat=queue))
+    assert sample["goal"].tolist() == [1.0, 1.0, 1.0] and sample["targets"].shape == (4, 3) and sample["target_valid"].sum() == 2
+    assert np.all(np.isnan(rd.planner_sample(SimpleNamespace(goal=np.ones(3), goal_index=np.int32(-1), lookat=queue))["goal"]))
+    assert rd.planner_sample(SimpleNamespace()) is None and rd.planner_sample(None) is None
+    data = rd.RunData(poses=np.eye(4)[None])
+    data.add_goal(3, sample)
+    data.add_goal(6, sample)
+    assert data.goals["step"].tolist() == [3, 6] and data.goal_at(4)["step"] == 3
+
+
 def test_extend_grows_a_live_run():
     data = rd.RunData(poses=np.eye(4)[None], final=False)
     data.extend(np.repeat(np.eye(4)[None], 3, axis=0), np.array([0, 1, 1]), np.array([3.0, 2.0, 1.0]))

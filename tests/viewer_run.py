@@ -1,7 +1,8 @@
 """A small run folder for the viewer tests, written directly (no run): a real scene mesh (the
 procedural room without its ceiling, so that a view from above sees in) as mesh.ply, its half with
 x below the middle as the step-5 snapshot, a 10-step circle of poses looking at the room's centre
-(TUM), records with Observe steps, a sigma^2 grid and a completion curve."""
+(TUM), records with Observe steps, a sigma^2 grid, a completion curve and planner goals (none
+yet at step 5, one at step 10 with two valid look-at targets)."""
 
 from __future__ import annotations
 
@@ -53,6 +54,11 @@ def write_run(out: Path, spec: str = "procedural:room:0:open_ceiling") -> Path:
     observed = rng.random(shape) < 0.03  # a sparse set of observed vertices, not to hide the mesh
     sigma2[observed] = rng.uniform(0.01, 0.5, int(observed.sum()))
     np.savez(out / "uncertainty.npz", sigma2=sigma2, origin=bound[:, 0].astype(np.float32), voxel=np.float32(voxel), initial_sigma2=np.float32(1.0))
+    targets = np.stack([centre + [1.0, 0.5, -0.2], centre + [-1.0, 0.8, 0.1], centre + [0.0, 0.0, 0.0]]).astype(np.float32)
+    np.savez(
+        out / "goals.npz", step=np.array([SNAPSHOT_STEP, STEPS]), goal=np.stack([np.full(3, np.nan), centre + [0.5, -0.5, 0.0]]).astype(np.float32),
+        targets=np.stack([targets, targets]), target_valid=np.array([[True, True, False], [True, True, False]]),
+    )
     metrics = {"steps": STEPS, "completion_curve": {"steps": [SNAPSHOT_STEP, STEPS], "ratio": [45.0, 90.0]}}
     (out / "metrics.json").write_text(json.dumps(metrics))
     return out

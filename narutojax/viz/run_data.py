@@ -7,7 +7,8 @@ A run folder (SPEC section 8) gives: ``config.json`` (camera intrinsics for the 
 ``trajectory.txt`` (TUM, the poses (T + 1, 4, 4)), and when present ``records.npz`` (action,
 uncertainty_sum per step), ``mesh.ply`` (the final mesh, shown from step T on),
 ``snapshots/mesh_XXXXX.ply`` (the map at step XXXXX), ``uncertainty.npz`` (sigma^2 on the grid
-vertices) and ``metrics.json`` (its ``completion_curve``).
+vertices), ``metrics.json`` (its ``completion_curve``) and ``goals.npz`` (the planner's goal and
+look-at targets at the end of each chunk, ``planner_sample``).
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ class RunData:
     aspect: float = 4 / 3
     name: str = "run"
     final: bool = True
+    goals: dict | None = None  # goals.npz: step (C,), goal (C, 3) NaN before the first, targets (C, L, 3), target_valid (C, L)
 
     @property
     def steps(self) -> int:
@@ -60,6 +62,24 @@ class RunData:
         """The step of the mesh shown at step ``t``: the latest mesh at or before ``t`` (None: none yet)."""
         earlier = [s for s in self.meshes if s <= t]
         return max(earlier) if earlier else None
+
+    def goal_at(self, t: int) -> dict | None:
+        """The planner's goal and valid look-at targets last sampled at or before step ``t``
+        -> {"step", "goal" (3,) or None, "targets" (K, 3)}, or None without one."""
+        if not self.goals or len(self.goals["step"]) == 0:
+            return None
+        rows = np.flatnonzero(np.asarray(self.goals["step"]) <= t)
+        if len(rows) == 0:
+            return None
+        i = int(rows[-1])
+        goal = np.asarray(self.goals["goal"][i], np.float64)
+        targets = np.asarray(self.goals["targets"][i], np.float64)[np.asarray(self.goals["target_valid"][i], bool)]
+        return {"step": int(self.goals["step"][i]), "goal": goal if np.all(np.isfinite(goal)) else None, "targets": targets}
+
+    def add_goal(self, step: int, sample: dict) -> None:
+        """Append one ``planner_sample`` taken after step ``step``."""
+        rows = {"step": np.array([step]), **{k: np.asarray(v)[None] for k, v in sample.items()}}
+        self.goals = rows if not self.goals else {k: np.concatenate([self.goals[k], rows[k]]) for k in rows}
 
     def stops(self) -> tuple[np.ndarray, np.ndarray]:
         """The observe stops (``eval.exploration.observe_stops``): where the agent stood and turned.
@@ -124,10 +144,27 @@ def load_run(run_dir) -> RunData:
         from narutojax.mapping import uncertainty_file
 
         data.sigma2 = uncertainty_file.load(run_dir / "uncertainty.npz")
+    if (run_dir / "goals.npz").is_file():
+        with np.load(run_dir / "goals.npz") as goals:
+            data.goals = {k: goals[k] for k in goals.files}
     if (run_dir / "metrics.json").is_file():
         curve = json.loads((run_dir / "metrics.json").read_text()).get("completion_curve") or {}
         data.completion = {"steps": list(curve.get("steps", [])), "ratio": list(curve.get("ratio", []))}
     return data
+
+
+def planner_sample(planner_state) -> dict | None:
+    """The planner's current goal and look-at targets, from a state with ``goal`` (3,), ``goal_index``
+    () and ``lookat`` (an ``ObserveQueue``: points (L, 3), valid (L,)); None for a planner without them.
+    -> {"goal": (3,) float32, NaN before the first goal, "targets": (L, 3) float32, "target_valid": (L,) bool}."""
+    goal = getattr(planner_state, "goal", None)
+    lookat = getattr(planner_state, "lookat", None)
+    if goal is None or lookat is None:
+        return None
+    goal = np.asarray(goal, np.float32).reshape(3)
+    if int(np.asarray(getattr(planner_state, "goal_index", 0))) < 0:
+        goal = np.full(3, np.nan, np.float32)
+    return {"goal": goal, "targets": np.asarray(lookat.points, np.float32).reshape(-1, 3), "target_valid": np.asarray(lookat.valid, bool).reshape(-1)}
 
 
 def uncertainty_points(sigma2: dict, max_points: int = 30_000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

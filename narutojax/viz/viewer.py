@@ -4,7 +4,8 @@
 (``LiveViewer``, the runner's chunk hook) serves the run as it goes. One ``RunViewer`` draws a
 ``RunData`` (``narutojax.viz.run_data``): the mesh (the latest snapshot at or before the step, the
 final mesh from step T on), the trajectory up to the step, camera frustums along it and the camera at
-the step, the observe stops with their look directions, the observed grid vertices coloured by
+the step, the observe stops with their look directions, the planner's goal and look-at targets (as
+sampled after each chunk: ``goals.npz``), the observed grid vertices coloured by
 sigma^2 (log scale, viridis), and a step slider that scrubs them all; the uncertainty-sum and
 completion curves sit in the panel beside the view.
 
@@ -28,6 +29,8 @@ TRAJECTORY_RGB = (230, 90, 30)
 CAMERA_RGB = (220, 30, 30)
 HISTORY_RGB = (90, 90, 90)
 STOP_RGB = (30, 120, 230)
+GOAL_RGB = (20, 170, 60)
+TARGET_RGB = (200, 40, 200)
 MAX_HISTORY_FRUSTUMS = 60
 STEP_AXIS = {"x": {"time": False}}  # uPlot reads x as time stamps unless told
 
@@ -74,7 +77,7 @@ class RunViewer:
         gui = self.server.gui
         self.title = gui.add_markdown(f"**{self.data.name}**")
         self.slider = gui.add_slider("step", min=0, max=max(self.data.steps, 1), step=1, initial_value=self.data.steps if step is None else int(step))
-        self.show = {name: gui.add_checkbox(name, initial_value=True) for name in ("mesh", "trajectory", "cameras", "stops", "uncertainty")}
+        self.show = {name: gui.add_checkbox(name, initial_value=True) for name in ("mesh", "trajectory", "cameras", "stops", "goal", "uncertainty")}
         self.status = gui.add_markdown("")
         self.curves = None
         self.completion_plot = None
@@ -192,9 +195,20 @@ class RunViewer:
             else:
                 scene.add_point_cloud("/stops/points", np.zeros((0, 3), np.float32), STOP_RGB, visible=False)
                 scene.add_line_segments("/stops/look", np.zeros((0, 2, 3), np.float32), STOP_RGB, visible=False)
+            self._draw_goal(data.goal_at(t) if show["goal"] else None)
             if self._uncertainty is not None:
                 self._uncertainty.visible = show["uncertainty"]
             self.status.content = self._status(t, mesh_step, len(stops))
+
+    def _draw_goal(self, sample: dict | None) -> None:
+        scene = self.server.scene
+        goal = None if sample is None else sample["goal"]
+        targets = np.zeros((0, 3)) if sample is None else sample["targets"]
+        at = np.zeros((0, 3), np.float32) if goal is None else goal[None].astype(np.float32)
+        scene.add_point_cloud("/goal/point", at, GOAL_RGB, point_size=0.2, point_shape="diamond", visible=goal is not None)
+        scene.add_point_cloud("/goal/targets", targets.astype(np.float32), TARGET_RGB, point_size=0.1, point_shape="circle", visible=len(targets) > 0)
+        lines = np.stack([np.repeat(at, len(targets), axis=0), targets], axis=1).astype(np.float32) if goal is not None and len(targets) else np.zeros((0, 2, 3), np.float32)
+        scene.add_line_segments("/goal/look", lines, TARGET_RGB, thickness=0.008, visible=len(lines) > 0)
 
     def _status(self, t: int, mesh_step: int | None, n_stops: int) -> str:
         from narutojax.planning.protocol import action_name
@@ -207,6 +221,9 @@ class RunViewer:
             parts.append(f"uncertainty sum {data.uncertainty_sum[t - 1]:.4g}")
         parts.append(f"mesh of step {mesh_step}" if mesh_step is not None else "no mesh yet")
         parts.append(f"{n_stops} stops")
+        sample = data.goal_at(t)
+        if sample is not None and sample["goal"] is not None:
+            parts.append(f"goal {np.round(sample['goal'], 2).tolist()} (planned by step {sample['step']}), {len(sample['targets'])} look-at targets")
         return " · ".join(parts)
 
     def show_inline(self, height: int = 560):
@@ -283,6 +300,9 @@ class LiveViewer:
         data.extend(records["pose"], records.get("action"), records.get("uncertainty_sum"))
         if self.out_dir is not None:
             data.meshes.update(rd.snapshot_meshes(self.out_dir))
+        sample = rd.planner_sample(getattr(state, "planner", None))
+        if sample is not None:
+            data.add_goal(done, sample)
         volumes = getattr(state, "volumes", None)
         if volumes is not None:
             data.sigma2 = {"sigma2": np.asarray(volumes.uncertainty), "origin": np.asarray(volumes.origin), "voxel": float(volumes.voxel), "initial_sigma2": self._initial}
