@@ -28,7 +28,6 @@ import numpy as np
 from flax import struct
 
 from narutojax.config import PlanningConfig
-
 from narutojax.geometry import look_at
 
 from .motion import in_view
