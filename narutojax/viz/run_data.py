@@ -167,14 +167,17 @@ def planner_sample(planner_state) -> dict | None:
     return {"goal": goal, "targets": np.asarray(lookat.points, np.float32).reshape(-1, 3), "target_valid": np.asarray(lookat.valid, bool).reshape(-1)}
 
 
-def uncertainty_points(sigma2: dict, max_points: int = 30_000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """The grid vertices a ray with depth observed (sigma^2 off its initial value), at most
-    ``max_points`` of them (a seeded subsample). sigma2: an ``uncertainty.npz`` dict.
-    -> (points (N, 3) float32, sigma^2 (N,) float32)."""
+def uncertainty_points(sigma2: dict, max_points: int = 30_000, seed: int = 0, top_share: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """The grid vertices a ray with depth observed (sigma^2 off its initial value), the ``top_share``
+    of them with the largest sigma^2, at most ``max_points`` (a seeded subsample).
+    sigma2: an ``uncertainty.npz`` dict -> (points (N, 3) float32, sigma^2 (N,) float32)."""
     grid = np.asarray(sigma2["sigma2"], np.float32)
     initial = float(sigma2.get("initial_sigma2", np.nan))
     observed = np.abs(grid - initial) > 1e-4 * max(abs(initial), 1e-6) if np.isfinite(initial) else np.ones(grid.shape, bool)
     index = np.argwhere(observed)
+    if top_share < 1.0 and len(index):
+        values = grid[tuple(index.T)]
+        index = index[values >= np.quantile(values, 1.0 - max(top_share, 0.0))]
     if len(index) > max_points:
         index = index[np.sort(np.random.default_rng(seed).choice(len(index), max_points, replace=False))]
     points = np.asarray(sigma2["origin"], np.float32) + index.astype(np.float32) * np.float32(sigma2["voxel"])

@@ -60,6 +60,8 @@ class RunViewer:
         self._history: list = []  # (pose index, frustum handle)
         self._uncertainty = None
         self._sigma2_key = None
+        self._framed = data.sigma2 is not None  # pages framed on the scene's grid (a live run: once it comes)
+        self._last_steps = data.steps  # the slider follows a growing run while it stands at the last step
         self._build_gui(step)
         self.refresh()
 
@@ -78,12 +80,14 @@ class RunViewer:
         self.title = gui.add_markdown(f"**{self.data.name}**")
         self.slider = gui.add_slider("step", min=0, max=max(self.data.steps, 1), step=1, initial_value=self.data.steps if step is None else int(step))
         self.show = {name: gui.add_checkbox(name, initial_value=True) for name in ("mesh", "trajectory", "cameras", "stops", "goal", "uncertainty")}
+        self.top = gui.add_slider("most uncertain (%)", min=1, max=100, step=1, initial_value=10, hint="the share of the observed grid vertices shown: those with the largest sigma^2")
         self.status = gui.add_markdown("")
         self.curves = None
         self.completion_plot = None
         self.slider.on_update(lambda _: self.set_step(int(self.slider.value)))
         for box in self.show.values():
             box.on_update(lambda _: self.set_step(int(self.slider.value)))
+        self.top.on_update(lambda _: self.refresh(uncertainty=True))
 
     def _update_curves(self) -> None:
         data, gui = self.data, self.server.gui
@@ -105,6 +109,8 @@ class RunViewer:
     def replace_data(self, data: rd.RunData) -> None:
         """Show another RunData (a new trial, the finished folder): drop the old meshes and cameras, redraw."""
         with self.lock:
+            if data.steps < self._last_steps:  # a new run: follow it from its start
+                self._last_steps = 0
             for handle in list(self._meshes.values()) + [h for _, h in self._history]:
                 handle.remove()
             self._meshes, self._history, self._sigma2_key = {}, [], None
@@ -115,12 +121,15 @@ class RunViewer:
             self.title.content = f"**{data.name}**"
             self.refresh()
 
-    def refresh(self) -> None:
+    def refresh(self, uncertainty: bool = False) -> None:
         """Redraw after ``data`` changed (a new chunk, the finished run): slider range, camera
-        history, uncertainty points, curves, then the scene at the slider's step."""
+        history, uncertainty points (also when ``uncertainty``), curves, then the scene at the slider's
+        step (the last step when the slider stood at the last one)."""
         with self.lock:
             data = self.data
-            follow = int(self.slider.value) >= int(self.slider.max)
+            follow = int(self.slider.value) >= self._last_steps
+            if uncertainty:
+                self._sigma2_key = None
             self.slider.max = max(data.steps, 1)
             self._set_initial_camera()
             every = max(1, int(np.ceil(data.steps / MAX_HISTORY_FRUSTUMS)))
@@ -129,15 +138,16 @@ class RunViewer:
                 handle = self.server.scene.add_camera_frustum(f"/cameras/{i:05d}", fov=data.fov, aspect=data.aspect, scale=0.12, thickness=0.006, color=HISTORY_RGB, wxyz=self._wxyz(pose), position=pose[:3, 3])
                 self._history.append((i, handle))
             if data.sigma2 is not None and self._sigma2_key != id(data.sigma2):
-                points, values = rd.uncertainty_points(data.sigma2)
+                points, values = rd.uncertainty_points(data.sigma2, top_share=float(self.top.value) / 100.0)
                 self._sigma2_key = id(data.sigma2)
                 if self._uncertainty is not None:
                     self._uncertainty.remove()
                     self._uncertainty = None
                 if len(points):
                     voxel = float(data.sigma2["voxel"])
-                    self._uncertainty = self.server.scene.add_point_cloud("/uncertainty", points, rd.colour_map(values), point_size=0.35 * voxel, point_shape="circle")
+                    self._uncertainty = self.server.scene.add_point_cloud("/uncertainty", points, rd.colour_map(values), point_size=0.3 * voxel, point_shape="circle")
             self._update_curves()
+            self._last_steps = data.steps
             self.set_step(data.steps if follow else min(int(self.slider.value), data.steps))
 
     def _set_initial_camera(self) -> None:
@@ -149,10 +159,13 @@ class RunViewer:
             lo = np.asarray(self.data.sigma2["origin"], np.float64)
             hi = lo + (shape - 1) * float(self.data.sigma2["voxel"])
             centre, extent = 0.5 * (lo + hi), max(float(np.max(hi[:2] - lo[:2])), 1.0)
+        position = centre + np.array([0.0, -0.6 * extent, 0.85 * extent])
         camera = self.server.initial_camera
-        camera.look_at = tuple(centre)
-        camera.position = tuple(centre + np.array([0.0, -0.6 * extent, 0.85 * extent]))
-        camera.up = (0.0, 0.0, 1.0)
+        camera.look_at, camera.position, camera.up = tuple(centre), tuple(position), (0.0, 0.0, 1.0)
+        if self.data.sigma2 is not None and not self._framed:  # a live run's grid came: frame the open pages once
+            self._framed = True
+            for client in self.server.get_clients().values():
+                client.camera.look_at, client.camera.position = tuple(centre), tuple(position)
 
     def _wxyz(self, pose: np.ndarray) -> np.ndarray:
         return self._tf.SO3.from_matrix(np.asarray(pose[:3, :3], np.float64)).wxyz
