@@ -165,7 +165,9 @@ class RunViewer:
         if self.data.sigma2 is not None and not self._framed:  # a live run's grid came: frame the open pages once
             self._framed = True
             for client in self.server.get_clients().values():
-                client.camera.look_at, client.camera.position = tuple(centre), tuple(position)
+                client.camera.position = tuple(position)  # first: setting it moves look_at along
+                client.camera.look_at = tuple(centre)
+                client.camera.up_direction = (0.0, 0.0, 1.0)
 
     def _wxyz(self, pose: np.ndarray) -> np.ndarray:
         return self._tf.SO3.from_matrix(np.asarray(pose[:3, :3], np.float64)).wxyz
