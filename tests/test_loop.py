@@ -18,10 +18,29 @@ def tiny(steps: int = 20) -> C.Config:
     return dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, steps=steps, chunk=10, checkpoint_every=10, eval_points=5000))
 
 
+class HookRecorder:
+    """A stand-in for the live viewer (viz.viewer.LiveViewer): notes the runner's calls."""
+
+    def __init__(self):
+        self.calls = []
+
+    def begin(self, out_dir, first_pose, config):
+        self.calls.append(("begin", np.asarray(first_pose).shape))
+
+    def update(self, done, records, state):
+        self.calls.append(("update", done, len(records["pose"])))
+
+    def end(self, out_dir):
+        self.calls.append(("end",))
+
+
+HOOK = HookRecorder()
+
+
 @pytest.fixture(scope="module")
 def uninterrupted(tmp_path_factory):
     out = tmp_path_factory.mktemp("full")
-    return out, run(tiny(), out, progress=False)
+    return out, run(tiny(), out, progress=False, viewer=HOOK)
 
 
 def test_run_writes_every_output(uninterrupted):
@@ -49,6 +68,20 @@ def test_run_writes_every_output(uninterrupted):
     assert timing["loop_compile_s"] >= 0.0 and timing["loop_s"] > 0 and timing["loop_ms_per_step"] == pytest.approx(1e3 * timing["loop_s"] / 20)
     ex = metrics["exploration"]
     assert ex["observe_share"] == pytest.approx(metrics["actions"]["observe"] / 20) and ex["stops"] >= 0
+
+
+def test_the_viewer_hook_runs_after_each_chunk_and_is_timed(uninterrupted):
+    out, result = uninterrupted
+    assert HOOK.calls == [("begin", (4, 4)), ("update", 10, 10), ("update", 20, 10), ("end",)]
+    timing = json.loads((out / "timing.json").read_text())
+    assert timing["viewer_s"] >= 0 and 0 <= timing["viewer_share"] < 0.05 and timing == pytest.approx(result.timing)
+    goals = np.load(out / "goals.npz")  # the planner's goal and look-at targets after each chunk
+    assert goals["step"].tolist() == [10, 20] and goals["goal"].shape == (2, 3) and goals["targets"].shape[:2] == goals["target_valid"].shape
+    from narutojax.viz.run_data import load_run
+
+    data = load_run(out)  # what `narutojax view` reads, from a real run folder
+    assert data.steps == 20 and 20 in data.meshes and data.sigma2 is not None and len(data.uncertainty_sum) == 20
+    assert data.goal_at(20)["step"] == 20
 
 
 def test_uncertainty_file_holds_the_grid(uninterrupted):
