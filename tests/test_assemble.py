@@ -75,7 +75,7 @@ def test_cli_run_applies_the_overrides_once(monkeypatch):
     monkeypatch.setattr(C, "override", counting)
     captured = {}
 
-    def fake_trials(cfg, out, resume=False, progress=True):
+    def fake_trials(cfg, out, resume=False, progress=True, **kwargs):
         captured["cfg"] = cfg
         return []
 
@@ -106,7 +106,7 @@ def test_cli_start_flag_sets_loop_start_and_rejects_bad_values(monkeypatch, caps
     import narutojax.commands as commands
 
     seen = {}
-    monkeypatch.setattr(commands, "run_trials", lambda cfg, out, resume=False, progress=True: seen.setdefault("cfg", cfg) and [])
+    monkeypatch.setattr(commands, "run_trials", lambda cfg, out, resume=False, progress=True, **kwargs: seen.setdefault("cfg", cfg) and [])
     monkeypatch.setattr(commands, "summary_table", lambda results: "")
     args = _args(["run", "procedural:room", "--start", "1.5,2.0,1.2,90"])
     commands.cmd_run(args)

@@ -73,7 +73,7 @@ def test_planner_sample_reads_goal_and_look_at_targets():
     data = rd.RunData(poses=np.eye(4)[None])
     data.add_goal(3, sample)
     data.add_goal(6, sample)
-    assert data.goals["step"].tolist() == [3, 6] and data.goal_at(4)["step"] == 3
+    assert data.goal_records["step"].tolist() == [3, 6] and data.goal_at(4)["step"] == 3
 
 
 def test_extend_grows_a_live_run():

@@ -51,7 +51,7 @@ class RunData:
     aspect: float = 4 / 3
     name: str = "run"
     final: bool = True
-    goals: dict | None = None  # goals.npz: step (C,), goal (C, 3) NaN before the first, targets (C, L, 3), target_valid (C, L)
+    goal_records: dict | None = None  # goals.npz: step (C,), goal (C, 3) NaN before the first, targets (C, L, 3), target_valid (C, L)
 
     @property
     def steps(self) -> int:
@@ -66,20 +66,20 @@ class RunData:
     def goal_at(self, t: int) -> dict | None:
         """The planner's goal and valid look-at targets last sampled at or before step ``t``
         -> {"step", "goal" (3,) or None, "targets" (K, 3)}, or None without one."""
-        if not self.goals or len(self.goals["step"]) == 0:
+        if not self.goal_records or len(self.goal_records["step"]) == 0:
             return None
-        rows = np.flatnonzero(np.asarray(self.goals["step"]) <= t)
+        rows = np.flatnonzero(np.asarray(self.goal_records["step"]) <= t)
         if len(rows) == 0:
             return None
         i = int(rows[-1])
-        goal = np.asarray(self.goals["goal"][i], np.float64)
-        targets = np.asarray(self.goals["targets"][i], np.float64)[np.asarray(self.goals["target_valid"][i], bool)]
-        return {"step": int(self.goals["step"][i]), "goal": goal if np.all(np.isfinite(goal)) else None, "targets": targets}
+        goal = np.asarray(self.goal_records["goal"][i], np.float64)
+        targets = np.asarray(self.goal_records["targets"][i], np.float64)[np.asarray(self.goal_records["target_valid"][i], bool)]
+        return {"step": int(self.goal_records["step"][i]), "goal": goal if np.all(np.isfinite(goal)) else None, "targets": targets}
 
     def add_goal(self, step: int, sample: dict) -> None:
         """Append one ``planner_sample`` taken after step ``step``."""
         rows = {"step": np.array([step]), **{k: np.asarray(v)[None] for k, v in sample.items()}}
-        self.goals = rows if not self.goals else {k: np.concatenate([self.goals[k], rows[k]]) for k in rows}
+        self.goal_records = rows if not self.goal_records else {k: np.concatenate([self.goal_records[k], rows[k]]) for k in rows}
 
     def stops(self) -> tuple[np.ndarray, np.ndarray]:
         """The observe stops (``eval.exploration.observe_stops``): where the agent stood and turned.
@@ -146,7 +146,7 @@ def load_run(run_dir) -> RunData:
         data.sigma2 = uncertainty_file.load(run_dir / "uncertainty.npz")
     if (run_dir / "goals.npz").is_file():
         with np.load(run_dir / "goals.npz") as goals:
-            data.goals = {k: goals[k] for k in goals.files}
+            data.goal_records = {k: goals[k] for k in goals.files}
     if (run_dir / "metrics.json").is_file():
         curve = json.loads((run_dir / "metrics.json").read_text()).get("completion_curve") or {}
         data.completion = {"steps": list(curve.get("steps", [])), "ratio": list(curve.get("ratio", []))}
