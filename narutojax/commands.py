@@ -115,16 +115,9 @@ def keep_serving(viewer) -> None:
     """After a ``--viewer`` run: keep the view up until Ctrl-C (nothing without a viewer)."""
     if viewer is None:
         return
-    import time
+    from narutojax.viz.viewer import serve_until_interrupt
 
-    print(f"narutojax: the run is done; its view stays at {viewer.viewer.url} (Ctrl-C to stop)", flush=True)
-    try:
-        while True:
-            time.sleep(1.0)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        viewer.close()
+    serve_until_interrupt(f"narutojax: the run is done; its view stays at {viewer.viewer.url} (Ctrl-C to stop)", viewer.close)
 
 
 def export_input_frame(run_dir, recon, poses, to_world) -> None:

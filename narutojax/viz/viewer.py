@@ -268,15 +268,20 @@ def view_run(run_dir, host: str = "127.0.0.1", port: int = 8080, step: int | Non
     require_viser()
     viewer = RunViewer(rd.load_run(run_dir), host=host, port=port, step=step)
     if block:
-        print(f"narutojax view: {run_dir} at {viewer.url} (Ctrl-C to stop)", flush=True)
-        try:
-            while True:
-                time.sleep(1.0)
-        except KeyboardInterrupt:
-            pass
-        finally:
-            viewer.close()
+        serve_until_interrupt(f"narutojax view: {run_dir} at {viewer.url} (Ctrl-C to stop)", viewer.close)
     return viewer
+
+
+def serve_until_interrupt(message: str, close) -> None:
+    """Print ``message``, keep the process (and the viewer's server threads) up until Ctrl-C, then call ``close()``."""
+    print(message, flush=True)
+    try:
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        close()
 
 
 class LiveViewer:
