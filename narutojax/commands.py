@@ -12,10 +12,11 @@ HANDLERS: dict = {}
 
 def register(sub, add_common) -> None:
     """Add this module's sub-commands to the CLI's sub-parser set."""
-    passive = sub.add_parser("map", help="passive mapping along a trajectory (the tracking-disabled baseline)")
-    passive.add_argument("spec", help="scene spec")
-    passive.add_argument("--trajectory", default="orbit", help="orbit, lawnmower, or a TUM / 4x4 pose file")
-    passive.add_argument("--steps", type=int, default=400, help="frames to map")
+    passive = sub.add_parser("map", help="passive mapping along a trajectory (the tracking-disabled baseline), or of a recorded RGB-D sequence")
+    passive.add_argument("spec", nargs="?", default=None, help="scene spec (not with --sequence)")
+    passive.add_argument("--sequence", default=None, metavar="DIR", help="map a recorded RGB-D sequence instead of a scene: a TUM RGB-D folder or NICE-SLAM Replica frames (narutojax.sequences)")
+    passive.add_argument("--trajectory", default=None, help="orbit (default), lawnmower, or a TUM / 4x4 pose file (not with --sequence)")
+    passive.add_argument("--steps", type=int, default=None, help="frames to map (default: 400; a sequence's: all)")
     passive.add_argument("--out", required=True, help="output folder")
     passive.add_argument("--preset", default="demo", choices=["replica", "mp3d", "demo", "debug"], help="config preset")
     passive.add_argument("--active-rays", dest="active_rays", action="store_true", default=None, help="active ray sampling on")
@@ -51,18 +52,26 @@ def parse_start(text: str) -> tuple:
 
 
 def cmd_map(args) -> int:
-    """narutojax map: passive mapping along a trajectory; prints the metrics."""
-    from narutojax.passive import run_passive
+    """narutojax map: passive mapping along a trajectory, or of a recorded sequence; prints the metrics."""
+    from narutojax.passive import run_passive, run_sequence
 
-    if args.steps < 1:
+    if args.steps is not None and args.steps < 1:
         raise ValueError(f"--steps must be >= 1, got {args.steps}")
+    if (args.spec is None) == (args.sequence is None):
+        raise ValueError("give a scene spec or --sequence DIR (one of them)")
+    if args.sequence is not None and args.trajectory is not None:
+        raise ValueError("--trajectory is for a scene; a sequence brings its own poses")
     cfg = config_from_args(args, args.spec, args.preset)
     if args.tracking:
         from narutojax.config import override
 
         cfg = override(cfg, ["tracking.enabled=true"])
-    metrics = run_passive(cfg, args.trajectory, args.steps, args.out, active_rays=args.active_rays)
-    keys = ("accuracy_cm", "completion_cm", "completion_ratio", "mad_cm", "ate_rmse_cm", "ate_rmse_aligned_cm", "trajectory_length_m", "mapping_wall_s")
+    if args.sequence is not None:
+        metrics = run_sequence(cfg, args.sequence, args.out, steps=args.steps, active_rays=args.active_rays)
+        keys = ("ate_rmse_cm", "ate_rmse_aligned_cm", "rpe_trans_cm", "rpe_rot_deg", "trajectory_length_m", "mapping_wall_s", "steps", "mesh_metrics")
+    else:
+        metrics = run_passive(cfg, args.trajectory or "orbit", 400 if args.steps is None else args.steps, args.out, active_rays=args.active_rays)
+        keys = ("accuracy_cm", "completion_cm", "completion_ratio", "mad_cm", "ate_rmse_cm", "ate_rmse_aligned_cm", "trajectory_length_m", "mapping_wall_s")
     print(json.dumps({k: metrics.get(k) for k in keys}, indent=2))
     return 0
 

@@ -29,6 +29,7 @@ class CameraConfig:
     min_depth: float = 0.0  # returns closer than this are invalid (depth 0, no evidence; a real sensor's dead zone)
     depth_noise_std: float = 0.0  # deprecated alias of noise.depth_std (an error if both are set)
     shading: bool = False  # multiply colour by a simple headlight Lambert term
+    depth_scale: float = 0.0  # depth PNG units per metre of a recorded sequence (narutojax map --sequence); 0: the folder's intrinsics file, else the layout's (TUM 5000, Replica 6553.5)
 
     @property
     def image_width(self) -> int:

@@ -10,6 +10,10 @@ commanded to do; the world executes each move with the actuation noise of ``nois
 would enter GT geometry), every frame is tracked against the frozen map from the motion prior, and
 frames are mapped at the tracked poses (Co-SLAM's tracking rows of the paper's Table 2). Without
 tracking and actuation noise the poses are the trajectory's, as before.
+
+Recorded RGB-D sequences (``narutojax map --sequence DIR``, ``run_sequence``): the same schedule on
+the frames of a TUM RGB-D or NICE-SLAM Replica folder (``narutojax.sequences``), through the frame
+source that ``map_frames`` takes instead of a Sensor.
 """
 
 from __future__ import annotations
@@ -48,15 +52,38 @@ def passive_poses(sensor, trajectory: str, steps: int) -> np.ndarray:
     return poses[:steps]
 
 
+class SensorFrames:
+    """The frame source of a simulated scene: frames rendered by a ``Sensor`` at the given pose.
+
+    A frame source has ``bound`` (3, 2) (the mapping bound), ``recorded`` (False: the true pose of a
+    frame is the commanded move executed, ``_slam_pose``; True: it is the given pose, and ``pixels``
+    returns the recording's, as ``sequences.SequenceFrames``) and
+    ``pixels(t, c2w, pixel_index, noise_seed, miss_depth) -> rgb (P, 3), depth (P,)``."""
+
+    recorded = False
+
+    def __init__(self, sensor: Sensor):
+        self.sensor = sensor
+        self.bound = sensor.scene.bound
+
+    def pixels(self, t: int, c2w, pixel_index, noise_seed=None, miss_depth: float = 0.0):
+        """``Sensor.render_pixels`` at c2w (4, 4) (t is not needed)."""
+        return self.sensor.render_pixels(c2w, pixel_index, noise_seed=noise_seed, miss_depth=miss_depth)
+
+
 def map_frames(config: Config, sensor, poses: np.ndarray, key, progress=None, on_frame=None, trajectory: dict | None = None):
     """Map frames rendered at ``poses`` (T, 4, 4). -> (mapper, final MapperState, per-update losses).
 
-    progress(t, metrics) after each map update; on_frame(t, mapper, state) after each frame;
-    trajectory: a dict that receives "est" and "gt" (T, 4, 4) (the poses frames were mapped at and the
-    true ones; both ``poses`` without tracking and actuation noise) and "track_seconds" (per tracked frame)."""
+    sensor: a ``Sensor`` or a frame source (``SensorFrames``; a recorded sequence's
+    ``sequences.SequenceFrames``, whose ``poses`` are its GT poses, or the first pose repeated when
+    it has none and every later one is tracked). progress(t, metrics) after each map update;
+    on_frame(t, mapper, state) after each frame; trajectory: a dict that receives "est" and "gt"
+    (T, 4, 4) (the poses frames were mapped at and the true ones; both ``poses`` without tracking and
+    actuation noise) and "track_seconds" (per tracked frame)."""
+    source = sensor if hasattr(sensor, "recorded") else SensorFrames(sensor)
     cfg = config.mapping
     steps = len(poses)
-    mapper = make_mapper(cfg, config.camera, sensor.scene.bound, capacity=steps // cfg.keyframe_every + 1)
+    mapper = make_mapper(cfg, config.camera, source.bound, capacity=steps // cfg.keyframe_every + 1)
     k_init, k_pix, k_map = jax.random.split(key, 3)
     state = mapper.init(k_init)
     n_total = mapper.camera.width * mapper.camera.height
@@ -67,7 +94,7 @@ def map_frames(config: Config, sensor, poses: np.ndarray, key, progress=None, on
     losses = []
     for t in range(steps):
         if t > 0 and (tracker is not None or config.noise.moves):
-            gt[t], est[t], seconds = _slam_pose(config, sensor, tracker, state.params, poses, gt, est, t, jax.random.fold_in(jax.random.fold_in(key, 7), t), miss)
+            gt[t], est[t], seconds = _slam_pose(config, source, tracker, state.params, poses, gt, est, t, jax.random.fold_in(jax.random.fold_in(key, 7), t), miss)
             if seconds is not None:
                 track_seconds.append(seconds)
         if not (t == 0 or t % cfg.keyframe_every == 0 or t % cfg.map_every == 0):  # a frame nobody uses is not cast
@@ -75,7 +102,7 @@ def map_frames(config: Config, sensor, poses: np.ndarray, key, progress=None, on
                 on_frame(t, mapper, state)
             continue
         pixel_index = np.asarray(stratified_pixels(jax.random.fold_in(k_pix, t), n_total, mapper.n_pixels))
-        rgb, depth = sensor.render_pixels(gt[t], pixel_index, noise_seed=config.loop.seed * 1_000_003 + t, miss_depth=miss)
+        rgb, depth = source.pixels(t, gt[t], pixel_index, noise_seed=config.loop.seed * 1_000_003 + t, miss_depth=miss)
         frame = Frame(c2w=jnp.asarray(est[t]), pixel_index=jnp.asarray(pixel_index), rgb=jnp.asarray(rgb), depth=jnp.asarray(depth))
         k_t = jax.random.fold_in(k_map, t)
         if t == 0:
@@ -96,21 +123,24 @@ def map_frames(config: Config, sensor, poses: np.ndarray, key, progress=None, on
     return mapper, state, losses
 
 
-def _slam_pose(config: Config, sensor, tracker, params, commanded, gt, est, t: int, key, miss: float):
+def _slam_pose(config: Config, source, tracker, params, commanded, gt, est, t: int, key, miss: float):
     """Frame t's true pose (the commanded move executed with actuation noise from the last true pose,
-    refused into GT geometry) and the agent's estimate (tracked from the motion prior, or the prior).
-    -> (gt (4, 4), est (4, 4), tracking seconds or None)."""
+    refused into GT geometry; a recorded frame's: the given one) and the agent's estimate (tracked
+    from the motion prior, or the prior). -> (gt (4, 4), est (4, 4), tracking seconds or None)."""
     k_move, k_pix, k_track = jax.random.split(key, 3)
-    executed = np.asarray(actuation.executed_move(k_move, jnp.asarray(gt[t - 1]), jnp.asarray(commanded[t - 1]), jnp.asarray(commanded[t]), config.noise))
-    refused = config.noise.moves and not sensor.segment_free(gt[t - 1][:3, 3], executed[:3, 3], config.planning.agent_radius)
-    true_pose = gt[t - 1] if refused else executed
-    target = commanded[t - 1] if refused else commanded[t]
+    if source.recorded:
+        true_pose, target = gt[t], commanded[t]
+    else:
+        executed = np.asarray(actuation.executed_move(k_move, jnp.asarray(gt[t - 1]), jnp.asarray(commanded[t - 1]), jnp.asarray(commanded[t]), config.noise))
+        refused = config.noise.moves and not source.sensor.segment_free(gt[t - 1][:3, 3], executed[:3, 3], config.planning.agent_radius)
+        true_pose = gt[t - 1] if refused else executed
+        target = commanded[t - 1] if refused else commanded[t]
     kind = config.tracking.motion_prior if tracker is not None else "command"
     prior = motion_prior(kind, jnp.asarray(est[t - 1]), jnp.asarray(est[max(t - 2, 0)]), jnp.asarray(commanded[t - 1]), jnp.asarray(target))
     if tracker is None:
         return true_pose, np.asarray(prior), None
     stencil = np.asarray(tracker.pixels(k_pix))
-    rgb, depth = sensor.render_pixels(true_pose, stencil, noise_seed=[config.loop.seed, t, 1], miss_depth=miss)
+    rgb, depth = source.pixels(t, true_pose, stencil, noise_seed=[config.loop.seed, t, 1], miss_depth=miss)
     frame = tracker.frame_from(jnp.asarray(stencil), jnp.asarray(rgb), jnp.asarray(depth))
     start = time.perf_counter()
     pose, _ = tracker.track(params, frame, prior, k_track)
@@ -185,6 +215,99 @@ def run_passive(config: Config, trajectory: str, steps: int, out_dir, active_ray
     sensor.close()
     return json.loads((out / "metrics.json").read_text())
 
+
+
+def run_sequence(config: Config, sequence_dir, out_dir, steps: int | None = None, active_rays: bool | None = None) -> dict:
+    """Passive mapping of a recorded RGB-D sequence (``narutojax map --sequence DIR``). Writes
+    config.json, mesh.ply, uncertainty.npz, slices.png, metrics.json, trajectory.txt and
+    trajectory_est.txt (the poses frames were mapped at) and, when the sequence has GT poses,
+    trajectory_gt.txt; all TUM files with the sequence's timestamps.
+
+    Layouts, intrinsics (the folder's camera.yaml / intrinsics.json, else the config's camera fields)
+    and pose conventions: ``narutojax.sequences``. Poses: the first frame's is the GT's (identity
+    without GT); the later ones are the GT's, or tracked with ``tracking.enabled`` (``--tracking``;
+    a sequence has no commands, so the motion prior ``command`` becomes Co-SLAM's ``velocity``); no GT
+    and no tracking is an error, and so is actuation or depth noise (simulator settings). Mapping
+    bound: ``scene.bound`` when given, else ``sequences.sequence_bound``: the frames' depth
+    back-projected at their GT poses (without GT: all at the first pose) grown by
+    ``scene.bound_margin``. steps: map the first frames only (None: all).
+    Metrics: ATE / RPE (``eval.trajectory_error``) when GT poses exist; there is no GT mesh, so Acc,
+    Comp, Comp ratio and MAD are absent (``mesh_metrics`` in metrics.json says so). -> the metrics dict.
+    """
+    from narutojax import config as C
+    from narutojax import sequences
+    from narutojax.eval.report import write_metrics_json
+    from narutojax.eval.trajectory_error import trajectory_metrics
+    from narutojax.mapping import uncertainty_file
+    from narutojax.viz.plots import save_slices
+
+    if config.noise.moves or any(v > 0 for v in config_module.depth_noise(config)):
+        raise ValueError("noise.translation_std / rotation_std_deg / depth_std (and camera.depth_noise_std) perturb a simulated scene; a recorded sequence takes none")
+    sequence = sequences.read_sequence(sequence_dir, config.camera)
+    if steps is not None and not 1 <= steps <= len(sequence):
+        raise ValueError(f"--steps {steps}: the sequence {sequence.root} has {len(sequence)} frames")
+    steps = len(sequence) if steps is None else steps
+    has_gt = sequence.gt_poses is not None
+    if not has_gt and not config.tracking.enabled:
+        raise ValueError(f"sequence {sequence.root} has no GT poses ({'groundtruth.txt' if sequence.layout == 'tum' else 'traj.txt'}): map it with --tracking (tracking.enabled=true)")
+    tracking = config.tracking
+    if tracking.enabled and tracking.motion_prior == "command":
+        tracking = dataclasses.replace(tracking, motion_prior="velocity")
+    config = dataclasses.replace(
+        config,
+        camera=dataclasses.replace(sequence.camera, depth_scale=sequence.depth_scale),
+        tracking=tracking,
+        mapping=config.mapping if active_rays is None else dataclasses.replace(config.mapping, active_rays=active_rays),
+    )
+    poses = sequence.gt_poses[:steps] if has_gt else np.repeat(np.eye(4, dtype=np.float32)[None], steps, axis=0)
+    if config.scene.bound:
+        bound, bound_source = np.asarray(config.scene.bound, np.float32), "scene.bound"
+    else:
+        bound, bound_source = sequences.sequence_bound(sequence, poses, config.scene.bound_margin), "back-projected depth" + (" at the GT poses" if has_gt else " at the first pose")
+    config = dataclasses.replace(config, scene=dataclasses.replace(config.scene, spec=f"sequence:{sequence.root}", bound=tuple(tuple(float(v) for v in row) for row in bound)))
+    record = {
+        "dir": str(sequence.root),
+        "layout": sequence.layout,
+        "frames": steps,
+        "intrinsics": sequence.intrinsics_source,
+        "depth_scale": sequence.depth_scale,
+        "bound": np.asarray(bound).tolist(),
+        "bound_source": bound_source,
+        "gt_poses": has_gt,
+    }
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    C.save(config, out / "config.json", derived={"sequence": record})
+    start = time.perf_counter()
+    slam: dict = {}
+    mapper, state, losses = map_frames(config, sequences.SequenceFrames(sequence, bound), poses, jax.random.PRNGKey(config.loop.seed), trajectory=slam)
+    map_seconds = time.perf_counter() - start
+    est, stamps = slam["est"], sequence.timestamps[:steps]
+    for name in ("trajectory.txt", "trajectory_est.txt"):
+        trajectories.write_tum(out / name, est, stamps)
+    if has_gt:
+        trajectories.write_tum(out / "trajectory_gt.txt", poses, stamps)
+    mesh, volumes = extract_outputs(mapper, state, config)
+    mesh.export(out / "mesh.ply")
+    uncertainty_file.save(out / "uncertainty.npz", mapper.field, state.params)
+    save_slices(out / "slices.png", np.asarray(volumes.sdf), np.asarray(volumes.uncertainty), bound, title=f"{sequence.root.name} ({sequence.layout} sequence)")
+    metrics = dict(trajectory_metrics(est, poses)) if has_gt else {"pose_metrics": "absent: the sequence has no GT poses"}
+    track_seconds = slam["track_seconds"][1:]  # the first call compiles
+    metrics.update(
+        mesh_metrics="absent: a recorded sequence has no GT mesh, so Acc / Comp / Comp ratio / MAD are not computed",
+        mesh_faces=int(len(mesh.faces)),
+        tracking=config.tracking.enabled,
+        tracking_ms_per_frame=1e3 * float(np.median(track_seconds)) if track_seconds else None,
+        mode="sequence",
+        sequence=record,
+        steps=steps,
+        active_rays=config.mapping.active_rays,
+        trajectory_length_m=trajectories.path_length(poses if has_gt else est),
+        mapping_wall_s=map_seconds,
+        final_loss=losses[-1] if losses else None,
+    )
+    write_metrics_json(metrics, out / "metrics.json")
+    return json.loads((out / "metrics.json").read_text())
 
 def extract_outputs(mapper, state, config: Config, voxel: float | None = None):
     """The final mesh (marching cubes at ``mesh_voxel``) and the planning-resolution volumes."""

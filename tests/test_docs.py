@@ -28,6 +28,7 @@ DOCUMENTED_MODULES = [
     "narutojax.observation",
     "narutojax.passive",
     "narutojax.runner",
+    "narutojax.sequences",
     "narutojax.sweep",
     "narutojax.trajectories",
     "narutojax.eval",
