@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from narutojax.eval.metrics import evaluate_meshes, mad, point_metrics, sample_surface
+from narutojax.eval.metrics import evaluate_meshes, mad, point_metrics, point_to_mesh_metrics, sample_surface, sampling_floor_cm
+from narutojax.planning.gt_sdf import point_triangle_distance
 
 
 def plane(size=2.0, n=4, z=0.0):
@@ -123,6 +124,54 @@ def test_empty_reconstruction_is_a_result_not_a_crash():
     assert out["completion_ratio"] == 0.0 and out["reference_swapped"]["comp_ratio"] == 0.0
     with pytest.raises(ValueError, match="ground-truth"):
         evaluate_meshes(sphere(), empty, n_points=1000)
+
+
+def brute_point_to_mesh(points, mesh):
+    """Distance of each point to its closest triangle, every triangle tried (the slow reference)."""
+    tris = np.asarray(mesh.triangles)
+    return np.array([point_triangle_distance(np.repeat(p[None], len(tris), 0), tris[:, 0], tris[:, 1], tris[:, 2]).min() for p in points])
+
+
+def test_point_to_mesh_hand_computed_offset_has_no_sampling_floor():
+    gt = plane(n=1)  # two triangles
+    recon = shifted(plane(n=3), [0, 0, 0.01])  # the same square 1 cm higher, triangulated otherwise
+    rp, gp = sample_surface(recon, 500, 0), sample_surface(gt, 500, 1)
+    out = point_to_mesh_metrics(recon, gt, rp, gp)
+    assert out["accuracy_cm"] == pytest.approx(1.0, abs=1e-4)
+    assert out["completion_cm"] == pytest.approx(1.0, abs=1e-4)
+    assert out["completion_ratio"] == 100.0
+    # point-to-point at 500 points per 4 m^2: the nearest sample lies centimetres away
+    assert point_metrics(rp, gp)["accuracy_cm"] > 3.0
+    # a perfect reconstruction scores 0 exactly where point-to-point keeps its floor
+    perfect = point_to_mesh_metrics(plane(n=3), gt, sample_surface(plane(n=3), 500, 2), gp)
+    assert perfect["accuracy_cm"] < 1e-4 and perfect["completion_cm"] < 1e-4
+    floor = sampling_floor_cm(gt, 500, 0)
+    assert floor == pytest.approx(point_metrics(sample_surface(gt, 500, 1), sample_surface(gt, 500, 0))["accuracy_cm"])
+    assert 0.5 * 100 * np.sqrt(4.0 / 500) * 0.7 < floor < 0.5 * 100 * np.sqrt(4.0 / 500) * 1.5  # about 0.5 sqrt(area / n)
+
+
+def test_point_to_mesh_matches_brute_force_on_a_half_sphere():
+    gt = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+    keep = gt.triangles_center[:, 0] > 0
+    recon = trimesh.Trimesh(gt.vertices * 1.02, gt.faces[keep], process=False)
+    rp, gp = sample_surface(recon, 300, 0), sample_surface(gt, 300, 1)
+    out = point_to_mesh_metrics(recon, gt, rp, gp)
+    acc, comp = brute_point_to_mesh(rp, gt), brute_point_to_mesh(gp, recon)
+    assert out["accuracy_cm"] == pytest.approx(100 * acc.mean(), abs=1e-4)
+    assert out["completion_cm"] == pytest.approx(100 * comp.mean(), abs=1e-4)
+    assert out["completion_ratio"] == pytest.approx(100 * np.mean(comp < 0.05))
+    assert 40.0 < out["completion_ratio"] < 60.0
+
+
+def test_point_to_mesh_empty_reconstruction_and_slivers():
+    empty = trimesh.Trimesh(np.zeros((0, 3)), np.zeros((0, 3), int), process=False)
+    gt = plane(n=1)
+    out = point_to_mesh_metrics(empty, gt, np.zeros((0, 3)), sample_surface(gt, 100, 0))
+    assert out == {"accuracy_cm": float("inf"), "completion_cm": float("inf"), "completion_ratio": 0.0}
+    # a zero-area face (marching cubes emits them) changes nothing
+    sliver = trimesh.Trimesh(np.vstack([gt.vertices, [[5.0, 5.0, 5.0]]]), np.vstack([gt.faces, [[0, 0, len(gt.vertices)]]]), process=False)
+    gp = sample_surface(gt, 100, 0)
+    assert point_to_mesh_metrics(sliver, gt, gp, gp)["completion_cm"] < 1e-4
 
 
 def box_sdf(points, half):

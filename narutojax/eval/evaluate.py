@@ -15,7 +15,7 @@ import trimesh
 
 from narutojax.config import CameraConfig
 from narutojax.eval.cull import cull_mesh, virtual_cameras
-from narutojax.eval.metrics import evaluate_meshes, has_surface, mad, point_metrics, sample_surface
+from narutojax.eval.metrics import has_surface, mad, point_metrics, point_to_mesh_metrics, sample_surface, sampling_floor_cm
 
 
 def scene_mesh(scene) -> trimesh.Trimesh:
@@ -45,8 +45,10 @@ def evaluate(
     free_points: (M, 3) points for Co-SLAM virtual-camera GT culling instead of the fair GT
     (gt_cull=True); start: (3,) the run's start for the fair GT (None: the first pose's position);
     n_viewpoints: fair-GT viewpoints (None: ``fair_gt.DEFAULT_VIEWPOINTS``); agent_radius: its clearance.
-    -> dict with accuracy_cm, completion_cm, completion_ratio, reference_swapped, mad_cm (if
-    sdf_fn), and "gt" / "recon" strings saying what was compared (fair GT: also fair_gt_share, the
+    -> dict with accuracy_cm, completion_cm, completion_ratio (the paper's point-to-point protocol),
+    reference_swapped, point_to_mesh (the same three from exact point-to-mesh distances, no
+    sampling floor), sampling_floor_cm (a perfect reconstruction's point-to-point accuracy at
+    n_points), mad_cm (if sdf_fn), and "gt" / "recon" strings saying what was compared (fair GT: also fair_gt_share, the
     percentage of the GT surface that counts).
     """
     camera = camera or CameraConfig()
@@ -69,16 +71,17 @@ def evaluate(
     if cull and poses is not None and has_surface(recon):
         recon = cull_mesh(recon, poses, camera, every=2)
         recon_label = f"reconstruction culled by {len(poses[::2])} run cameras (every 2nd pose, eps 3 cm)"
+    recon_points = sample_surface(recon, n_points, seed) if has_surface(recon) else np.zeros((0, 3))
     if gt_points is None:
-        metrics = evaluate_meshes(recon, gt, n_points=n_points, seed=seed)
-        if sdf_fn is not None:
-            metrics["mad_cm"] = mad(sdf_fn, gt, n_points=n_points, seed=seed)
-    else:
-        recon_points = sample_surface(recon, n_points, seed) if has_surface(recon) else np.zeros((0, 3))
-        metrics = point_metrics(recon_points, gt_points)
-        metrics.update(n_points=int(n_points), seed=int(seed))
-        if sdf_fn is not None:
-            metrics["mad_cm"] = mad(sdf_fn, gt, n_points=n_points, seed=seed)
+        if not has_surface(gt):
+            raise ValueError("evaluate: the ground-truth mesh has no faces with area")
+        gt_points = sample_surface(gt, n_points, seed)
+    metrics = point_metrics(recon_points, gt_points)
+    metrics.update(n_points=int(n_points), seed=int(seed))
+    metrics["point_to_mesh"] = point_to_mesh_metrics(recon, gt, recon_points, gt_points)
+    metrics["sampling_floor_cm"] = sampling_floor_cm(gt, n_points, seed)
+    if sdf_fn is not None:
+        metrics["mad_cm"] = mad(sdf_fn, gt, n_points=n_points, seed=seed)
     metrics.update(extra)
     metrics["gt"] = gt_label
     metrics["recon"] = recon_label

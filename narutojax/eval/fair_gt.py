@@ -4,7 +4,7 @@ A GT point counts when some viewpoint that an agent starting at the run's start 
 within the sensor's range (the mapper's ``far``):
 
 1. the free lattice: points ``spacing`` apart inside the bound, farther than the agent radius from
-   the mesh (exact point-triangle distances, ``planning.gt_sdf.MeshSDF``);
+   the mesh (exact point-triangle distances, ``planning.gt_sdf.MeshDistance``);
 2. reachable: the 6-connected component of the free lattice that holds the free point nearest to
    the start (with spacing <= 2 x radius no edge between two free points can pass through a
    surface: every point of an edge lies within one radius of a free end);
@@ -37,14 +37,14 @@ class FreeLattice:
 
 def free_lattice(scene, start, spacing: float = 0.1, radius: float = 0.05) -> FreeLattice:
     """The free lattice of a Scene (``vertices``, ``faces``, ``bound``) and the part reachable from ``start`` (3,)."""
-    from narutojax.planning.gt_sdf import MeshSDF
+    from narutojax.planning.gt_sdf import MeshDistance
 
     if not 0 < spacing <= 2 * radius + 1e-9:
         raise ValueError(f"fair GT: lattice spacing {spacing} m must be in (0, 2 x agent radius = {2 * radius} m], or edges could cross surfaces")
     bound = np.asarray(scene.bound, np.float64)
     axes = [np.arange(lo + spacing / 2, hi, spacing) for lo, hi in bound]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
-    distance = MeshSDF(np.asarray(scene.vertices), np.asarray(scene.faces)).distance(grid.reshape(-1, 3))
+    distance = MeshDistance(np.asarray(scene.vertices), np.asarray(scene.faces)).distance(grid.reshape(-1, 3))
     free = (distance > radius).reshape(grid.shape[:3])
     labels, _ = ndimage.label(free)  # 6-connectivity
     d2 = np.where(free, np.sum((grid - np.asarray(start, np.float64)) ** 2, axis=-1), np.inf)

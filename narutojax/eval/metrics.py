@@ -11,8 +11,12 @@ hold our Completion as "Acc", our Accuracy as "Comp" and the share of reconstruc
 within the threshold of GT as "Comp ratio"; those are returned under ``reference_swapped``.
 
 Point-to-point distances have a sampling floor of about 0.5 * sqrt(area / n_points) for two
-different meshes of the same surface (about 1 cm for 100 m^2 at 200,000 points), as in the
-reference evaluation.
+different meshes of the same surface, as in the reference evaluation: at 200,000 points a
+perfect reconstruction of the procedural room (142 m^2) scores 1.33 cm accuracy, of the
+apartment (372 m^2) 2.13 cm and 98.7 % completion ratio. ``point_to_mesh_metrics`` gives the
+same three numbers without that floor: each sample's exact distance to the other *mesh*
+(point-triangle distances, ``planning.gt_sdf.MeshDistance``), so a perfect reconstruction
+scores 0 cm and 100 %; ``sampling_floor_cm`` gives the floor itself for a GT and ``n_points``.
 """
 
 from __future__ import annotations
@@ -128,6 +132,51 @@ def evaluate_meshes(recon, gt, n_points: int = 200_000, seed: int = 0, threshold
     out = point_metrics(recon_points, gt_points, threshold, workers)
     out.update(n_points=int(n_points), seed=int(seed))
     return out
+
+
+def point_to_mesh_metrics(recon, gt, recon_points: np.ndarray, gt_points: np.ndarray, threshold: float = 0.05) -> dict:
+    """Accuracy / Completion / Completion ratio from exact point-to-mesh distances (no sampling floor).
+
+    recon, gt: trimesh / Scene / (vertices, faces) in metres (recon may be empty); recon_points:
+    (N, 3) samples of the reconstruction; gt_points: (M, 3) GT samples (M >= 1; the fair GT's
+    points where it is used); threshold: metres.
+    Accuracy = mean distance of recon_points to the GT mesh; Completion = mean distance of
+    gt_points to the reconstruction mesh; Completion ratio = % of gt_points within ``threshold``
+    of it. Distances are exact below 0.5 m and upper bounds >= 0.5 m beyond (``MeshDistance``).
+    -> {"accuracy_cm", "completion_cm", "completion_ratio"}; an empty reconstruction gives inf and 0 %.
+    """
+    from narutojax.planning.gt_sdf import MeshDistance
+
+    gt_points = np.asarray(gt_points, np.float64).reshape(-1, 3)
+    recon_points = np.asarray(recon_points, np.float64).reshape(-1, 3)
+    if len(gt_points) == 0:
+        raise ValueError("point_to_mesh_metrics: the ground truth has no points")
+    if not has_surface(recon) or len(recon_points) == 0:
+        return {"accuracy_cm": float("inf"), "completion_cm": float("inf"), "completion_ratio": 0.0}
+    recon_to_gt = MeshDistance(*_faces_with_area(gt, "GT mesh")).distance(recon_points)
+    gt_to_recon = MeshDistance(*_faces_with_area(recon, "reconstruction")).distance(gt_points)
+    if not (np.all(np.isfinite(recon_to_gt)) and np.all(np.isfinite(gt_to_recon))):
+        raise FloatingPointError("point_to_mesh_metrics: a point-to-mesh distance is not finite (non-finite mesh vertices or samples?)")
+    return {
+        "accuracy_cm": float(recon_to_gt.mean() * 100.0),
+        "completion_cm": float(gt_to_recon.mean() * 100.0),
+        "completion_ratio": float(np.mean(gt_to_recon < threshold) * 100.0),
+    }
+
+
+def _faces_with_area(mesh, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """The mesh's vertices and its faces of non-zero area (marching cubes emits slivers)."""
+    vertices, faces = mesh_arrays(mesh, where)
+    return vertices, faces[face_areas(vertices, faces) > 0.0]
+
+
+def sampling_floor_cm(gt, n_points: int = 200_000, seed: int = 0, workers: int = 1) -> float:
+    """What a perfect reconstruction scores as point-to-point Accuracy (cm) against ``gt`` at
+    ``n_points``: the mean nearest-neighbour distance between two independent samplings of the GT
+    (seeds ``seed`` and ``seed + 1``). gt: trimesh / Scene / (vertices, faces) -> float cm."""
+    a = sample_surface(gt, n_points, seed)
+    b = sample_surface(gt, n_points, seed + 1)
+    return float(nearest_distances(b, a, workers).mean() * 100.0)
 
 
 def mad(sdf_fn_metres: Callable, gt, n_points: int = 200_000, seed: int = 0, chunk: int = 65536) -> float:

@@ -21,6 +21,11 @@ COLUMNS = (
     ("Comp ratio (%)", ("completion_ratio",)),
 )
 MAD_COLUMN = ("MAD (cm)", ("mad_cm",))
+POINT_TO_MESH_COLUMNS = (  # exact distances to the other mesh: no sampling floor (eval.metrics)
+    ("p2m Acc (cm)", ("point_to_mesh", "accuracy_cm")),
+    ("p2m Comp (cm)", ("point_to_mesh", "completion_cm")),
+    ("p2m Comp ratio (%)", ("point_to_mesh", "completion_ratio")),
+)
 REFERENCE_COLUMNS = (
     ("ref. Acc (cm)", ("reference_swapped", "acc_cm")),
     ("ref. Comp (cm)", ("reference_swapped", "comp_cm")),
@@ -51,12 +56,14 @@ def format_value(value, digits: int = 2) -> str:
 
 
 def table_columns(rows: Iterable[Mapping], reference: bool = True) -> list[tuple[str, tuple[str, ...]]]:
-    """The columns for these rows: Acc / Comp / Comp ratio, MAD when any row has it, then the
-    reference's swapped figures when ``reference``."""
+    """The columns for these rows: Acc / Comp / Comp ratio, MAD when any row has it, the
+    point-to-mesh figures when any row has them, then the reference's swapped figures when ``reference``."""
     rows = list(rows)
     columns = list(COLUMNS)
     if any(lookup(r, MAD_COLUMN[1]) is not None for r in rows):
         columns.append(MAD_COLUMN)
+    if any(lookup(r, ("point_to_mesh",)) is not None for r in rows):
+        columns += list(POINT_TO_MESH_COLUMNS)
     if reference:
         columns += list(REFERENCE_COLUMNS)
     return columns
@@ -89,6 +96,8 @@ def markdown_table(rows, reference: bool = True, digits: int = 2, name_title: st
     lines.append("| " + " | ".join([name_title] + [title for title, _ in columns]) + " |")
     lines.append("|" + "|".join(["---"] + ["---:"] * len(columns)) + "|")
     lines += [markdown_row(name, metrics, columns, digits) for name, metrics in items]
+    if any(name == "p2m Acc (cm)" for name, _ in columns):
+        lines += ["", "p2m: the same metrics from exact point-to-mesh distances (no point-sampling floor; the paper's Acc / Comp / Comp ratio are point-to-point)."]
     if reference:
         lines += ["", "ref.: the reference evaluation's swapped figures (its Acc is our Comp, its Comp our Acc, its Comp ratio the share of reconstructed points within the threshold of GT), as printed in published tables."]
     return "\n".join(lines) + "\n"

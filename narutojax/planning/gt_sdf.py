@@ -79,28 +79,24 @@ def _rotation() -> np.ndarray:
     return rz @ ry @ rx
 
 
-class MeshSDF:
-    """Signed distance queries against one triangle mesh (precomputed search structures).
+class MeshDistance:
+    """Unsigned distance queries against one triangle mesh (a KD-tree over subdivided triangles).
 
     vertices: (V, 3), faces: (F, 3); max_edge: subdivision edge length for the distance
-    candidates (metres); cell: bucket size (metres) of the parity ray test (None: twice the median triangle size); exact_band: the
-    distance is certified exact below this (metres), an upper bound beyond it.
+    candidates (metres); exact_band: the distance is certified exact below this (metres), an upper
+    bound beyond it. Also the evaluation's exact point-to-mesh distances (``eval.metrics``).
     """
 
-    def __init__(self, vertices, faces, max_edge: float = 1.0, cell: float | None = None, exact_band: float = 0.5):
+    def __init__(self, vertices, faces, max_edge: float = 1.0, exact_band: float = 0.5):
         vertices = np.asarray(vertices, np.float64)
         faces = np.asarray(faces, np.int64)
         if vertices.ndim != 2 or vertices.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
-            raise ValueError(f"MeshSDF: need vertices (V, 3) and faces (F, 3) with F > 0, got {vertices.shape} and {faces.shape}")
+            raise ValueError(f"{type(self).__name__}: need vertices (V, 3) and faces (F, 3) with F > 0, got {vertices.shape} and {faces.shape}")
         if faces.min() < 0 or faces.max() >= len(vertices):
-            raise ValueError(f"MeshSDF: face indices out of range [0, {len(vertices)})")
+            raise ValueError(f"{type(self).__name__}: face indices out of range [0, {len(vertices)})")
         self.triangles = vertices[faces]  # (F, 3, 3)
         self.exact_band = float(exact_band)
         self._init_distance(vertices, faces, max_edge)
-        if cell is None:  # bucket about two triangles wide
-            edges = np.linalg.norm(self.triangles - np.roll(self.triangles, 1, axis=1), axis=2).max(axis=1)
-            cell = float(np.clip(2.0 * np.median(edges), 0.05, 0.5))
-        self._init_parity(cell)
 
     # ------------------------------------------------------------------ distance
 
@@ -162,6 +158,21 @@ class MeshSDF:
             d = _pair_distances(jnp.asarray(p, jnp.float32), self._sub_jax, jnp.asarray(i, jnp.int32))
             out[start : start + n] = np.asarray(d)[:n]
         return out
+
+class MeshSDF(MeshDistance):
+    """Signed distance queries against one triangle mesh (precomputed search structures).
+
+    vertices: (V, 3), faces: (F, 3); max_edge: subdivision edge length for the distance
+    candidates (metres); cell: bucket size (metres) of the parity ray test (None: twice the median triangle size); exact_band: the
+    distance is certified exact below this (metres), an upper bound beyond it.
+    """
+
+    def __init__(self, vertices, faces, max_edge: float = 1.0, cell: float | None = None, exact_band: float = 0.5):
+        super().__init__(vertices, faces, max_edge=max_edge, exact_band=exact_band)
+        if cell is None:  # bucket about two triangles wide
+            edges = np.linalg.norm(self.triangles - np.roll(self.triangles, 1, axis=1), axis=2).max(axis=1)
+            cell = float(np.clip(2.0 * np.median(edges), 0.05, 0.5))
+        self._init_parity(cell)
 
     # ------------------------------------------------------------------ sign
 
