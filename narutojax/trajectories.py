@@ -176,3 +176,13 @@ def path_length(poses: np.ndarray) -> float:
     """Total camera-centre travel in metres of poses (T, 4, 4)."""
     centres = np.asarray(poses)[:, :3, 3]
     return float(np.sum(np.linalg.norm(np.diff(centres, axis=0), axis=1)))
+
+
+def revisited_share(points: np.ndarray, radius: float = 0.5) -> float:
+    """Share of positions (S, 3) within ``radius`` metres of an earlier one (0 without any): the
+    planner returning to places it has been (stops, goals)."""
+    points = np.asarray(points, np.float64).reshape(-1, 3)
+    if len(points) == 0:
+        return 0.0
+    revisits = sum(bool(np.any(np.linalg.norm(points[:i] - points[i], axis=1) <= radius)) for i in range(1, len(points)))
+    return revisits / len(points)

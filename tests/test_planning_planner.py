@@ -55,9 +55,12 @@ def test_planner_cycle_and_step_limits_over_random_plans(world):
         key = jax.random.PRNGKey(seed)
         counts = np.zeros(3, int)
         observed_all = 0
+        planned_goals = []
         for _ in range(110):
             key, sub = jax.random.split(key)
             new_state, new_pose, action = step(state, sub, vol, pose)
+            if int(new_state.n_plans) > int(state.n_plans) and int(new_state.n_failed_plans) == int(state.n_failed_plans) and int(new_state.n_no_goal) == int(state.n_no_goal):
+                planned_goals.append(np.asarray(new_state.goal))
             action = int(action)
             counts[action] += 1
             p0, p1 = np.asarray(pose[:3, 3], np.float64), np.asarray(new_pose[:3, 3], np.float64)
@@ -76,6 +79,12 @@ def test_planner_cycle_and_step_limits_over_random_plans(world):
         assert counts[MOVE] > 0 and counts[OBSERVE] > 0
         assert observed_all >= 1 and int(state.n_plans) >= 2
         assert int(state.n_collisions) == 0 and int(state.n_failed_plans) == 0
+        # the goal log holds every successful plan's goal in order, and the summary counts revisits
+        assert int(state.n_goals) == len(planned_goals) >= 2
+        np.testing.assert_array_equal(np.asarray(state.goal_log)[: len(planned_goals)], np.stack(planned_goals))
+        summary = planner.summary(state)
+        brute = sum(any(np.linalg.norm(planned_goals[j] - planned_goals[i]) <= 0.5 for j in range(i)) for i in range(len(planned_goals)))
+        assert summary["goals"] == len(planned_goals) and summary["goals_revisited_share"] == pytest.approx(brute / len(planned_goals))
 
 
 def test_collision_on_the_map_stays_and_replans(world):

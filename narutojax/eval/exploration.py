@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from narutojax.planning.protocol import OBSERVE
+from narutojax.trajectories import revisited_share
 
 
 def observe_stops(actions: np.ndarray, poses: np.ndarray) -> np.ndarray:
@@ -20,15 +21,6 @@ def observe_stops(actions: np.ndarray, poses: np.ndarray) -> np.ndarray:
     observe = actions == OBSERVE
     starts = np.flatnonzero(observe & ~np.concatenate([[False], observe[:-1]]))
     return np.asarray(poses, np.float64)[starts, :3, 3].reshape(-1, 3)
-
-
-def revisited_share(stops: np.ndarray, radius: float = 0.5) -> float:
-    """Share of stops (S, 3) within ``radius`` metres of an earlier stop (0 without stops)."""
-    stops = np.asarray(stops, np.float64)
-    if len(stops) == 0:
-        return 0.0
-    revisits = sum(bool(np.any(np.linalg.norm(stops[:i] - stops[i], axis=1) <= radius)) for i in range(1, len(stops)))
-    return revisits / len(stops)
 
 
 def empty_share(sensor, c2w: np.ndarray, grid: tuple[int, int] = (32, 18)) -> float:

@@ -31,6 +31,7 @@ from flax import struct
 
 from narutojax.config import PlanningConfig
 from narutojax.timing import median_ms
+from narutojax.trajectories import revisited_share
 
 from .escape import escape_path, nearest_free_point
 from .exploration import observe_counts, target_values, view_directions
@@ -40,6 +41,10 @@ from .protocol import MOVE, OBSERVE, STAY
 from .reachability import reachability_mask
 from .rrt import clearance, failed_plan, plan_with_retry
 from .volumes import Volumes, grid_shape, point_free, segment_free, segment_samples, target_uncertainty, uncertainty_at
+
+
+GOAL_LOG = 2048  # goals kept in PlannerState.goal_log for the summary's revisit share
+REVISIT_RADIUS = 0.5  # metres: a goal this close to an earlier one counts as a revisit (the exploration issue)
 
 
 @struct.dataclass
@@ -52,7 +57,9 @@ class PlannerState:
     checksum of the last SDF volume (a change = a map update); escaping: () bool the current path is
     an escape line (not checked on the map); seen_count: (X, Y, Z) int32 observations per voxel on the
     map and first_sigma2: (X, Y, Z) sigma^2 at the first one (variant "efficient"; zeros otherwise); counters n_plans, n_failed_plans, n_no_goal,
-    n_collisions, n_escapes, n_look_arounds: () int32; last_nodes, last_iterations: () int32 of the last E-RRT."""
+    n_collisions, n_escapes, n_look_arounds: () int32; last_nodes, last_iterations: () int32 of the last E-RRT;
+    goal_log: (GOAL_LOG, 3) the goals of the successful plans in order (a fuller log keeps overwriting
+    its last row), n_goals: () int32 how many there were."""
 
     mode: jax.Array
     plan_required: jax.Array
@@ -79,6 +86,8 @@ class PlannerState:
     n_collisions: jax.Array
     last_nodes: jax.Array
     last_iterations: jax.Array
+    goal_log: jax.Array
+    n_goals: jax.Array
 
 
 @dataclass(frozen=True)
@@ -107,7 +116,8 @@ class Planner:
     def summary(self, state: PlannerState) -> dict:
         """What the planner did, for metrics.json and the progress bar (host; the optional protocol
         hook ``summary``): plans, failed plans, plans that found no goal, escapes, look-arounds, map
-        collisions, and goals banned now."""
+        collisions, goals banned now, goals planned to, and the share of those within
+        ``REVISIT_RADIUS`` of an earlier goal (the first ``GOAL_LOG`` goals)."""
         return {
             "plans": int(state.n_plans),
             "failed_plans": int(state.n_failed_plans),
@@ -116,6 +126,8 @@ class Planner:
             "look_arounds": int(state.n_look_arounds),
             "map_collisions": int(state.n_collisions),
             "banned_goals": int(np.sum(~np.asarray(self.allowed_goals(state)))),
+            "goals": int(state.n_goals),
+            "goals_revisited_share": revisited_share(np.asarray(state.goal_log)[: min(int(state.n_goals), GOAL_LOG)], REVISIT_RADIUS),
         }
 
     def targets_left(self, state: PlannerState, volumes: Volumes) -> float:
@@ -207,6 +219,8 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
             n_collisions=jnp.int32(0),
             last_nodes=jnp.int32(0),
             last_iterations=jnp.int32(0),
+            goal_log=jnp.zeros((GOAL_LOG, 3), jnp.float32),
+            n_goals=jnp.int32(0),
         )
 
     def allowed_goals(state: PlannerState):
@@ -256,6 +270,8 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
             n_no_goal=state.n_no_goal + (~found.found).astype(jnp.int32),
             last_nodes=res.n_nodes,
             last_iterations=res.iterations,
+            goal_log=state.goal_log.at[jnp.minimum(state.n_goals, GOAL_LOG - 1)].set(jnp.where(ok, found.goal, state.goal_log[jnp.minimum(state.n_goals, GOAL_LOG - 1)])),
+            n_goals=state.n_goals + ok.astype(jnp.int32),
         )
 
     def escape_now(state: PlannerState, vol: Volumes, pose) -> PlannerState:
