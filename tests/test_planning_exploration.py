@@ -171,6 +171,26 @@ def test_look_while_moving_keeps_both_limits_and_sees_look_at_points_on_the_way(
     assert left_at_arrival and any(left < planned for left, planned in left_at_arrival), left_at_arrival
 
 
+def test_line_of_sight_on_the_map_and_facing_is_not_seeing():
+    from narutojax.planning.goal_search import line_of_sight
+    from narutojax.planning.motion import look_while_moving, observe_queue
+
+    vol, _ = small_world()  # a 3 x 2 x 2 m room with a box at x 1.8-2.4, y 0.6-1.2, z 0-1
+    eye = jnp.array([0.8, 0.9, 0.5])
+    points = jnp.array([[2.8, 0.9, 0.5], [0.8, 0.9, 1.8], [1.8, 0.9, 0.5], [2.4, 0.9, 1.5]])
+    sight = np.asarray(line_of_sight(vol, eye, points, CFG))
+    # behind the box: hidden; straight up: clear; on the box's front face: seen (one voxel short);
+    # above the box's far edge: the line clears the box top (z 1.125 over its near edge, x 1.8)
+    np.testing.assert_array_equal(sight, [False, True, True, True])
+    # facing a point does not see it: behind the box, or beyond view_range, it stays pending
+    pose = look_at(eye, jnp.array([2.8, 0.9, 0.5]))
+    queue = observe_queue(jnp.array([[2.8, 0.9, 0.5], [0.8 + CFG.view_range + 1.0, 0.9, 0.5]]), jnp.ones(2, bool))
+    _, after = look_while_moving(pose, eye + jnp.array([0.05, 0.0, 0.0]), queue, CFG, lambda p: line_of_sight(vol, p, queue.points, CFG))
+    assert not np.any(np.asarray(after.visited))
+    _, unoccluded = look_while_moving(pose, eye + jnp.array([0.05, 0.0, 0.0]), queue, CFG)
+    np.testing.assert_array_equal(np.asarray(unoccluded.visited), [True, False])  # no map: in view counts, range still holds
+
+
 def test_a_goal_whose_look_at_points_were_all_seen_on_the_way_is_replanned():
     vol, bound = small_world()
     planner = make_planner(CFG, bound)

@@ -125,6 +125,20 @@ def segment_visible(vol: Volumes, goal, target, cfg: PlanningConfig, clip: bool 
     return jnp.all((vol.sdf > 0.0).reshape(-1)[flat])
 
 
+def line_of_sight(vol: Volumes, position, points, cfg: PlanningConfig):
+    """Whether the map shows a clear line from ``position`` (3,) to within one voxel of each point
+    (L, 3): ``segment_visible`` to the point pulled back one voxel toward ``position`` (a look-at
+    point sits on or in a surface, so its own voxel may read SDF <= 0). -> (L,) bool."""
+
+    def one(point):
+        delta = point - position
+        dist = jnp.linalg.norm(delta)
+        end = point - delta * (vol.voxel / jnp.maximum(dist, 1e-6))
+        return (dist <= vol.voxel) | segment_visible(vol, position, end, cfg)
+
+    return jax.vmap(one)(points)
+
+
 def pair_counts(vol: Volumes, goal, goal_ok, target, target_valid, cfg: PlanningConfig):
     """Whether one goal-target pair counts (goal_ok: the goal is free and allowed). -> () bool."""
     dist = jnp.linalg.norm(target - goal)

@@ -132,16 +132,18 @@ def tour_order(start_cost, pair_cost, pending, passes: int = 3):
     return order.astype(jnp.int32), n
 
 
-def observe_step(pose, queue: ObserveQueue, cfg: PlanningConfig, in_view_counts: bool = False):
+def observe_step(pose, queue: ObserveQueue, cfg: PlanningConfig, in_view_counts: bool = False, sight=None):
     """One Observe step. pose: (4, 4), queue -> (pose (4, 4), queue, done () bool: every valid
     point visited). in_view_counts (the efficient planner; ours): a point is also visited once it
-    lies in the camera's inner view (``in_view``), before and after the turn, so the agent turns
-    only until the next point is in view instead of until it faces it; and the next point is the
-    first of a short tour through all pending points (``tour_order``), not the greedy closest one,
-    which zig-zags between ceiling and floor targets."""
+    lies in the camera's inner view (``in_view``) with a line of sight to it (``sight``: (L,) bool
+    from the agent's position, e.g. ``goal_search.line_of_sight`` on the map; None: every point),
+    before and after the turn, so the agent turns only until the next point is in view instead of
+    until it faces it; and the next point is the first of a short tour through all pending points
+    (``tour_order``), not the greedy closest one, which zig-zags between ceiling and floor targets."""
     rot, position = pose[:3, :3], pose[:3, 3]
+    seeable = queue.valid if sight is None else queue.valid & sight
     if in_view_counts:
-        queue = queue.replace(visited=queue.visited | (queue.valid & in_view(pose, queue.points, cfg)))
+        queue = queue.replace(visited=queue.visited | (seeable & in_view(pose, queue.points, cfg)))
     targets = jax.vmap(lambda q: facing(rot, position, q))(queue.points)  # (L, 3, 3)
     q_now = rotmat_to_quat(rot)
     angles = jax.vmap(lambda r: quat_angle(q_now, rotmat_to_quat(r)))(targets)
@@ -162,20 +164,23 @@ def observe_step(pose, queue: ObserveQueue, cfg: PlanningConfig, in_view_counts:
     visited = queue.visited.at[current].set(queue.visited[current] | (arrive & any_pending))
     new_pose = pose_from(new_rot, position)
     if in_view_counts:
-        visited = visited | (queue.valid & in_view(new_pose, queue.points, cfg))
+        visited = visited | (seeable & in_view(new_pose, queue.points, cfg))
     current = jnp.where(arrive | ~any_pending | visited[current], -1, current)
     queue = queue.replace(visited=visited, current=current.astype(jnp.int32))
     done = ~jnp.any(queue.valid & ~visited)
     return new_pose, queue, done
 
 
-def look_while_moving(pose, waypoint, queue: ObserveQueue, cfg: PlanningConfig):
+def look_while_moving(pose, waypoint, queue: ObserveQueue, cfg: PlanningConfig, sight_from=None):
     """One Move step that looks at the look-at points on the way (the efficient planner; ours).
 
     The agent translates toward ``waypoint`` as ``move_step`` does and turns (within the rotation
     limit) toward the pending look-at point closest in rotation; every pending point in the new
-    view (``in_view``, or within the rotation limit of facing it) is marked visited, so Observe at
-    the goal has fewer points left. pose: (4, 4), waypoint: (3,) -> (pose (4, 4), queue)."""
+    view (``in_view``: the inner view, within ``view_range``) with a line of sight from the new
+    position (``sight_from``: position (3,) -> (L,) bool, e.g. ``goal_search.line_of_sight`` on the
+    map; None: every point) is marked visited, so Observe at the goal has fewer points left. Facing a
+    point is not seeing it: one beyond range or behind a wall stays pending.
+    pose: (4, 4), waypoint: (3,) -> (pose (4, 4), queue)."""
     position = limit_translation(pose[:3, 3], waypoint, cfg.max_translation)
     rot = pose[:3, :3]
     q_now = rotmat_to_quat(rot)
@@ -185,8 +190,9 @@ def look_while_moving(pose, waypoint, queue: ObserveQueue, cfg: PlanningConfig):
     current = jnp.argmin(jnp.where(pending, angles, jnp.inf))
     limit = max_rotation(cfg)
     new_rot = jnp.where(jnp.any(pending), rotate_toward(rot, targets[current], limit), rot)
-    q_new = rotmat_to_quat(new_rot)
-    after = jax.vmap(lambda q: quat_angle(q_new, rotmat_to_quat(facing(new_rot, position, q))))(queue.points)
     new_pose = pose_from(new_rot, position)
-    visited = queue.visited | (pending & ((after <= limit) | in_view(new_pose, queue.points, cfg)))
+    seen = in_view(new_pose, queue.points, cfg)
+    if sight_from is not None:
+        seen = seen & sight_from(position)
+    visited = queue.visited | (pending & seen)
     return new_pose, queue.replace(visited=visited, current=jnp.int32(-1))

@@ -35,7 +35,7 @@ from narutojax.trajectories import revisited_share
 
 from .escape import escape_path, nearest_free_point
 from .exploration import observe_counts, target_values, view_directions
-from .goal_search import goal_search, goal_space
+from .goal_search import goal_search, goal_space, line_of_sight
 from .motion import ObserveQueue, in_view, look_while_moving, move_step, observe_queue, observe_step
 from .protocol import MOVE, OBSERVE, STAY
 from .reachability import reachability_mask
@@ -305,7 +305,7 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
         waypoint = state.path[jnp.minimum(state.path_cursor, cfg.max_path_len - 1)]
         collision = ~segment_free(vol, position, waypoint, clearance(cfg), n_move_check) & ~state.escaping
         if efficient:  # look at the look-at points on the way (escape lines keep their view)
-            looked, queue = look_while_moving(pose, waypoint, state.lookat, cfg)
+            looked, queue = look_while_moving(pose, waypoint, state.lookat, cfg, lambda p: line_of_sight(vol, p, state.lookat.points, cfg))
             moved = jnp.where(state.escaping, move_step(pose, waypoint, state.lookat.points[0], cfg), looked)
             lookat = jax.tree_util.tree_map(lambda a, b: jnp.where(state.escaping | collision, a, b), state.lookat, queue)
         else:
@@ -326,14 +326,16 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
         return new_state, jnp.where(collision, pose, moved), jnp.where(collision, STAY, MOVE).astype(jnp.int32)
 
     def mark_seen(state: PlannerState, vol: Volumes, pose) -> ObserveQueue:
-        # efficient: a look-at point in view now, or whose sigma^2 has halved since the plan, needs no turn
+        # efficient: a look-at point in view now (with a line of sight on the map), or whose sigma^2 has halved since the plan, needs no turn
         lookat = state.lookat
         now = jax.vmap(lambda q: uncertainty_at(vol, q))(lookat.points)
         resolved = lookat.valid & (state.lookat_sigma2 > 0) & (now < 0.5 * state.lookat_sigma2)
-        return lookat.replace(visited=lookat.visited | resolved | (lookat.valid & in_view(pose, lookat.points, cfg)))
+        seen = lookat.valid & in_view(pose, lookat.points, cfg) & line_of_sight(vol, pose[:3, 3], lookat.points, cfg)
+        return lookat.replace(visited=lookat.visited | resolved | seen)
 
     def do_observe(state: PlannerState, vol: Volumes, pose):
-        new_pose, queue, done = observe_step(pose, state.lookat, cfg, in_view_counts=efficient)
+        sight = line_of_sight(vol, pose[:3, 3], state.lookat.points, cfg) if efficient else None
+        new_pose, queue, done = observe_step(pose, state.lookat, cfg, in_view_counts=efficient, sight=sight)
         new_state = state.replace(
             lookat=queue, plan_required=state.plan_required | done, mode=jnp.where(done, STAY, OBSERVE).astype(jnp.int32)
         )
