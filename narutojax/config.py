@@ -158,7 +158,7 @@ class PlanningConfig:
     view_hfov_deg: float = 90.0  # efficient: horizontal field of view of the planner's camera model (the Replica camera)
     view_vfov_deg: float = 59.0  # efficient: vertical field of view of the planner's camera model
     view_range: float = 5.0  # efficient: observation range on the map (the mapper's far)
-    lookat_view_share: float = 0.7  # efficient: a look-at point counts as seen once it lies within this share of the half fields of view (and view_range): the agent turns until it is in view, not until it faces it
+    lookat_view_share: float = 0.7  # efficient: a look-at point counts as seen once it lies within this share of the half fields of view (within view_range, with a line of sight on the map): the agent turns until it is in view, not until it faces it
     lookat_views: int = 2  # efficient: look-at points are taken among the targets that this many views from the goal see (greedy cover by value; 0: the goal's n_lookat most uncertain targets, the paper)
     lookat_view_gain: float = 0.25  # efficient: a second (third ...) view counts only if it adds at least this share of the first view's value
     min_goal_travel: float = 0.5  # efficient: a goal at least this far from the agent is preferred whenever one scores (look on the way, not turn in place again; 0: none)
