@@ -72,14 +72,15 @@ def evaluate(
         recon = cull_mesh(recon, poses, camera, every=2)
         recon_label = f"reconstruction culled by {len(poses[::2])} run cameras (every 2nd pose, eps 3 cm)"
     recon_points = sample_surface(recon, n_points, seed) if has_surface(recon) else np.zeros((0, 3))
+    if not has_surface(gt):
+        raise ValueError("evaluate: the ground-truth mesh has no faces with area")
+    gt_samples = sample_surface(gt, n_points, seed)
     if gt_points is None:
-        if not has_surface(gt):
-            raise ValueError("evaluate: the ground-truth mesh has no faces with area")
-        gt_points = sample_surface(gt, n_points, seed)
+        gt_points = gt_samples
     metrics = point_metrics(recon_points, gt_points)
     metrics.update(n_points=int(n_points), seed=int(seed))
     metrics["point_to_mesh"] = point_to_mesh_metrics(recon, gt, recon_points, gt_points)
-    metrics["sampling_floor_cm"] = sampling_floor_cm(gt, n_points, seed)
+    metrics["sampling_floor_cm"] = sampling_floor_cm(gt, n_points, seed, samples=gt_samples)
     if sdf_fn is not None:
         metrics["mad_cm"] = mad(sdf_fn, gt, n_points=n_points, seed=seed)
     metrics.update(extra)

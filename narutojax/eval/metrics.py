@@ -170,11 +170,12 @@ def _faces_with_area(mesh, where: str) -> tuple[np.ndarray, np.ndarray]:
     return vertices, faces[face_areas(vertices, faces) > 0.0]
 
 
-def sampling_floor_cm(gt, n_points: int = 200_000, seed: int = 0, workers: int = 1) -> float:
+def sampling_floor_cm(gt, n_points: int = 200_000, seed: int = 0, workers: int = 1, samples: np.ndarray | None = None) -> float:
     """What a perfect reconstruction scores as point-to-point Accuracy (cm) against ``gt`` at
     ``n_points``: the mean nearest-neighbour distance between two independent samplings of the GT
-    (seeds ``seed`` and ``seed + 1``). gt: trimesh / Scene / (vertices, faces) -> float cm."""
-    a = sample_surface(gt, n_points, seed)
+    (seeds ``seed`` and ``seed + 1``). gt: trimesh / Scene / (vertices, faces); samples: the seed's
+    sampling when the caller has it (``sample_surface(gt, n_points, seed)``, (n_points, 3)) -> float cm."""
+    a = sample_surface(gt, n_points, seed) if samples is None else samples
     b = sample_surface(gt, n_points, seed + 1)
     return float(nearest_distances(b, a, workers).mean() * 100.0)
 
