@@ -216,7 +216,6 @@ def run_passive(config: Config, trajectory: str, steps: int, out_dir, active_ray
     return json.loads((out / "metrics.json").read_text())
 
 
-
 def run_sequence(config: Config, sequence_dir, out_dir, steps: int | None = None, active_rays: bool | None = None) -> dict:
     """Passive mapping of a recorded RGB-D sequence (``narutojax map --sequence DIR``). Writes
     config.json, mesh.ply, uncertainty.npz, slices.png, metrics.json, trajectory.txt and
@@ -308,6 +307,7 @@ def run_sequence(config: Config, sequence_dir, out_dir, steps: int | None = None
     )
     write_metrics_json(metrics, out / "metrics.json")
     return json.loads((out / "metrics.json").read_text())
+
 
 def extract_outputs(mapper, state, config: Config, voxel: float | None = None):
     """The final mesh (marching cubes at ``mesh_voxel``) and the planning-resolution volumes."""

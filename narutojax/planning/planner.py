@@ -42,7 +42,6 @@ from .reachability import reachability_mask
 from .rrt import clearance, failed_plan, plan_with_retry
 from .volumes import Volumes, grid_shape, point_free, segment_free, segment_samples, target_uncertainty, uncertainty_at
 
-
 GOAL_LOG = 2048  # goals kept in PlannerState.goal_log for the summary's revisit share
 REVISIT_RADIUS = 0.5  # metres: a goal this close to an earlier one counts as a revisit (the exploration issue)
 
