@@ -226,3 +226,22 @@ def test_min_travel_prefers_a_goal_away_from_the_agent(small_volume):
     only = jnp.zeros_like(allowed).at[plain.goal_index].set(True)
     kept = goal_search(vol, goals, jnp.asarray(reachable), only, BASE, agent, min_travel=0.5)
     assert int(kept.goal_index) == int(plain.goal_index) and bool(kept.found)
+
+
+def test_travel_distances_divide_the_scores_and_unreachable_goals_score_zero(small_volume):
+    sdf, unc, reachable, bound = small_volume
+    vol = volumes_from_arrays(sdf, unc, bound, 0.1)
+    goals = jnp.asarray(goal_space(bound, BASE))
+    allowed = jnp.ones((goals.shape[0],), bool)
+    agent = jnp.asarray(np.asarray(goals)[0])
+    plain = goal_search(vol, goals, jnp.asarray(reachable), allowed, BASE, agent)
+    rng = np.random.default_rng(5)
+    travel = rng.uniform(0.5, 8.0, goals.shape[0]).astype(np.float32)
+    travel[int(plain.goal_index)] = np.inf  # the plain best goal: not reachable
+    res = goal_search(vol, goals, jnp.asarray(reachable), allowed, BASE, agent, travel_scale=3.0, travel=jnp.asarray(travel))
+    want = np.where(np.isfinite(travel), np.asarray(plain.scores) / (1.0 + np.where(np.isfinite(travel), travel, 0.0) / 3.0), 0.0)
+    np.testing.assert_allclose(np.asarray(res.scores), want, rtol=1e-5, atol=1e-6)
+    assert int(res.goal_index) == int(np.argmax(want)) != int(plain.goal_index)
+    # travel without a scale only drops the unreachable goals
+    res = goal_search(vol, goals, jnp.asarray(reachable), allowed, BASE, agent, travel=jnp.asarray(travel))
+    np.testing.assert_allclose(np.asarray(res.scores), np.where(np.isfinite(travel), np.asarray(plain.scores), 0.0), rtol=1e-6)

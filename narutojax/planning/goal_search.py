@@ -180,7 +180,7 @@ def view_cover(goal, targets, counted, value, cfg: PlanningConfig, n_views: int)
 @functools.partial(jax.jit, static_argnames=("cfg", "travel_scale", "region_size", "lookat_views", "min_travel"))
 def goal_search(
     vol: Volumes, goals, reachable, goal_allowed, cfg: PlanningConfig, agent=None, values=None,
-    travel_scale: float = 0.0, region_size: float = 0.0, lookat_views: int = 0, min_travel: float = 0.0,
+    travel_scale: float = 0.0, region_size: float = 0.0, lookat_views: int = 0, min_travel: float = 0.0, travel=None,
 ) -> GoalSearchResult:
     """One goal search (fixed shapes, jitted).
 
@@ -188,7 +188,8 @@ def goal_search(
     (G,) bool (False: e.g. marked unreachable); agent: (3,) agent position for the target
     tie-break (see ``select_targets``) or None; values: (X, Y, Z) target values instead of the
     surface band's sigma^2 (the efficient planner), or None; travel_scale: metres (0: none), the
-    score is divided by 1 + |g - agent| / travel_scale (information per step of travel; needs agent);
+    score is divided by 1 + travel / travel_scale (information per step of travel; needs agent); travel:
+    (G,) metres from the agent to each goal (inf: unreachable, the goal scores 0), or None: |g - agent|;
     region_size: metres (0: the paper's plain sum), the score sums sqrt(sum of the counted values) per
     region (the targets' region_size cells), so one large cluster does not outweigh several rooms;
     lookat_views: 0 (the paper): the look-at points are the goal's n_lookat most uncertain counted
@@ -240,8 +241,12 @@ def goal_search(
         return jax.lax.cond(jnp.sum(cheap) <= capacity, compact, dense, None)
 
     scores = jax.lax.map(batch_scores, (goals_p, ok_p)).reshape(-1)[:n_goals]
+    if travel is not None:
+        scores = jnp.where(jnp.isfinite(travel), scores, 0.0)
     if travel_scale > 0 and agent is not None:
-        scores = scores / (1.0 + jnp.linalg.norm(goals - jnp.asarray(agent, jnp.float32)[None, :], axis=-1) / travel_scale)
+        if travel is None:
+            travel = jnp.linalg.norm(goals - jnp.asarray(agent, jnp.float32)[None, :], axis=-1)
+        scores = scores / (1.0 + jnp.where(jnp.isfinite(travel), travel, 0.0) / travel_scale)
     scores = jnp.where(goal_allowed, scores, -1.0)
 
     best = jnp.argmax(scores).astype(jnp.int32)

@@ -35,10 +35,11 @@ from narutojax.trajectories import revisited_share
 
 from .escape import escape_path, nearest_free_point
 from .exploration import observe_counts, target_values, view_directions
+from .geodesic import lattice_plan
 from .goal_search import goal_search, goal_space, line_of_sight
 from .motion import ObserveQueue, in_view, look_while_moving, move_step, observe_queue, observe_step
 from .protocol import MOVE, OBSERVE, STAY
-from .reachability import reachability_mask
+from .reachability import UNREACHED, lattice_distance, reach_from_distance, reachability_mask
 from .rrt import clearance, failed_plan, plan_with_retry
 from .volumes import Volumes, grid_shape, point_free, segment_free, segment_samples, target_uncertainty, uncertainty_at
 
@@ -103,7 +104,11 @@ class Planner:
     step(state, key, volumes, pose (4, 4)) -> (state, next_pose (4, 4), action () int32);
     refused(state) -> state: the simulator refused the last move (ground-truth collision);
     allowed_goals(state) -> (G,) bool goals not under a ban; cfg: the PlanningConfig it was built with;
-    timing(state, volumes, pose) -> dict and summary(state) -> dict (the methods below)."""
+    the parts of a plan: distances(key, volumes, position) -> (reachable (X, Y, Z) bool, lattice
+    distance field (X, Y, Z) int32 or None), search(volumes, state, reachable, dist, position, allowed)
+    -> GoalSearchResult, path_to(key, volumes, dist, position, goal) -> PlanResult (E-RRT or lattice,
+    ``resolved_path_planner``); timing(state, volumes, pose) -> dict and summary(state) -> dict (the
+    methods below)."""
 
     goals: np.ndarray
     init: Callable
@@ -111,6 +116,9 @@ class Planner:
     refused: Callable
     allowed_goals: Callable
     cfg: PlanningConfig
+    distances: Callable | None = None
+    search: Callable | None = None
+    path_to: Callable | None = None
 
     def summary(self, state: PlannerState) -> dict:
         """What the planner did, for metrics.json and the progress bar (host; the optional protocol
@@ -143,25 +151,24 @@ class Planner:
     def timing(self, state: PlannerState, volumes: Volumes, pose) -> dict:
         """Median ms (3 calls after a warm-up) of the planner's modules on a map and pose (the runner
         calls it on the run's final ones): ``planning_step_ms``, one ``step`` that must replan
-        (reachability + goal search + E-RRT, then the first move; ``self.step``, so a wrapped step is
-        what is timed), and ``reachability_ms``, ``goal_search_ms`` and, when a goal is found,
-        ``rrt_ms`` alone. Host code, not jit-able."""
-        cfg = self.cfg
+        (reachability + goal search + path, then the first move; ``self.step``, so a wrapped step is
+        what is timed), and ``reachability_ms`` (with the lattice distance field where the planner
+        uses one), ``goal_search_ms`` and, when a goal is found, ``rrt_ms``: the path planner alone
+        (E-RRT or lattice, the key kept for the E-RRT). Host code, not jit-able."""
         pose = jnp.asarray(pose, jnp.float32)
         position = pose[:3, 3]
         key = jax.random.PRNGKey(2)
-        goals = jnp.asarray(self.goals)
         allowed = self.allowed_goals(state)
-        agent = position if cfg.target_ties == "nearest" else None
         replanning = state.replace(plan_required=jnp.bool_(True), stay_countdown=jnp.int32(0))
         step = jax.jit(self.step)
+        distances, search, path_to = jax.jit(self.distances), jax.jit(self.search), jax.jit(self.path_to)
         out = {"planning_step_ms": median_ms(lambda: jax.block_until_ready(step(replanning, key, volumes, pose)[1]), repeats=3)}
-        reachable = reachability_mask(key, volumes, position, cfg)
-        found = goal_search(volumes, goals, reachable, allowed, cfg, agent)
-        out["reachability_ms"] = median_ms(lambda: jax.block_until_ready(reachability_mask(key, volumes, position, cfg)), repeats=3)
-        out["goal_search_ms"] = median_ms(lambda: jax.block_until_ready(goal_search(volumes, goals, reachable, allowed, cfg, agent).goal), repeats=3)
+        reachable, dist = distances(key, volumes, position)
+        found = search(volumes, state, reachable, dist, position, allowed)
+        out["reachability_ms"] = median_ms(lambda: jax.block_until_ready(distances(key, volumes, position)[0]), repeats=3)
+        out["goal_search_ms"] = median_ms(lambda: jax.block_until_ready(search(volumes, state, reachable, dist, position, allowed).goal), repeats=3)
         if bool(found.found):
-            out["rrt_ms"] = median_ms(lambda: jax.block_until_ready(plan_with_retry(key, volumes, position, found.goal, cfg).path), repeats=3)
+            out["rrt_ms"] = median_ms(lambda: jax.block_until_ready(path_to(key, volumes, dist, position, found.goal).path), repeats=3)
         return out
 
 
@@ -174,13 +181,27 @@ def look_around_points(position, n: int):
     return position[None, :] + dirs
 
 
+def resolved_path_planner(cfg: PlanningConfig) -> str:
+    """The path planner a config uses: ``cfg.path_planner``, with "auto" = "errt" for the paper's
+    variant and "lattice" for the efficient one. -> "errt" | "lattice"."""
+    if cfg.path_planner == "auto":
+        return "lattice" if cfg.variant == "efficient" else "errt"
+    return cfg.path_planner
+
+
 def make_planner(cfg: PlanningConfig, bound) -> Planner:
     """Build the planner for a bound (3, 2) (concrete; fixes the goal space G)."""
     if cfg.target_ties not in ("nearest", "index"):
         raise ValueError(f"PlanningConfig.target_ties must be 'nearest' or 'index', got {cfg.target_ties!r}")
     if cfg.variant not in ("paper", "efficient"):
         raise ValueError(f"PlanningConfig.variant must be 'paper' or 'efficient', got {cfg.variant!r}")
+    if cfg.path_planner not in ("auto", "errt", "lattice"):
+        raise ValueError(f"PlanningConfig.path_planner must be 'auto', 'errt' or 'lattice', got {cfg.path_planner!r}")
+    if cfg.travel_metric not in ("geodesic", "euclidean"):
+        raise ValueError(f"PlanningConfig.travel_metric must be 'geodesic' or 'euclidean', got {cfg.travel_metric!r}")
     efficient = cfg.variant == "efficient"
+    lattice_paths = resolved_path_planner(cfg) == "lattice"
+    geodesic_travel = efficient and cfg.travel_metric == "geodesic"
     goals_np = goal_space(bound, cfg)
     vol_shape = grid_shape(bound, cfg.voxel)
     n_u, n_v = (int(v) for v in cfg.view_rays)
@@ -226,21 +247,46 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
         expired = (cfg.ban_map_updates > 0) & (state.map_updates - state.banned_at >= cfg.ban_map_updates)
         return ~state.unreachable | expired
 
-    def plan_now(state: PlannerState, key, vol: Volumes, position) -> PlannerState:
-        k_reach, k_rrt = jax.random.split(key)
+    goal_ijk = jnp.asarray(np.round((goals_np - np.asarray(bound, np.float32)[:, 0]) / cfg.voxel).astype(np.int32))
+
+    def distances(key, vol: Volumes, position):
+        """The reachability mask (X, Y, Z) bool and, where used, the lattice distance field from the
+        agent (X, Y, Z) int32 (None otherwise)."""
+        if not (lattice_paths or geodesic_travel):
+            return reachability_mask(key, vol, position, cfg), None
+        dist = lattice_distance(vol, position, cfg)
+        reachable = reach_from_distance(vol, dist, position, cfg) if cfg.reachability == "lattice" else reachability_mask(key, vol, position, cfg)
+        return reachable, dist
+
+    def goal_travel(dist):
+        """Metres of lattice path from the agent to each goal, inf where the fill never got. -> (G,)."""
+        steps = dist[goal_ijk[:, 0], goal_ijk[:, 1], goal_ijk[:, 2]]
+        return jnp.where(steps < UNREACHED, (steps + 1).astype(jnp.float32) * cfg.voxel, jnp.inf)
+
+    def path_to(key, vol: Volumes, dist, position, goal):
+        if lattice_paths:
+            return lattice_plan(vol, dist, position, goal, cfg)
+        return plan_with_retry(key, vol, position, goal, cfg)
+
+    def search(vol: Volumes, state: PlannerState, reachable, dist, position, allowed):
         goals = jnp.asarray(goals_np)
-        reachable = reachability_mask(k_reach, vol, position, cfg)
-        allowed = allowed_goals(state)
-        agent = position if cfg.target_ties == "nearest" else None
         if efficient:
             values, front = target_values(state.seen_count, state.first_sigma2, vol, cfg.surface_band, clearance(cfg), cfg.retire_after, cfg.retire_ratio)
             # a frontier target sits in unknown space: its own voxel does not block the view of it
             search_vol = vol.replace(sdf=jnp.where(front, jnp.maximum(vol.sdf, 1e-3), vol.sdf))
-            found = goal_search(search_vol, goals, reachable, allowed, cfg, position, values, cfg.travel_scale, cfg.region_size, cfg.lookat_views, cfg.min_goal_travel)
-        else:
-            found = goal_search(vol, goals, reachable, allowed, cfg, agent)
+            travel = goal_travel(dist) if geodesic_travel else None
+            return goal_search(
+                search_vol, goals, reachable, allowed, cfg, position, values, cfg.travel_scale, cfg.region_size, cfg.lookat_views, cfg.min_goal_travel, travel
+            )
+        return goal_search(vol, goals, reachable, allowed, cfg, position if cfg.target_ties == "nearest" else None)
+
+    def plan_now(state: PlannerState, key, vol: Volumes, position) -> PlannerState:
+        k_reach, k_rrt = jax.random.split(key)
+        reachable, dist = distances(k_reach, vol, position)
+        allowed = allowed_goals(state)
+        found = search(vol, state, reachable, dist, position, allowed)
         res = jax.lax.cond(
-            found.found, lambda: plan_with_retry(k_rrt, vol, position, found.goal, cfg), lambda: failed_plan(position, cfg.max_path_len)
+            found.found, lambda: path_to(k_rrt, vol, dist, position, found.goal), lambda: failed_plan(position, cfg.max_path_len)
         )
         ok = found.found & res.success
         blocked = found.found & ~res.success
@@ -364,4 +410,6 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
         # the move did not happen: Stay until the map has changed, then replan
         return state.replace(mode=jnp.int32(STAY), plan_required=jnp.bool_(True), stay_countdown=jnp.int32(cfg.stay_steps), escaping=jnp.bool_(False))
 
-    return Planner(goals=goals_np, init=init, step=step, refused=refused, allowed_goals=allowed_goals, cfg=cfg)
+    return Planner(
+        goals=goals_np, init=init, step=step, refused=refused, allowed_goals=allowed_goals, cfg=cfg, distances=distances, search=search, path_to=path_to
+    )

@@ -104,11 +104,14 @@ def rrt_reachability_mask(key, vol: Volumes, start, cfg: PlanningConfig):
     return nodes_to_mask(tree, vol, cfg.reach_radius)
 
 
-def lattice_reachability_mask(vol: Volumes, start, cfg: PlanningConfig, dilations_per_check: int = 8):
-    """Flood fill of the free lattice from the agent (see the module doc). start: (3,) -> (X, Y, Z) bool."""
+UNREACHED = 2**30  # lattice_distance of a voxel the flood fill never reached
+
+
+def lattice_seeds(vol: Volumes, start, cfg: PlanningConfig):
+    """The flood fill's seeds: free lattice points within one step of ``start`` (3,) with a free
+    segment from it. -> (X, Y, Z) bool."""
     free = vol.sdf > clearance(cfg)
     n_check = segment_samples(cfg.rrt_step, cfg.collision_step)
-    # seeds: lattice points within one step of the start, reachable by a free segment
     offsets = jnp.array(_box_offsets(cfg.rrt_step, vol.voxel), jnp.int32)
     base = jnp.round((start - vol.origin) / vol.voxel).astype(jnp.int32)
     ijk = base[None, :] + offsets
@@ -118,35 +121,56 @@ def lattice_reachability_mask(vol: Volumes, start, cfg: PlanningConfig, dilation
     close = jnp.linalg.norm(centre - start[None, :], axis=1) <= cfg.rrt_step + 1e-6
     link = jax.vmap(lambda c: segment_free(vol, start, c, clearance(cfg), n_check))(centre)
     flat = jnp.where(inside & close & link, (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2], vol.sdf.size)
-    reach = jnp.zeros((vol.sdf.size,), bool).at[flat].set(True, mode="drop").reshape(vol.sdf.shape) & free
+    return jnp.zeros((vol.sdf.size,), bool).at[flat].set(True, mode="drop").reshape(vol.sdf.shape) & free
 
-    def grow(mask):  # dilations_per_check one-voxel steps along the axes, staying on free lattice points
-        def one(_, m):
+
+def lattice_distance(vol: Volumes, start, cfg: PlanningConfig, dilations_per_check: int = 8):
+    """Geodesic distance on the free lattice (see the module doc), in one-voxel axis steps from the
+    nearest seed: breadth-first layers of the flood fill, ``UNREACHED`` where it never gets.
+    start: (3,) -> (X, Y, Z) int32. Times ``vol.voxel`` it is the length of the shortest 6-connected
+    lattice path, at most sqrt(3) times the free-space geodesic (the staircase of a diagonal)."""
+    free = vol.sdf > clearance(cfg)
+    seeds = lattice_seeds(vol, start, cfg)
+
+    def grow(carry):  # dilations_per_check one-voxel steps along the axes, staying on free lattice points
+        def one(_, c):
+            m, dist, layer = c
             p = jnp.pad(m, 1)
-            c = p[1:-1, 1:-1, 1:-1]
             grown = (
-                c
+                m
                 | p[:-2, 1:-1, 1:-1]
                 | p[2:, 1:-1, 1:-1]
                 | p[1:-1, :-2, 1:-1]
                 | p[1:-1, 2:, 1:-1]
                 | p[1:-1, 1:-1, :-2]
                 | p[1:-1, 1:-1, 2:]
-            )
-            return grown & free
+            ) & free
+            return grown, jnp.where(grown & ~m, layer + 1, dist), layer + 1
 
-        return jax.lax.fori_loop(0, dilations_per_check, one, mask)
+        return jax.lax.fori_loop(0, dilations_per_check, one, carry)
 
     def cond(c):
-        return c[1]
+        return c[3]
 
     def body(c):
-        mask, _ = c
-        new = grow(mask)
-        return new, jnp.any(new != mask)
+        mask, dist, layer, _ = c
+        new, dist, layer = grow((mask, dist, layer))
+        return new, dist, layer, jnp.any(new != mask)
 
-    reach, _ = jax.lax.while_loop(cond, body, (reach, jnp.bool_(True)))
-    return dilate(reach, cfg.reach_radius, vol.voxel) | near_point_mask(vol, start, cfg.reach_radius)
+    dist0 = jnp.where(seeds, 0, UNREACHED).astype(jnp.int32)
+    _, dist, _, _ = jax.lax.while_loop(cond, body, (seeds, dist0, jnp.int32(0), jnp.bool_(True)))
+    return dist
+
+
+def lattice_reachability_mask(vol: Volumes, start, cfg: PlanningConfig, dilations_per_check: int = 8):
+    """Flood fill of the free lattice from the agent (see the module doc). start: (3,) -> (X, Y, Z) bool."""
+    return reach_from_distance(vol, lattice_distance(vol, start, cfg, dilations_per_check), start, cfg)
+
+
+def reach_from_distance(vol: Volumes, dist, start, cfg: PlanningConfig):
+    """The lattice reachability mask from a ``lattice_distance`` field (X, Y, Z) int32: voxels within
+    ``reach_radius`` of a reached lattice point or of the agent (3,). -> (X, Y, Z) bool."""
+    return dilate(dist < UNREACHED, cfg.reach_radius, vol.voxel) | near_point_mask(vol, start, cfg.reach_radius)
 
 
 @functools.partial(jax.jit, static_argnames=("cfg",))
