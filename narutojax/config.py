@@ -168,6 +168,7 @@ class PlanningConfig:
     region_size: float = 1.0  # efficient: diminishing returns, a goal's score sums sqrt(region sum) over target regions of this size (metres)
     travel_scale: float = 3.0  # efficient: goal scores are divided by 1 + distance / this (metres)
     travel_metric: str = "geodesic"  # efficient: the distance in the travel cost: geodesic (shortest free lattice path from the agent; a goal the flood fill never reaches scores 0) or euclidean
+    goals_reachable: bool = True  # a goal counts only where the reachability mask holds at it (ours: the paper filters the targets and lets the E-RRT fail on goals outside the navigable space, then bans them); False: the paper
     path_planner: str = "auto"  # path to the goal: errt (the paper's E-RRT), lattice (shortest free lattice path, shortcut; ours) or auto (errt for variant paper, lattice for efficient)
     no_goal_look_around: bool = True  # when no goal scores, turn in place through n_lookat views around the vertical (ours); False: Stay (paper)
     ban_map_updates: int = 10  # a goal whose plan failed from a free start is banned for this many map updates (0: for good, the paper)

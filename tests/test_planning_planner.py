@@ -143,13 +143,17 @@ def test_planted_dip_at_the_agent_is_escaped_and_the_next_plan_succeeds(world):
 
 def test_escape_off_plans_from_the_dip_and_bans_the_goal(world):
     vol, _, _ = world
-    cfg = dataclasses.replace(CFG, escape=False)
+    cfg = dataclasses.replace(CFG, escape=False, goals_reachable=False)  # the paper's planner
     planner = make_planner(cfg, np.asarray(vol.bound))
     step = jax.jit(planner.step)
     pose = _free_pose(vol, np.random.default_rng(3))
     stuck = _plant_dip(vol, pose)
     state, _, action = step(planner.init(pose), jax.random.PRNGKey(0), stuck, pose)
     assert int(action) == STAY and int(state.n_failed_plans) == 1 and int(np.sum(state.unreachable)) == 1
+    # goals only where the reachability mask holds: from the dip none is, so no plan fails and nothing is banned
+    reach_only = make_planner(dataclasses.replace(cfg, goals_reachable=True), np.asarray(vol.bound))
+    state, _, action = jax.jit(reach_only.step)(reach_only.init(pose), jax.random.PRNGKey(0), stuck, pose)
+    assert int(state.n_failed_plans) == 0 and int(state.n_no_goal) == 1 and not np.any(np.asarray(state.unreachable))
 
 
 def test_failed_plan_bans_its_goal_until_the_map_changed_often_enough(world):

@@ -263,6 +263,12 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
         steps = dist[goal_ijk[:, 0], goal_ijk[:, 1], goal_ijk[:, 2]]
         return jnp.where(steps < UNREACHED, (steps + 1).astype(jnp.float32) * cfg.voxel, jnp.inf)
 
+    def goal_reachable(reachable):
+        """(G,) bool: the reachability mask at each goal (all True with goals_reachable off)."""
+        if not cfg.goals_reachable:
+            return jnp.ones((n_goals,), bool)
+        return reachable[goal_ijk[:, 0], goal_ijk[:, 1], goal_ijk[:, 2]]
+
     def path_to(key, vol: Volumes, dist, position, goal):
         if lattice_paths:
             return lattice_plan(vol, dist, position, goal, cfg)
@@ -284,7 +290,7 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
         k_reach, k_rrt = jax.random.split(key)
         reachable, dist = distances(k_reach, vol, position)
         allowed = allowed_goals(state)
-        found = search(vol, state, reachable, dist, position, allowed)
+        found = search(vol, state, reachable, dist, position, allowed & goal_reachable(reachable))
         res = jax.lax.cond(
             found.found, lambda: path_to(k_rrt, vol, dist, position, found.goal), lambda: failed_plan(position, cfg.max_path_len)
         )
