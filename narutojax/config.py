@@ -168,6 +168,8 @@ class PlanningConfig:
     region_size: float = 1.0  # efficient: diminishing returns, a goal's score sums sqrt(region sum) over target regions of this size (metres)
     travel_scale: float = 3.0  # efficient: goal scores are divided by 1 + distance / this (metres)
     travel_metric: str = "geodesic"  # efficient: the distance in the travel cost: geodesic (shortest free lattice path from the agent; a goal the flood fill never reaches scores 0) or euclidean
+    egress_open_dirs: int = 3  # efficient: the flood fill leaves out lattice points from which this many of the 4 horizontal axis directions run through observed free space out of the bound (the map's side of the egress guard: above the walls of a scan without a ceiling); 0: none
+    remember_refusals: bool = True  # a waypoint the simulator refused (GT geometry or the egress guard) is solid on the planner's map for the rest of the run (ours; False: Stay and replan, which may plan the same move again)
     goals_reachable: bool = True  # a goal counts only where the reachability mask holds at it (ours: the paper filters the targets and lets the E-RRT fail on goals outside the navigable space, then bans them); False: the paper
     path_planner: str = "auto"  # path to the goal: errt (the paper's E-RRT), lattice (shortest free lattice path, shortcut; ours) or auto (errt for variant paper, lattice for efficient)
     no_goal_look_around: bool = True  # when no goal scores, turn in place through n_lookat views around the vertical (ours); False: Stay (paper)

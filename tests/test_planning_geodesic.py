@@ -161,3 +161,52 @@ def test_efficient_planner_plans_the_lattice_path_and_scores_by_geodesic_travel(
     scores = np.asarray(travel_res.scores)
     assert np.all(scores[layers >= reachability.UNREACHED] <= 0.0)
     assert np.any((layers >= reachability.UNREACHED) & np.asarray(travel_res.goal_free))  # inside the sealed chamber: free, never reached
+
+
+def test_open_to_outside_by_hand():
+    from narutojax.planning.exploration import open_to_outside
+
+    sdf = np.ones((5, 4, 2), np.float32)
+    sdf[2, 1, :] = -0.1  # one solid column
+    counts = np.ones((5, 4, 2), np.int32)
+    counts[0, 3, :] = 0  # one unobserved column
+    vol = volumes_from_arrays(sdf, np.ones_like(sdf), [[0, 0.4], [0, 0.3], [0, 0.1]], 0.1)
+
+    def reference(i, j):  # horizontal axis directions known free to the border, the point included
+        known = (counts[:, :, 0] > 0) & (sdf[:, :, 0] > 0)
+        rays = [known[i:, j], known[: i + 1, j], known[i, j:], known[i, : j + 1]]
+        return sum(bool(np.all(r)) for r in rays)
+
+    for k in (1, 2, 3, 4):
+        got = np.asarray(open_to_outside(jnp.asarray(counts), vol, k))[:, :, 0]
+        want = np.array([[reference(i, j) >= k for j in range(4)] for i in range(5)])
+        np.testing.assert_array_equal(got, want)
+    assert not np.any(np.asarray(open_to_outside(jnp.asarray(counts), vol, 0)))
+
+
+def test_no_ceiling_the_fill_does_not_fly_over_the_walls():
+    """Two rooms, a door, walls 2 m high and no ceiling under a 2.5 m bound: over the wall is
+    shorter than through the door, but up there the map is free out to the bound's sides (the
+    simulator's egress guard would refuse those moves), so with the map-egress exclusion the
+    shortest path goes through the door."""
+    from narutojax.planning.box_scenes import box, merge
+    from narutojax.planning.exploration import open_to_outside
+
+    parts = [box((0, 0, -0.1), (4, 3, 0))]  # floor
+    parts += [box((-0.1, -0.1, 0), (4.1, 0, 2)), box((-0.1, 3, 0), (4.1, 3.1, 2)), box((-0.1, 0, 0), (0, 3, 2)), box((4, 0, 0), (4.1, 3, 2))]
+    parts += [box((1.95, 0, 0), (2.05, 2.2, 2))]  # the inner wall, a door at y 2.2-3.0
+    vertices, faces = merge(parts)
+    bound = np.array([[-0.2, 4.2], [-0.2, 3.2], [-0.1, 2.5]], np.float32)
+    sdf = -gt_sdf_grid(vertices + np.float32(0.013), faces, bound)  # no shell around the free space: inside the boxes is solid
+    vol = volumes_from_arrays(sdf, np.ones_like(sdf), bound, 0.1)
+    start, goal = jnp.asarray([1.0, 0.5, 1.0]), jnp.asarray([3.0, 0.5, 1.0])
+    over = geodesic.lattice_plan(vol, reachability.lattice_distance(vol, start, CFG), start, goal, CFG)
+    assert bool(over.success) and float(np.max(np.asarray(over.path)[: int(over.path_length), 2])) > 2.0
+    outside = open_to_outside(jnp.ones(sdf.shape, jnp.int32), vol, 3)  # everything observed
+    res = geodesic.lattice_plan(vol, reachability.lattice_distance(vol, start, CFG, exclude=outside), start, goal, CFG)
+    path = np.asarray(res.path)[: int(res.path_length)]
+    assert bool(res.success) and path[:, 2].max() < 2.0
+    assert _check_path(vol, res, np.asarray(start), np.asarray(goal), CFG) > 2 * np.hypot(0.95 - clearance(CFG), 2.2 + clearance(CFG) - 0.5)
+    # unobserved space is never "open": with no counts the fill may go over the wall again
+    none = open_to_outside(jnp.zeros(sdf.shape, jnp.int32), vol, 3)
+    assert not np.any(np.asarray(none))

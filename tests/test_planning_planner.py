@@ -13,7 +13,7 @@ from narutojax.config import PlanningConfig
 from narutojax.geometry import look_at
 from narutojax.planning.box_scenes import box_room
 from narutojax.planning.gt_sdf import gt_sdf_grid
-from narutojax.planning.planner import MOVE, OBSERVE, STAY, make_planner
+from narutojax.planning.planner import MOVE, OBSERVE, STAY, make_planner, with_blocked
 from narutojax.planning.volumes import sdf_at, volumes_from_arrays
 
 CFG = dataclasses.replace(PlanningConfig(), top_k=64, rrt_max_nodes=1024, rrt_max_iters=400, max_path_len=256)
@@ -187,8 +187,16 @@ def test_refused_move_stays_then_replans(world):
     pose = _free_pose(vol, np.random.default_rng(11))
     state, pose, action = step(planner.init(pose), jax.random.PRNGKey(0), vol, pose)
     assert int(action) == MOVE
+    waypoint = np.asarray(state.path[int(state.path_cursor) - 1])
     state = planner.refused(state)
     assert int(state.mode) == STAY and bool(state.plan_required) and int(state.stay_countdown) == CFG.stay_steps
+    # the refused waypoint's voxel is remembered, and solid on the planner's map from now on
+    blocked = np.argwhere(np.asarray(state.blocked))
+    np.testing.assert_array_equal(blocked, np.round((waypoint - np.asarray(vol.origin)) / 0.1).astype(int)[None, :])
+    solid = with_blocked(vol, state.blocked)
+    assert float(sdf_at(solid, jnp.asarray(vol.origin + blocked[0] * 0.1))) < 0 and planner.summary(state)["blocked_voxels"] == 1
+    forget = make_planner(dataclasses.replace(CFG, remember_refusals=False), np.asarray(vol.bound))
+    assert not np.any(np.asarray(forget.refused(state.replace(blocked=jnp.zeros_like(state.blocked))).blocked))
     assert planner.goals.shape == (19 * 16 * 3, 3)
 
 

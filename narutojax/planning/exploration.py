@@ -12,6 +12,12 @@
   the agent's clearance) are targets whatever the map's SDF sign there, with the initial sigma^2:
   the network fills unseen space in as solid or free, so without them unexplored rooms stop being
   targets.
+- Egress on the map (``open_to_outside``): a lattice point from which at least ``open_dirs`` of the
+  four horizontal axis directions run through observed free space (count > 0, map SDF > 0) out of
+  the bound. The simulator's egress guard refuses a move that ends where most of a horizontal band
+  of rays escapes; above the walls of a scan without a ceiling the map is free all the way across,
+  so shortest paths would fly over the walls and be refused there. Unobserved space never counts as
+  open (a young map knows little), so it stays explorable.
 Kernels are for one ray and vmapped; everything is fixed-shape and jit-able.
 """
 
@@ -81,3 +87,19 @@ def target_values(counts, first_sigma2, vol: Volumes, band: float, clearance: fl
     surface = (vol.sdf >= 0.0) & (vol.sdf < band) & ~retired(counts, first_sigma2, vol, retire_after, retire_ratio)
     front = frontier(counts, vol, clearance)
     return jnp.where(surface | front, vol.uncertainty, 0.0), front
+
+
+def open_to_outside(counts, vol: Volumes, open_dirs: int):
+    """(X, Y, Z) bool: lattice points with at least ``open_dirs`` of the four horizontal axis
+    directions (+x, -x, +y, -y) known free up to the bound's side, the point itself included
+    (``open_dirs`` <= 0: none)."""
+    if open_dirs <= 0:
+        return jnp.zeros(vol.sdf.shape, bool)
+    known_free = (counts > 0) & (vol.sdf > 0.0)
+    n_open = jnp.zeros(vol.sdf.shape, jnp.int32)
+    for axis in (0, 1):
+        # all known free from here to the high / low end of the axis
+        up = jnp.flip(jnp.cumprod(jnp.flip(known_free, axis).astype(jnp.int32), axis=axis), axis)
+        down = jnp.cumprod(known_free.astype(jnp.int32), axis=axis)
+        n_open = n_open + up + down
+    return n_open >= open_dirs

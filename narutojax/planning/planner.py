@@ -34,7 +34,7 @@ from narutojax.timing import median_ms
 from narutojax.trajectories import revisited_share
 
 from .escape import escape_path, nearest_free_point
-from .exploration import observe_counts, target_values, view_directions
+from .exploration import observe_counts, open_to_outside, target_values, view_directions
 from .geodesic import lattice_plan
 from .goal_search import goal_search, goal_space, line_of_sight
 from .motion import ObserveQueue, in_view, look_while_moving, move_step, observe_queue, observe_step
@@ -59,7 +59,8 @@ class PlannerState:
     map and first_sigma2: (X, Y, Z) sigma^2 at the first one (variant "efficient"; zeros otherwise); counters n_plans, n_failed_plans, n_no_goal,
     n_collisions, n_escapes, n_look_arounds: () int32; last_nodes, last_iterations: () int32 of the last E-RRT;
     goal_log: (GOAL_LOG, 3) the goals of the successful plans in order (a fuller log keeps overwriting
-    its last row), n_goals: () int32 how many there were."""
+    its last row), n_goals: () int32 how many there were; blocked: (X, Y, Z) bool voxels of waypoints
+    the simulator refused (solid on the planner's map with ``remember_refusals``)."""
 
     mode: jax.Array
     plan_required: jax.Array
@@ -88,6 +89,7 @@ class PlannerState:
     last_iterations: jax.Array
     goal_log: jax.Array
     n_goals: jax.Array
+    blocked: jax.Array
 
 
 @dataclass(frozen=True)
@@ -135,6 +137,7 @@ class Planner:
             "banned_goals": int(np.sum(~np.asarray(self.allowed_goals(state)))),
             "goals": int(state.n_goals),
             "goals_revisited_share": revisited_share(np.asarray(state.goal_log)[: min(int(state.n_goals), GOAL_LOG)], REVISIT_RADIUS),
+            "blocked_voxels": int(np.sum(np.asarray(state.blocked))),
         }
 
     def targets_left(self, state: PlannerState, volumes: Volumes) -> float:
@@ -170,6 +173,11 @@ class Planner:
         if bool(found.found):
             out["rrt_ms"] = median_ms(lambda: jax.block_until_ready(path_to(key, volumes, dist, position, found.goal).path), repeats=3)
         return out
+
+
+def with_blocked(vol: Volumes, blocked):
+    """The map with the voxels in ``blocked`` (X, Y, Z) bool made solid (SDF <= -voxel). -> Volumes."""
+    return vol.replace(sdf=jnp.where(blocked, jnp.minimum(vol.sdf, -vol.voxel), vol.sdf))
 
 
 def look_around_points(position, n: int):
@@ -241,20 +249,23 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
             last_iterations=jnp.int32(0),
             goal_log=jnp.zeros((GOAL_LOG, 3), jnp.float32),
             n_goals=jnp.int32(0),
+            blocked=jnp.zeros(vol_shape, bool),
         )
 
     def allowed_goals(state: PlannerState):
         expired = (cfg.ban_map_updates > 0) & (state.map_updates - state.banned_at >= cfg.ban_map_updates)
         return ~state.unreachable | expired
 
-    goal_ijk = jnp.asarray(np.round((goals_np - np.asarray(bound, np.float32)[:, 0]) / cfg.voxel).astype(np.int32))
+    bound_np = np.asarray(bound, np.float32)
+    goal_ijk = jnp.asarray(np.round((goals_np - bound_np[:, 0]) / cfg.voxel).astype(np.int32))
 
-    def distances(key, vol: Volumes, position):
+    def distances(key, vol: Volumes, position, exclude=None):
         """The reachability mask (X, Y, Z) bool and, where used, the lattice distance field from the
-        agent (X, Y, Z) int32 (None otherwise)."""
+        agent (X, Y, Z) int32 (None otherwise); exclude: (X, Y, Z) bool lattice points the fill leaves
+        out (the efficient planner's ``open_to_outside``), or None."""
         if not (lattice_paths or geodesic_travel):
             return reachability_mask(key, vol, position, cfg), None
-        dist = lattice_distance(vol, position, cfg)
+        dist = lattice_distance(vol, position, cfg, exclude=exclude)
         reachable = reach_from_distance(vol, dist, position, cfg) if cfg.reachability == "lattice" else reachability_mask(key, vol, position, cfg)
         return reachable, dist
 
@@ -288,7 +299,8 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
 
     def plan_now(state: PlannerState, key, vol: Volumes, position) -> PlannerState:
         k_reach, k_rrt = jax.random.split(key)
-        reachable, dist = distances(k_reach, vol, position)
+        exclude = open_to_outside(state.seen_count, vol, cfg.egress_open_dirs) if efficient else None
+        reachable, dist = distances(k_reach, vol, position, exclude)
         allowed = allowed_goals(state)
         found = search(vol, state, reachable, dist, position, allowed & goal_reachable(reachable))
         res = jax.lax.cond(
@@ -397,6 +409,8 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
 
     def step(state: PlannerState, key, vol: Volumes, pose):
         pose = jnp.asarray(pose, jnp.float32)
+        if cfg.remember_refusals:
+            vol = with_blocked(vol, state.blocked)
         map_sum = jnp.sum(vol.sdf)
         state = state.replace(map_updates=state.map_updates + (map_sum != state.map_sum).astype(jnp.int32), map_sum=map_sum)
         if efficient:
@@ -413,8 +427,14 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
         return jax.lax.switch(mode, (do_move, do_observe, do_stay), state, vol, pose)
 
     def refused(state: PlannerState) -> PlannerState:
-        # the move did not happen: Stay until the map has changed, then replan
-        return state.replace(mode=jnp.int32(STAY), plan_required=jnp.bool_(True), stay_countdown=jnp.int32(cfg.stay_steps), escaping=jnp.bool_(False))
+        # the move did not happen: Stay until the map has changed, then replan; the refused waypoint
+        # (do_move advanced the cursor past it) is remembered as solid
+        waypoint = state.path[jnp.clip(state.path_cursor - 1, 0, cfg.max_path_len - 1)]
+        ijk = jnp.clip(jnp.round((waypoint - jnp.asarray(bound_np[:, 0])) / cfg.voxel).astype(jnp.int32), 0, jnp.array(vol_shape) - 1)
+        blocked = state.blocked.at[ijk[0], ijk[1], ijk[2]].set(True) if cfg.remember_refusals else state.blocked
+        return state.replace(
+            mode=jnp.int32(STAY), plan_required=jnp.bool_(True), stay_countdown=jnp.int32(cfg.stay_steps), escaping=jnp.bool_(False), blocked=blocked
+        )
 
     return Planner(
         goals=goals_np, init=init, step=step, refused=refused, allowed_goals=allowed_goals, cfg=cfg, distances=distances, search=search, path_to=path_to

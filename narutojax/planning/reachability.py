@@ -107,10 +107,10 @@ def rrt_reachability_mask(key, vol: Volumes, start, cfg: PlanningConfig):
 UNREACHED = 2**30  # lattice_distance of a voxel the flood fill never reached
 
 
-def lattice_seeds(vol: Volumes, start, cfg: PlanningConfig):
+def lattice_seeds(vol: Volumes, start, cfg: PlanningConfig, exclude=None):
     """The flood fill's seeds: free lattice points within one step of ``start`` (3,) with a free
-    segment from it. -> (X, Y, Z) bool."""
-    free = vol.sdf > clearance(cfg)
+    segment from it, not in ``exclude`` ((X, Y, Z) bool or None). -> (X, Y, Z) bool."""
+    free = free_lattice(vol, cfg, exclude)
     n_check = segment_samples(cfg.rrt_step, cfg.collision_step)
     offsets = jnp.array(_box_offsets(cfg.rrt_step, vol.voxel), jnp.int32)
     base = jnp.round((start - vol.origin) / vol.voxel).astype(jnp.int32)
@@ -124,13 +124,21 @@ def lattice_seeds(vol: Volumes, start, cfg: PlanningConfig):
     return jnp.zeros((vol.sdf.size,), bool).at[flat].set(True, mode="drop").reshape(vol.sdf.shape) & free
 
 
-def lattice_distance(vol: Volumes, start, cfg: PlanningConfig, dilations_per_check: int = 8):
+def free_lattice(vol: Volumes, cfg: PlanningConfig, exclude=None):
+    """Lattice points the fill may visit: map SDF > the agent's clearance and not in ``exclude``
+    ((X, Y, Z) bool or None, e.g. ``exploration.open_to_outside``). -> (X, Y, Z) bool."""
+    free = vol.sdf > clearance(cfg)
+    return free if exclude is None else free & ~exclude
+
+
+def lattice_distance(vol: Volumes, start, cfg: PlanningConfig, dilations_per_check: int = 8, exclude=None):
     """Geodesic distance on the free lattice (see the module doc), in one-voxel axis steps from the
     nearest seed: breadth-first layers of the flood fill, ``UNREACHED`` where it never gets.
     start: (3,) -> (X, Y, Z) int32. Times ``vol.voxel`` it is the length of the shortest 6-connected
-    lattice path, at most sqrt(3) times the free-space geodesic (the staircase of a diagonal)."""
-    free = vol.sdf > clearance(cfg)
-    seeds = lattice_seeds(vol, start, cfg)
+    lattice path, at most sqrt(3) times the free-space geodesic (the staircase of a diagonal).
+    exclude: (X, Y, Z) bool lattice points left out of the fill, or None."""
+    free = free_lattice(vol, cfg, exclude)
+    seeds = lattice_seeds(vol, start, cfg, exclude)
 
     def grow(carry):  # dilations_per_check one-voxel steps along the axes, staying on free lattice points
         def one(_, c):
