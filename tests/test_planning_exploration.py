@@ -244,3 +244,37 @@ def test_at_a_goal_with_every_look_at_point_in_view_the_planner_moves_on_in_the_
     behind = observe_queue(jnp.zeros((CFG.n_lookat, 3)).at[0].set(jnp.array([0.2, 1.0, 1.0])), jnp.zeros((CFG.n_lookat,), bool).at[0].set(True))
     turning, _, action = step(observing.replace(lookat=behind), jax.random.PRNGKey(1), vol, pose)
     assert int(turning.n_plans) == 1 and int(action) == OBSERVE  # a point behind the agent: it turns first
+
+
+def test_a_target_just_observed_is_pending_until_the_map_could_learn_from_it():
+    vol, bound = small_world()
+    unc = np.full(vol.shape, 0.02, np.float32)
+    sdf = np.asarray(vol.sdf)
+    planted = (sdf >= 0) & (sdf < 0.05) & (np.arange(vol.shape[0])[:, None, None] >= 25)  # the far wall: the only target
+    unc[planted] = 3.0
+    vol = vol.replace(uncertainty=jnp.asarray(unc))
+    known = dict(seen_count=jnp.ones(vol.shape, jnp.int32), first_sigma2=jnp.full(vol.shape, 3.0))  # all observed once: no frontier
+    facing = look_at(jnp.array([1.0, 1.0, 1.0]), jnp.array([2.9, 1.0, 1.0]))
+    planner = make_planner(CFG, bound)
+    step = jax.jit(planner.step)
+    state, _, _ = step(planner.init(facing).replace(**known), jax.random.PRNGKey(0), vol, facing)
+    seen_now = np.asarray(state.last_seen) == int(state.n_steps)
+    assert int(state.n_steps) == 1 and np.sum(seen_now & planted) > 10
+    origin = np.asarray(vol.origin)
+
+    def lookat_voxels(s):
+        points = np.asarray(s.lookat.points)[np.asarray(s.lookat.valid)]
+        return [tuple(i) for i in np.round((points - origin) / 0.1).astype(int)]
+
+    # the wall's voxels it sees now are pending: none of them is a look-at point of the plan
+    assert int(state.n_goals) == 1 and lookat_voxels(state) and not any(seen_now[v] for v in lookat_voxels(state))
+    assert all(planted[v] for v in lookat_voxels(state))
+    eager = make_planner(dataclasses.replace(CFG, pending_steps=0), bound)
+    eager_state, _, action = jax.jit(eager.step)(eager.init(facing).replace(**known), jax.random.PRNGKey(0), vol, facing)
+    assert int(eager_state.n_goals) == 1 and int(action) == MOVE and any(seen_now[v] for v in lookat_voxels(eager_state))
+    # pending_steps later (the agent looked away meanwhile) the wall is a target again
+    away = look_at(jnp.array([1.0, 1.0, 1.0]), jnp.array([0.0, 1.0, 1.0]))
+    later = state.replace(n_steps=state.n_steps + CFG.pending_steps, plan_required=jnp.bool_(True), stay_countdown=jnp.int32(0))
+    later, _, action = step(later, jax.random.PRNGKey(1), vol, away)
+    assert int(later.n_goals) == 2 and int(action) == MOVE
+    assert any(seen_now[v] for v in lookat_voxels(later)) and all(planted[v] for v in lookat_voxels(later))

@@ -8,6 +8,10 @@
 - Retirement (``retired``): a target voxel observed ``retire_after`` times whose sigma^2 has not
   dropped below ``retire_ratio`` of its value at its first observation is no target any more
   (e.g. spurious surface behind an opening, where rays return nothing and sigma^2 never learns).
+- Pending targets: a surface voxel observed within the last ``pending_steps`` steps is no target
+  until then; its sigma^2 drops only after map updates have trained on those frames, and until
+  they have, every replan would pick a goal next to the last one for the same targets (an apartment
+  run: 85 of its 98 revisited goals lay within 0.5 m of the goal just before).
 - Frontiers (``frontier``): unknown voxels next to a known free voxel (count > 0, map SDF above
   the agent's clearance) are targets whatever the map's SDF sign there, with the initial sigma^2:
   the network fills unseen space in as solid or free, so without them unexplored rooms stop being
@@ -81,10 +85,13 @@ def frontier(counts, vol: Volumes, clearance: float):
     return (counts == 0) & near
 
 
-def target_values(counts, first_sigma2, vol: Volumes, band: float, clearance: float, retire_after: int, retire_ratio: float):
+def target_values(counts, first_sigma2, vol: Volumes, band: float, clearance: float, retire_after: int, retire_ratio: float, pending=None):
     """The efficient planner's target values: sigma^2 on surface-band voxels that have not retired and
-    on frontier voxels, 0 elsewhere. -> (values (X, Y, Z), frontier (X, Y, Z) bool)."""
+    are not ``pending`` ((X, Y, Z) bool or None: observed so recently that the map has not learnt
+    from those frames yet), and on frontier voxels, 0 elsewhere. -> (values (X, Y, Z), frontier (X, Y, Z) bool)."""
     surface = (vol.sdf >= 0.0) & (vol.sdf < band) & ~retired(counts, first_sigma2, vol, retire_after, retire_ratio)
+    if pending is not None:
+        surface = surface & ~pending
     front = frontier(counts, vol, clearance)
     return jnp.where(surface | front, vol.uncertainty, 0.0), front
 

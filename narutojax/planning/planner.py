@@ -60,7 +60,9 @@ class PlannerState:
     n_collisions, n_escapes, n_look_arounds: () int32; last_nodes, last_iterations: () int32 of the last E-RRT;
     goal_log: (GOAL_LOG, 3) the goals of the successful plans in order (a fuller log keeps overwriting
     its last row), n_goals: () int32 how many there were; blocked: (X, Y, Z) bool voxels of waypoints
-    the simulator refused (solid on the planner's map with ``remember_refusals``)."""
+    the simulator refused (solid on the planner's map with ``remember_refusals``); last_seen: (X, Y, Z)
+    int32 the step of each voxel's last observation (variant "efficient"; -2^30 before), n_steps: ()
+    int32 steps taken."""
 
     mode: jax.Array
     plan_required: jax.Array
@@ -90,6 +92,8 @@ class PlannerState:
     goal_log: jax.Array
     n_goals: jax.Array
     blocked: jax.Array
+    last_seen: jax.Array
+    n_steps: jax.Array
 
 
 @dataclass(frozen=True)
@@ -250,6 +254,8 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
             goal_log=jnp.zeros((GOAL_LOG, 3), jnp.float32),
             n_goals=jnp.int32(0),
             blocked=jnp.zeros(vol_shape, bool),
+            last_seen=jnp.full(vol_shape, -(2**30), jnp.int32),
+            n_steps=jnp.int32(0),
         )
 
     def allowed_goals(state: PlannerState):
@@ -288,7 +294,8 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
     def search(vol: Volumes, state: PlannerState, reachable, dist, position, allowed):
         goals = jnp.asarray(goals_np)
         if efficient:
-            values, front = target_values(state.seen_count, state.first_sigma2, vol, cfg.surface_band, clearance(cfg), cfg.retire_after, cfg.retire_ratio)
+            pending = (state.n_steps - state.last_seen < cfg.pending_steps) if cfg.pending_steps > 0 else None
+            values, front = target_values(state.seen_count, state.first_sigma2, vol, cfg.surface_band, clearance(cfg), cfg.retire_after, cfg.retire_ratio, pending)
             # a frontier target sits in unknown space: its own voxel does not block the view of it
             search_vol = vol.replace(sdf=jnp.where(front, jnp.maximum(vol.sdf, 1e-3), vol.sdf))
             travel = goal_travel(dist) if geodesic_travel else None
@@ -409,13 +416,15 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
 
     def step(state: PlannerState, key, vol: Volumes, pose):
         pose = jnp.asarray(pose, jnp.float32)
+        map_sum = jnp.sum(vol.sdf)
+        state = state.replace(
+            map_updates=state.map_updates + (map_sum != state.map_sum).astype(jnp.int32), map_sum=map_sum, n_steps=state.n_steps + 1
+        )
         if cfg.remember_refusals:
             vol = with_blocked(vol, state.blocked)
-        map_sum = jnp.sum(vol.sdf)
-        state = state.replace(map_updates=state.map_updates + (map_sum != state.map_sum).astype(jnp.int32), map_sum=map_sum)
         if efficient:
             counts, first = observe_counts(state.seen_count, state.first_sigma2, vol, pose, view_dirs, cfg.view_range, n_view_samples)
-            state = state.replace(seen_count=counts, first_sigma2=first)
+            state = state.replace(seen_count=counts, first_sigma2=first, last_seen=jnp.where(counts > state.seen_count, state.n_steps, state.last_seen))
             # at the goal with nothing left to turn to: plan (and move) in this step instead of idling one
             lookat = mark_seen(state, vol, pose)
             at_goal = (state.mode == OBSERVE) | ((state.mode == MOVE) & (state.path_cursor >= state.path_length))
