@@ -255,7 +255,8 @@ def test_a_target_just_observed_is_pending_until_the_map_could_learn_from_it():
     vol = vol.replace(uncertainty=jnp.asarray(unc))
     known = dict(seen_count=jnp.ones(vol.shape, jnp.int32), first_sigma2=jnp.full(vol.shape, 3.0))  # all observed once: no frontier
     facing = look_at(jnp.array([1.0, 1.0, 1.0]), jnp.array([2.9, 1.0, 1.0]))
-    planner = make_planner(CFG, bound)
+    cfg = dataclasses.replace(CFG, revisit_factor=1.0)  # this test is about the targets, not the goals
+    planner = make_planner(cfg, bound)
     step = jax.jit(planner.step)
     state, _, _ = step(planner.init(facing).replace(**known), jax.random.PRNGKey(0), vol, facing)
     seen_now = np.asarray(state.last_seen) == int(state.n_steps)
@@ -269,7 +270,7 @@ def test_a_target_just_observed_is_pending_until_the_map_could_learn_from_it():
     # the wall's voxels it sees now are pending: none of them is a look-at point of the plan
     assert int(state.n_goals) == 1 and lookat_voxels(state) and not any(seen_now[v] for v in lookat_voxels(state))
     assert all(planted[v] for v in lookat_voxels(state))
-    eager = make_planner(dataclasses.replace(CFG, pending_steps=0), bound)
+    eager = make_planner(dataclasses.replace(cfg, pending_steps=0), bound)
     eager_state, _, action = jax.jit(eager.step)(eager.init(facing).replace(**known), jax.random.PRNGKey(0), vol, facing)
     assert int(eager_state.n_goals) == 1 and int(action) == MOVE and any(seen_now[v] for v in lookat_voxels(eager_state))
     # pending_steps later (the agent looked away meanwhile) the wall is a target again
@@ -278,3 +279,23 @@ def test_a_target_just_observed_is_pending_until_the_map_could_learn_from_it():
     later, _, action = step(later, jax.random.PRNGKey(1), vol, away)
     assert int(later.n_goals) == 2 and int(action) == MOVE
     assert any(seen_now[v] for v in lookat_voxels(later)) and all(planted[v] for v in lookat_voxels(later))
+
+
+def test_goals_near_a_goal_planned_before_are_discounted():
+    vol, bound = small_world()
+    known = dict(seen_count=jnp.ones(vol.shape, jnp.int32), first_sigma2=jnp.full(vol.shape, 3.0))
+    pose = look_at(jnp.array([0.6, 1.0, 1.0]), jnp.array([2.9, 1.0, 1.0]))
+    planner = make_planner(dataclasses.replace(CFG, pending_steps=0), bound)
+    state, _, _ = jax.jit(planner.step)(planner.init(pose).replace(**known), jax.random.PRNGKey(0), vol, pose)
+    goal = np.asarray(state.goal)
+    want = np.linalg.norm(planner.goals - goal[None, :], axis=1) <= 0.5
+    np.testing.assert_array_equal(np.asarray(state.near_planned), want)
+    assert 1 < want.sum() < len(want)
+    # the next search: those goals' scores times revisit_factor, the others unchanged
+    position = pose[:3, 3]
+    reachable, dist = planner.distances(jax.random.PRNGKey(0), vol, position)
+    allowed = planner.allowed_goals(state)
+    weighted = np.asarray(planner.search(vol, state, reachable, dist, position, allowed).scores)
+    plain = np.asarray(planner.search(vol, state.replace(near_planned=jnp.zeros_like(state.near_planned)), reachable, dist, position, allowed).scores)
+    np.testing.assert_allclose(weighted, np.where(want, CFG.revisit_factor * plain, plain), rtol=1e-6)
+    assert np.any(want & (plain > 0))

@@ -181,6 +181,7 @@ def view_cover(goal, targets, counted, value, cfg: PlanningConfig, n_views: int)
 def goal_search(
     vol: Volumes, goals, reachable, goal_allowed, cfg: PlanningConfig, agent=None, values=None,
     travel_scale: float = 0.0, region_size: float = 0.0, lookat_views: int = 0, min_travel: float = 0.0, travel=None,
+    goal_weight=None,
 ) -> GoalSearchResult:
     """One goal search (fixed shapes, jitted).
 
@@ -190,6 +191,7 @@ def goal_search(
     surface band's sigma^2 (the efficient planner), or None; travel_scale: metres (0: none), the
     score is divided by 1 + travel / travel_scale (information per step of travel; needs agent); travel:
     (G,) metres from the agent to each goal (inf: unreachable, the goal scores 0), or None: |g - agent|;
+    goal_weight: (G,) factors the scores are multiplied by (the efficient planner's revisit discount), or None;
     region_size: metres (0: the paper's plain sum), the score sums sqrt(sum of the counted values) per
     region (the targets' region_size cells), so one large cluster does not outweigh several rooms;
     lookat_views: 0 (the paper): the look-at points are the goal's n_lookat most uncertain counted
@@ -247,6 +249,8 @@ def goal_search(
         if travel is None:
             travel = jnp.linalg.norm(goals - jnp.asarray(agent, jnp.float32)[None, :], axis=-1)
         scores = scores / (1.0 + jnp.where(jnp.isfinite(travel), travel, 0.0) / travel_scale)
+    if goal_weight is not None:
+        scores = scores * goal_weight
     scores = jnp.where(goal_allowed, scores, -1.0)
 
     best = jnp.argmax(scores).astype(jnp.int32)

@@ -62,7 +62,7 @@ class PlannerState:
     its last row), n_goals: () int32 how many there were; blocked: (X, Y, Z) bool voxels of waypoints
     the simulator refused (solid on the planner's map with ``remember_refusals``); last_seen: (X, Y, Z)
     int32 the step of each voxel's last observation (variant "efficient"; -2^30 before), n_steps: ()
-    int32 steps taken."""
+    int32 steps taken; near_planned: (G,) bool goals within ``REVISIT_RADIUS`` of a goal planned to."""
 
     mode: jax.Array
     plan_required: jax.Array
@@ -94,6 +94,7 @@ class PlannerState:
     blocked: jax.Array
     last_seen: jax.Array
     n_steps: jax.Array
+    near_planned: jax.Array
 
 
 @dataclass(frozen=True)
@@ -256,6 +257,7 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
             blocked=jnp.zeros(vol_shape, bool),
             last_seen=jnp.full(vol_shape, -(2**30), jnp.int32),
             n_steps=jnp.int32(0),
+            near_planned=jnp.zeros((n_goals,), bool),
         )
 
     def allowed_goals(state: PlannerState):
@@ -299,8 +301,10 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
             # a frontier target sits in unknown space: its own voxel does not block the view of it
             search_vol = vol.replace(sdf=jnp.where(front, jnp.maximum(vol.sdf, 1e-3), vol.sdf))
             travel = goal_travel(dist) if geodesic_travel else None
+            weight = jnp.where(state.near_planned, cfg.revisit_factor, 1.0) if cfg.revisit_factor < 1.0 else None
             return goal_search(
-                search_vol, goals, reachable, allowed, cfg, position, values, cfg.travel_scale, cfg.region_size, cfg.lookat_views, cfg.min_goal_travel, travel
+                search_vol, goals, reachable, allowed, cfg, position, values, cfg.travel_scale, cfg.region_size, cfg.lookat_views, cfg.min_goal_travel,
+                travel, weight,
             )
         return goal_search(vol, goals, reachable, allowed, cfg, position if cfg.target_ties == "nearest" else None)
 
@@ -342,6 +346,7 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
             last_iterations=res.iterations,
             goal_log=state.goal_log.at[jnp.minimum(state.n_goals, GOAL_LOG - 1)].set(jnp.where(ok, found.goal, state.goal_log[jnp.minimum(state.n_goals, GOAL_LOG - 1)])),
             n_goals=state.n_goals + ok.astype(jnp.int32),
+            near_planned=state.near_planned | (ok & (jnp.linalg.norm(jnp.asarray(goals_np) - found.goal[None, :], axis=1) <= REVISIT_RADIUS)),
         )
 
     def escape_now(state: PlannerState, vol: Volumes, pose) -> PlannerState:
