@@ -77,7 +77,7 @@ def test_the_test_planner_and_the_naruto_planner_implement_the_protocol():
 
 def test_one_action_names_and_no_planner_internals_outside_the_planner():
     """ACTION_NAMES is assigned once in the package; the NARUTO planner's own fields (goal space,
-    bans, allowed goals) are read only in planning/planner.py."""
+    bans, allowed goals) are read only in planning/planner.py and its state module planner_state.py."""
     internals = {"goals", "unreachable", "banned_at", "allowed_goals", "goal_index", "plan_required", "stay_countdown"}
     definitions, reads = [], []
     for path in sorted((ROOT / "narutojax").rglob("*.py")):
@@ -86,7 +86,7 @@ def test_one_action_names_and_no_planner_internals_outside_the_planner():
         for node in ast.walk(tree):
             if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "ACTION_NAMES" for t in node.targets):
                 definitions.append(rel)
-            if rel not in ("narutojax/planning/planner.py", "narutojax/loop.py") and isinstance(node, ast.Attribute) and node.attr in internals:
+            if rel not in ("narutojax/planning/planner.py", "narutojax/planning/planner_state.py", "narutojax/loop.py") and isinstance(node, ast.Attribute) and node.attr in internals:
                 reads.append(f"{rel}:{node.lineno} .{node.attr}")
     assert definitions == ["narutojax/planning/protocol.py"]
     # loop.py's default refusal handler (for planners without ``refused``) sets mode / plan_required
