@@ -29,7 +29,8 @@ def vol():
 
 def bfs_reference(vol, start, cfg):
     """Breadth-first search over the free lattice (6-neighbours) from the seeds, in Python."""
-    free = np.asarray(vol.sdf) > clearance(cfg)
+    free = np.zeros(vol.shape, bool)
+    free[1:-1, 1:-1, 1:-1] = (np.asarray(vol.sdf) > clearance(cfg))[1:-1, 1:-1, 1:-1]  # the outermost layer: the bound's margin
     seeds = np.asarray(reachability.lattice_seeds(vol, jnp.asarray(start, jnp.float32), cfg))
     dist = np.full(free.shape, reachability.UNREACHED, np.int64)
     queue = collections.deque()
@@ -52,6 +53,9 @@ def test_lattice_distance_equals_breadth_first_search(vol):
     want = bfs_reference(vol, start, CFG)
     np.testing.assert_array_equal(got, want)
     assert (want < reachability.UNREACHED).sum() > 1000
+    border = np.ones(got.shape, bool)
+    border[1:-1, 1:-1, 1:-1] = False
+    assert np.all(got[border] == reachability.UNREACHED)  # the bound's margin layer is never navigable
     # the chamber's free inside is never reached
     inside = np.asarray(reachability.lattice_distance(vol, jnp.asarray([0.8, 2.4, 0.8]), CFG)) < reachability.UNREACHED
     assert not np.any(inside & (want < reachability.UNREACHED))

@@ -8,7 +8,7 @@ Two definitions (``PlanningConfig.reachability``):
   grows trees of up to one iteration per voxel on a GPU), and the surface voxels that matter lie
   within centimetres of obstacles, where random trees are sparse.
 - ``"lattice"`` (default): the dense limit of that tree on the voxel lattice. Nodes are the free
-  lattice points (SDF > agent_radius + collision_margin) connected to the agent by steps of one voxel (0.1 m = one
+  lattice points (SDF > agent_radius + collision_margin, off the lattice's outermost layer) connected to the agent by steps of one voxel (0.1 m = one
   RRT step) along the axes; on such an edge the trilinear SDF is linear, so the 2 cm segment
   check passes exactly when both ends are free. The seeds are the lattice points within one step
   of the agent with a free segment from it. A voxel is reachable when it lies within
@@ -125,9 +125,11 @@ def lattice_seeds(vol: Volumes, start, cfg: PlanningConfig, exclude=None):
 
 
 def free_lattice(vol: Volumes, cfg: PlanningConfig, exclude=None):
-    """Lattice points the fill may visit: map SDF > the agent's clearance and not in ``exclude``
-    ((X, Y, Z) bool or None, e.g. ``exploration.open_to_outside``). -> (X, Y, Z) bool."""
-    free = vol.sdf > clearance(cfg)
+    """Lattice points the fill may visit: map SDF > the agent's clearance, not on the lattice's
+    outermost layer (it lies in the bound's margin around the mesh: outside the building, or above
+    the walls of a scan without a ceiling; goals there are never free either, ``goal_is_free``), and
+    not in ``exclude`` ((X, Y, Z) bool or None, e.g. ``exploration.open_to_outside``). -> (X, Y, Z) bool."""
+    free = jnp.pad((vol.sdf > clearance(cfg))[1:-1, 1:-1, 1:-1], 1)
     return free if exclude is None else free & ~exclude
 
 
