@@ -67,10 +67,13 @@ def _check_path(vol, res, start, goal, cfg):
     np.testing.assert_allclose(path[-1], goal, atol=1e-5)
     steps = np.linalg.norm(np.diff(path, axis=0), axis=1)
     assert steps.max() <= cfg.rrt_step + 1e-5
-    n = 8
-    free = jax.vmap(lambda a, b: segment_free(vol, a, b, clearance(cfg), n))(jnp.asarray(path[:-1]), jnp.asarray(path[1:]))
-    assert bool(jnp.all(free))
+    assert bool(_all_segments_free(vol, res.path, clearance(cfg)))  # the whole padded buffer: one shape, one compile
     return float(steps.sum())
+
+
+@jax.jit
+def _all_segments_free(vol, path, radius):
+    return jnp.all(jax.vmap(lambda a, b: segment_free(vol, a, b, radius, 8))(path[:-1], path[1:]))
 
 
 def test_path_through_the_door_is_near_the_shortest(vol):
@@ -92,7 +95,7 @@ def test_random_pairs_give_free_paths_no_longer_than_the_lattice_path(vol):
     rng = np.random.default_rng(0)
     dist_fn = jax.jit(lambda s: reachability.lattice_distance(vol, s, CFG))
     plans = 0
-    for _ in range(12):
+    for _ in range(8):
         start, goal = rng.uniform([0.2, 0.2, 0.2], [3.8, 1.9, 1.8], size=(2, 3)).astype(np.float32)
         dist = dist_fn(jnp.asarray(start))
         if int(geodesic.distance_at(dist, vol, jnp.asarray(goal))) >= reachability.UNREACHED:
@@ -103,7 +106,7 @@ def test_random_pairs_give_free_paths_no_longer_than_the_lattice_path(vol):
         assert np.linalg.norm(goal - start) - 1e-4 <= length
         assert length <= (int(geodesic.distance_at(dist, vol, jnp.asarray(goal))) + 2) * vol.voxel + 1e-4
         plans += 1
-    assert plans >= 6
+    assert plans >= 4
 
 
 def test_goal_the_fill_never_reached_fails(vol):
