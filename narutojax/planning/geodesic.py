@@ -29,7 +29,7 @@ from narutojax.config import PlanningConfig
 
 from .reachability import UNREACHED, lattice_distance
 from .rrt import PlanResult, clearance
-from .volumes import Volumes, segment_free, segment_samples
+from .volumes import Volumes, grid_index, nearest_index, segment_free, segment_samples
 
 SHORTCUT_WINDOW = 64  # lattice points ahead that one shortcut step tries (6.4 m of lattice path at 0.1 m)
 _AXIS_STEPS = ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1))
@@ -37,8 +37,7 @@ _AXIS_STEPS = ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -
 
 def voxel_index(vol: Volumes, point):
     """Nearest lattice index of a point (3,), clipped into the lattice. -> (3,) int32."""
-    ijk = jnp.round((point - vol.origin) / vol.voxel).astype(jnp.int32)
-    return jnp.clip(ijk, 0, jnp.array(vol.sdf.shape, jnp.int32) - 1)
+    return nearest_index(grid_index(vol, point), vol.shape)
 
 
 def distance_at(dist, vol: Volumes, point):

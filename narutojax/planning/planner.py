@@ -36,7 +36,7 @@ from .planner_state import GOAL_LOG, REVISIT_RADIUS, Planner, PlannerState
 from .protocol import MOVE, OBSERVE, STAY
 from .reachability import UNREACHED, lattice_distance, reach_from_distance, reachability_mask
 from .rrt import clearance, failed_plan, plan_with_retry
-from .volumes import Volumes, grid_shape, point_free, segment_free, segment_samples, uncertainty_at
+from .volumes import Volumes, grid_shape, nearest_index, point_free, segment_free, segment_samples, uncertainty_at
 
 
 def with_blocked(vol: Volumes, blocked):
@@ -303,7 +303,7 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
         # the move did not happen: Stay until the map has changed, then replan; the refused waypoint
         # (do_move advanced the cursor past it) is remembered as solid
         waypoint = state.path[jnp.clip(state.path_cursor - 1, 0, cfg.max_path_len - 1)]
-        ijk = jnp.clip(jnp.round((waypoint - jnp.asarray(bound_np[:, 0])) / cfg.voxel).astype(jnp.int32), 0, jnp.array(vol_shape) - 1)
+        ijk = nearest_index((waypoint - jnp.asarray(bound_np[:, 0])) / cfg.voxel, vol_shape)
         blocked = state.blocked.at[ijk[0], ijk[1], ijk[2]].set(True) if cfg.remember_refusals else state.blocked
         return state.replace(
             mode=jnp.int32(STAY), plan_required=jnp.bool_(True), stay_countdown=jnp.int32(cfg.stay_steps), escaping=jnp.bool_(False), blocked=blocked

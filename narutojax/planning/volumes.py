@@ -130,9 +130,15 @@ def trilinear(grid, u):
     return c0 * (1 - fz) + c1 * fz
 
 
+def nearest_index(u, shape):
+    """Index of the nearest lattice point to continuous index u (3,), clamped into a lattice of
+    ``shape`` (X, Y, Z). -> (3,) int32."""
+    return jnp.clip(jnp.round(u), 0.0, jnp.array(shape, jnp.float32) - 1.0).astype(jnp.int32)
+
+
 def nearest(grid, u):
     """Value of the nearest lattice point to continuous index u: (3,) -> (); clamped to the lattice."""
-    idx = jnp.clip(jnp.round(u), 0.0, jnp.array(grid.shape, jnp.float32) - 1.0).astype(jnp.int32)
+    idx = nearest_index(u, grid.shape)
     return grid[idx[0], idx[1], idx[2]]
 
 
