@@ -124,6 +124,8 @@ class PlanningConfig:
     goal_xy_step: float = 0.2  # goal spacing in x and y (metres)
     goal_z_offsets: tuple = (1.0, 2.0, 3.0)  # goal layers, metres above the bound's floor
     top_k: int = 300  # most uncertain reachable targets
+    target_cell: float = 1.0  # efficient: the top_k targets spread out, each cube of this size (metres) on the lattice gives at most targets_per_cell of them (0: the plain top_k; the paper variant always takes the plain top_k)
+    targets_per_cell: int = 2  # efficient, with target_cell > 0: the most targets one cube gives
     min_goal_dist: float = 0.5  # a goal-target pair counts beyond this distance
     max_goal_dist: float = 2.0  # and below this distance
     goal_free_sdf: float = 0.08  # a goal is free when SDF >= this at it and its 6 neighbours

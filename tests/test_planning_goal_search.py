@@ -135,6 +135,27 @@ def test_targets_are_true_top_k_of_reachable_surface(small_volume):
     assert np.all(reachable[tuple(idx.T)]) and np.all((sdf[tuple(idx.T)] >= 0) & (sdf[tuple(idx.T)] < 0.05))
 
 
+@pytest.mark.parametrize("per_cell_k", [1, 3])
+def test_spread_targets_are_top_k_with_a_cap_per_cell(small_volume, per_cell_k):
+    """target_cell: the k best eligible voxels when each 0.5 m cube gives at most per_cell_k (brute force)."""
+    sdf, unc, reachable, bound = small_volume
+    cfg = dataclasses.replace(PlanningConfig(), top_k=40, targets_per_cell=per_cell_k)
+    vol = volumes_from_arrays(sdf, unc, bound, 0.1)
+    targets, values, valid = select_targets(vol, jnp.asarray(reachable), cfg, target_cell=0.5)
+    eligible = (sdf >= 0) & (sdf < 0.05) & reachable
+    by_cell = {}
+    for ijk in zip(*np.nonzero(eligible)):
+        by_cell.setdefault(tuple(i // 5 for i in ijk), []).append(unc[ijk])
+    kept = sorted((v for vals in by_cell.values() for v in sorted(vals, reverse=True)[:per_cell_k]), reverse=True)
+    n = min(40, len(kept))
+    np.testing.assert_allclose(np.asarray(values)[:n], kept[:n])
+    assert int(np.sum(valid)) == n
+    idx = np.round((np.asarray(targets)[:n] - bound[:, 0]) / 0.1).astype(int)
+    assert np.all(eligible[tuple(idx.T)])
+    cells, per = np.unique(idx // 5, axis=0, return_counts=True)
+    assert per.max() <= per_cell_k and len(cells) >= n / per_cell_k
+
+
 def test_no_target_means_not_found(small_volume):
     sdf, unc, _, bound = small_volume
     cfg = dataclasses.replace(BASE, pair_capacity=0.25)

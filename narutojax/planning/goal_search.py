@@ -70,7 +70,7 @@ class GoalSearchResult:
     target_valid: jax.Array
 
 
-def select_targets(vol: Volumes, reachable, cfg: PlanningConfig, agent=None, values=None):
+def select_targets(vol: Volumes, reachable, cfg: PlanningConfig, agent=None, values=None, target_cell: float = 0.0):
     """True top-k (lax.top_k) of the uncertainty that counts, among reachable voxels.
 
     reachable: (X, Y, Z) bool; agent: (3,) or None -> targets (K, 3) voxel centres, uncertainty
@@ -78,7 +78,10 @@ def select_targets(vol: Volumes, reachable, cfg: PlanningConfig, agent=None, val
     uncertainty, so ties are common; with ``agent`` given they are broken toward the agent (rank
     by sigma^2 - 1e-5 * distance in metres, far below any learned difference), else by index,
     which would pull all targets into one corner of the bound. values: (X, Y, Z) or None, target
-    values to use instead of sigma^2 on the surface band (a voxel counts where its value is > 0)."""
+    values to use instead of sigma^2 on the surface band (a voxel counts where its value is > 0).
+    target_cell: metres (0: the plain top-k, the paper); > 0: each cube of this size on the lattice
+    gives at most ``cfg.targets_per_cell`` of the k (the efficient planner: the targets spread over
+    the scene, so a goal is scored by how many uncertain places it sees, not by one nearby patch)."""
     if values is None:
         counts = surface_mask(vol, cfg.surface_band) & reachable
         values = vol.uncertainty
@@ -91,11 +94,40 @@ def select_targets(vol: Volumes, reachable, cfg: PlanningConfig, agent=None, val
         rank = rank - 1e-5 * jnp.linalg.norm(centres - jnp.asarray(agent, jnp.float32)[None, None, None, :], axis=-1)
     flat = jnp.where(counts, rank, -jnp.inf).reshape(-1)
     k = min(cfg.top_k, flat.shape[0])
-    _, index = jax.lax.top_k(flat, k)
-    values = jnp.where(counts.reshape(-1)[index], values.reshape(-1)[index], -jnp.inf)
+    if target_cell > 0:
+        index, ok = _spread_top_k(flat.reshape(counts.shape), k, max(1, int(round(target_cell / vol.voxel))), cfg.targets_per_cell)
+    else:
+        _, index = jax.lax.top_k(flat, k)
+        ok = True
+    values = jnp.where(ok & counts.reshape(-1)[index], values.reshape(-1)[index], -jnp.inf)
     ijk = jnp.stack(jnp.unravel_index(index, vol.sdf.shape), axis=-1).astype(jnp.float32)
     valid = values > -jnp.inf
     return vol.origin[None, :] + ijk * vol.voxel, jnp.where(valid, values, 0.0), valid
+
+
+def _spread_top_k(rank, k: int, per_cell: int, per_cell_k: int):
+    """Flat indices (k,) int32 and their validity (k,) bool of the k best ranks (X, Y, Z) when each cube of per_cell^3 voxels gives
+    at most per_cell_k of them (the targets spread over the scene instead of piling up in the
+    nearest unknown patch). Cells are aligned to the lattice's origin; -inf ranks never count."""
+    dims = rank.shape
+    pad = [(0, (-n) % per_cell) for n in dims]
+    cells = [(n + (-n) % per_cell) // per_cell for n in dims]
+    blocks = jnp.pad(rank, pad, constant_values=-jnp.inf)
+    flat_id = jnp.pad(jnp.arange(rank.size, dtype=jnp.int32).reshape(dims), pad)
+    def to_cells(a):
+        a = a.reshape(cells[0], per_cell, cells[1], per_cell, cells[2], per_cell)
+        return a.transpose(0, 2, 4, 1, 3, 5).reshape(-1, per_cell**3)
+    blocks, flat_id = to_cells(blocks), to_cells(flat_id)
+    m = min(per_cell_k, per_cell**3)
+    best, where = jax.lax.top_k(blocks, m)
+    cand_rank = best.reshape(-1)
+    cand_id = jnp.take_along_axis(flat_id, where, axis=1).reshape(-1)
+    _, pick = jax.lax.top_k(cand_rank, min(k, cand_rank.shape[0]))
+    index, ok = cand_id[pick], jnp.isfinite(cand_rank[pick])
+    if index.shape[0] < k:  # fewer candidates than k: pad with invalid slots
+        index = jnp.concatenate([index, jnp.zeros((k - index.shape[0],), jnp.int32)])
+        ok = jnp.concatenate([ok, jnp.zeros((k - ok.shape[0],), bool)])
+    return index, ok
 
 
 def goal_is_free(vol: Volumes, goal, cfg: PlanningConfig):
@@ -151,6 +183,8 @@ def _check_config(cfg: PlanningConfig):
         raise ValueError(f"planning.visibility_lookup must be 'nearest' or 'trilinear', got {cfg.visibility_lookup!r}")
     if not 0.0 < cfg.pair_capacity <= 1.0:
         raise ValueError(f"planning.pair_capacity must be in (0, 1], got {cfg.pair_capacity}")
+    if not (cfg.target_cell >= 0.0 and cfg.targets_per_cell >= 1):
+        raise ValueError(f"planning: need target_cell >= 0 and targets_per_cell >= 1, got {cfg.target_cell}, {cfg.targets_per_cell}")
     if cfg.visibility_samples < 2 or cfg.top_k < 1 or cfg.n_lookat < 1 or cfg.goal_batch < 1:
         raise ValueError(
             f"planning: need visibility_samples >= 2, top_k >= 1, n_lookat >= 1, goal_batch >= 1, got "
@@ -177,11 +211,11 @@ def view_cover(goal, targets, counted, value, cfg: PlanningConfig, n_views: int)
     return covered
 
 
-@functools.partial(jax.jit, static_argnames=("cfg", "travel_scale", "region_size", "lookat_views", "min_travel"))
+@functools.partial(jax.jit, static_argnames=("cfg", "travel_scale", "region_size", "lookat_views", "min_travel", "target_cell"))
 def goal_search(
     vol: Volumes, goals, reachable, goal_allowed, cfg: PlanningConfig, agent=None, values=None,
     travel_scale: float = 0.0, region_size: float = 0.0, lookat_views: int = 0, min_travel: float = 0.0, travel=None,
-    goal_weight=None,
+    goal_weight=None, target_cell: float = 0.0,
 ) -> GoalSearchResult:
     """One goal search (fixed shapes, jitted).
 
@@ -196,10 +230,11 @@ def goal_search(
     region (the targets' region_size cells), so one large cluster does not outweigh several rooms;
     lookat_views: 0 (the paper): the look-at points are the goal's n_lookat most uncertain counted
     targets; > 0: they are chosen among the targets that this many views from the goal see (``view_cover``).
+    target_cell: metres, the targets' spread (``select_targets``; 0: the paper's plain top-k).
     -> GoalSearchResult.
     """
     _check_config(cfg)
-    targets, target_unc, target_valid = select_targets(vol, reachable, cfg, agent, values)
+    targets, target_unc, target_valid = select_targets(vol, reachable, cfg, agent, values, target_cell)
     free = jax.vmap(lambda g: goal_is_free(vol, g, cfg))(goals)
     goal_ok = free & goal_allowed
 

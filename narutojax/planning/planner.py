@@ -163,7 +163,7 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
             weight = jnp.where(state.near_planned, cfg.revisit_factor, 1.0) if cfg.revisit_factor < 1.0 else None
             return goal_search(
                 search_vol, goals, reachable, allowed, cfg, position, values, cfg.travel_scale, cfg.region_size, cfg.lookat_views, cfg.min_goal_travel,
-                travel, weight,
+                travel, weight, cfg.target_cell,
             )
         return goal_search(vol, goals, reachable, allowed, cfg, position if cfg.target_ties == "nearest" else None)
 
