@@ -14,6 +14,7 @@ from narutojax.planning.box_scenes import box_room
 from narutojax.planning.gt_sdf import gt_sdf_grid
 from narutojax.planning.rrt import clearance
 from narutojax.planning.volumes import segment_free, volumes_from_arrays
+from tests.path_checks import path_ends_and_steps
 
 CFG = dataclasses.replace(PlanningConfig(), max_path_len=256)
 WALL = ((1.95, 0.0, 0.0), (2.05, 2.2, 2.0))  # splits the room, a door at y in [2.2, 3.0]
@@ -62,13 +63,9 @@ def test_lattice_distance_equals_breadth_first_search(vol):
 
 
 def _check_path(vol, res, start, goal, cfg):
-    path = np.asarray(res.path)[: int(res.path_length)]
-    np.testing.assert_allclose(path[0], start, atol=1e-6)
-    np.testing.assert_allclose(path[-1], goal, atol=1e-5)
-    steps = np.linalg.norm(np.diff(path, axis=0), axis=1)
-    assert steps.max() <= cfg.rrt_step + 1e-5
+    path = path_ends_and_steps(res, start, goal, cfg)
     assert bool(_all_segments_free(vol, res.path, clearance(cfg)))  # the whole padded buffer: one shape, one compile
-    return float(steps.sum())
+    return float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
 
 
 @jax.jit

@@ -12,6 +12,7 @@ from narutojax.planning import reachability, rrt
 from narutojax.planning.box_scenes import box_room
 from narutojax.planning.gt_sdf import gt_sdf_grid
 from narutojax.planning.volumes import sdf_at, volumes_from_arrays
+from tests.path_checks import path_ends_and_steps
 
 CFG = dataclasses.replace(
     PlanningConfig(), rrt_max_nodes=2048, rrt_max_iters=600, max_path_len=256, reach_max_nodes=4096, reach_max_iters=2048
@@ -46,11 +47,7 @@ def _min_sdf(vol, points):
 
 
 def _check_path(vol, res, start, goal, cfg):
-    path = np.asarray(res.path)[: int(res.path_length)]
-    np.testing.assert_allclose(path[0], start, atol=1e-5)
-    np.testing.assert_allclose(path[-1], goal, atol=1e-5)
-    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
-    assert seg.max() <= cfg.rrt_step + 1e-5
+    path = path_ends_and_steps(res, start, goal, cfg)
     # every segment at 1 cm against the SDF it was planned on
     samples = []
     for a, b in zip(path[:-1], path[1:]):

@@ -30,7 +30,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .volumes import Volumes
+from .volumes import Volumes, six_neighbours
 
 
 def view_directions(intrinsics, width: int, height: int, n_u: int, n_v: int):
@@ -78,11 +78,7 @@ def frontier(counts, vol: Volumes, clearance: float):
     """(X, Y, Z) bool: unknown voxels (count 0) with a 6-neighbour that is known free (count > 0 and
     map SDF > clearance)."""
     known_free = (counts > 0) & (vol.sdf > clearance)
-    pad = jnp.pad(known_free, 1)
-    near = (
-        pad[2:, 1:-1, 1:-1] | pad[:-2, 1:-1, 1:-1] | pad[1:-1, 2:, 1:-1] | pad[1:-1, :-2, 1:-1] | pad[1:-1, 1:-1, 2:] | pad[1:-1, 1:-1, :-2]
-    )
-    return (counts == 0) & near
+    return (counts == 0) & six_neighbours(known_free)
 
 
 def target_values(counts, first_sigma2, vol: Volumes, band: float, clearance: float, retire_after: int, retire_ratio: float, pending=None):

@@ -27,7 +27,7 @@ import jax.numpy as jnp
 from narutojax.config import PlanningConfig
 
 from .rrt import Tree, clearance, grow_tree
-from .volumes import Volumes, segment_free, segment_samples
+from .volumes import Volumes, segment_free, segment_samples, six_neighbours
 
 
 def _offsets(radius: float, voxel: float):
@@ -107,10 +107,12 @@ def rrt_reachability_mask(key, vol: Volumes, start, cfg: PlanningConfig):
 UNREACHED = 2**30  # lattice_distance of a voxel the flood fill never reached
 
 
-def lattice_seeds(vol: Volumes, start, cfg: PlanningConfig, exclude=None):
+def lattice_seeds(vol: Volumes, start, cfg: PlanningConfig, exclude=None, free=None):
     """The flood fill's seeds: free lattice points within one step of ``start`` (3,) with a free
-    segment from it, not in ``exclude`` ((X, Y, Z) bool or None). -> (X, Y, Z) bool."""
-    free = free_lattice(vol, cfg, exclude)
+    segment from it, not in ``exclude`` ((X, Y, Z) bool or None). free: ``free_lattice(vol, cfg,
+    exclude)`` when the caller has it, or None. -> (X, Y, Z) bool."""
+    if free is None:
+        free = free_lattice(vol, cfg, exclude)
     n_check = segment_samples(cfg.rrt_step, cfg.collision_step)
     offsets = jnp.array(_box_offsets(cfg.rrt_step, vol.voxel), jnp.int32)
     base = jnp.round((start - vol.origin) / vol.voxel).astype(jnp.int32)
@@ -140,21 +142,12 @@ def lattice_distance(vol: Volumes, start, cfg: PlanningConfig, dilations_per_che
     lattice path, at most sqrt(3) times the free-space geodesic (the staircase of a diagonal).
     exclude: (X, Y, Z) bool lattice points left out of the fill, or None."""
     free = free_lattice(vol, cfg, exclude)
-    seeds = lattice_seeds(vol, start, cfg, exclude)
+    seeds = lattice_seeds(vol, start, cfg, exclude, free)
 
     def grow(carry):  # dilations_per_check one-voxel steps along the axes, staying on free lattice points
         def one(_, c):
             m, dist, layer = c
-            p = jnp.pad(m, 1)
-            grown = (
-                m
-                | p[:-2, 1:-1, 1:-1]
-                | p[2:, 1:-1, 1:-1]
-                | p[1:-1, :-2, 1:-1]
-                | p[1:-1, 2:, 1:-1]
-                | p[1:-1, 1:-1, :-2]
-                | p[1:-1, 1:-1, 2:]
-            ) & free
+            grown = (m | six_neighbours(m)) & free
             return grown, jnp.where(grown & ~m, layer + 1, dist), layer + 1
 
         return jax.lax.fori_loop(0, dilations_per_check, one, carry)

@@ -188,3 +188,10 @@ def surface_mask(vol: Volumes, band: float):
 def target_uncertainty(vol: Volumes, band: float):
     """Uncertainty that counts for targets: sigma^2 where 0 <= SDF < band, else 0. -> (X, Y, Z)."""
     return jnp.where(surface_mask(vol, band), vol.uncertainty, 0.0)
+
+
+def six_neighbours(mask):
+    """(X, Y, Z) bool -> (X, Y, Z) bool: voxels with a 6-neighbour (along the axes) in ``mask``; the
+    lattice's outside counts as False."""
+    p = jnp.pad(mask, 1)
+    return p[:-2, 1:-1, 1:-1] | p[2:, 1:-1, 1:-1] | p[1:-1, :-2, 1:-1] | p[1:-1, 2:, 1:-1] | p[1:-1, 1:-1, :-2] | p[1:-1, 1:-1, 2:]
