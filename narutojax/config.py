@@ -126,6 +126,7 @@ class PlanningConfig:
     top_k: int = 300  # most uncertain reachable targets
     target_cell: float = 1.0  # efficient: the top_k targets spread out, each cube of this size (metres) on the lattice gives at most targets_per_cell of them (0: the plain top_k; the paper variant always takes the plain top_k)
     targets_per_cell: int = 2  # efficient, with target_cell > 0: the most targets one cube gives
+    spread_targets: str = "all"  # efficient, with target_cell > 0: which targets the cap per cube applies to, all or frontier (unexplored space spreads; surface targets keep the plain top_k ranking)
     min_goal_dist: float = 0.5  # a goal-target pair counts beyond this distance
     max_goal_dist: float = 2.0  # and below this distance
     goal_free_sdf: float = 0.08  # a goal is free when SDF >= this at it and its 6 neighbours

@@ -156,6 +156,23 @@ def test_spread_targets_are_top_k_with_a_cap_per_cell(small_volume, per_cell_k):
     assert per.max() <= per_cell_k and len(cells) >= n / per_cell_k
 
 
+def test_spread_mask_caps_only_its_voxels(small_volume):
+    """spread_mask: masked voxels are capped per cube, the others ranked plainly; the k best of both (brute force)."""
+    sdf, unc, reachable, bound = small_volume
+    cfg = dataclasses.replace(PlanningConfig(), top_k=40, targets_per_cell=1)
+    vol = volumes_from_arrays(sdf, unc, bound, 0.1)
+    mask = np.random.default_rng(1).random(sdf.shape) < 0.5
+    targets, values, valid = select_targets(vol, jnp.asarray(reachable), cfg, target_cell=0.5, spread_mask=jnp.asarray(mask))
+    eligible = (sdf >= 0) & (sdf < 0.05) & reachable
+    best_per_cell = {}
+    for ijk in zip(*np.nonzero(eligible & mask)):
+        cell = tuple(i // 5 for i in ijk)
+        best_per_cell[cell] = max(best_per_cell.get(cell, -1.0), unc[ijk])
+    kept = sorted([*best_per_cell.values(), *unc[eligible & ~mask]], reverse=True)[:40]
+    np.testing.assert_allclose(np.asarray(values), kept)
+    assert bool(np.all(valid))
+
+
 def test_no_target_means_not_found(small_volume):
     sdf, unc, _, bound = small_volume
     cfg = dataclasses.replace(BASE, pair_capacity=0.25)

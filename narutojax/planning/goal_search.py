@@ -70,7 +70,7 @@ class GoalSearchResult:
     target_valid: jax.Array
 
 
-def select_targets(vol: Volumes, reachable, cfg: PlanningConfig, agent=None, values=None, target_cell: float = 0.0):
+def select_targets(vol: Volumes, reachable, cfg: PlanningConfig, agent=None, values=None, target_cell: float = 0.0, spread_mask=None):
     """True top-k (lax.top_k) of the uncertainty that counts, among reachable voxels.
 
     reachable: (X, Y, Z) bool; agent: (3,) or None -> targets (K, 3) voxel centres, uncertainty
@@ -81,7 +81,10 @@ def select_targets(vol: Volumes, reachable, cfg: PlanningConfig, agent=None, val
     values to use instead of sigma^2 on the surface band (a voxel counts where its value is > 0).
     target_cell: metres (0: the plain top-k, the paper); > 0: each cube of this size on the lattice
     gives at most ``cfg.targets_per_cell`` of the k (the efficient planner: the targets spread over
-    the scene, so a goal is scored by how many uncertain places it sees, not by one nearby patch)."""
+    the scene, so a goal is scored by how many uncertain places it sees, not by one nearby patch).
+    spread_mask: (X, Y, Z) bool or None (all): with target_cell > 0, only these voxels are capped per
+    cube (e.g. the frontier: unexplored space spreads, learned surface uncertainty keeps its plain
+    ranking); the k are the best of both."""
     if values is None:
         counts = surface_mask(vol, cfg.surface_band) & reachable
         values = vol.uncertainty
@@ -95,7 +98,17 @@ def select_targets(vol: Volumes, reachable, cfg: PlanningConfig, agent=None, val
     flat = jnp.where(counts, rank, -jnp.inf).reshape(-1)
     k = min(cfg.top_k, flat.shape[0])
     if target_cell > 0:
-        index, ok = _spread_top_k(flat.reshape(counts.shape), k, max(1, int(round(target_cell / vol.voxel))), cfg.targets_per_cell)
+        per_cell = max(1, int(round(target_cell / vol.voxel)))
+        if spread_mask is None:
+            index, ok = _spread_top_k(flat.reshape(counts.shape), k, per_cell, cfg.targets_per_cell)
+        else:
+            capped = spread_mask.reshape(-1)
+            spread_index, spread_ok = _spread_top_k(jnp.where(capped, flat, -jnp.inf).reshape(counts.shape), k, per_cell, cfg.targets_per_cell)
+            _, plain_index = jax.lax.top_k(jnp.where(capped, -jnp.inf, flat), k)
+            both = jnp.concatenate([spread_index, plain_index])
+            both_rank = jnp.concatenate([jnp.where(spread_ok, flat[spread_index], -jnp.inf), flat[plain_index]])
+            _, pick = jax.lax.top_k(both_rank, k)
+            index, ok = both[pick], both_rank[pick] > -jnp.inf
     else:
         _, index = jax.lax.top_k(flat, k)
         ok = True
@@ -215,7 +228,7 @@ def view_cover(goal, targets, counted, value, cfg: PlanningConfig, n_views: int)
 def goal_search(
     vol: Volumes, goals, reachable, goal_allowed, cfg: PlanningConfig, agent=None, values=None,
     travel_scale: float = 0.0, region_size: float = 0.0, lookat_views: int = 0, min_travel: float = 0.0, travel=None,
-    goal_weight=None, target_cell: float = 0.0,
+    goal_weight=None, target_cell: float = 0.0, spread_mask=None,
 ) -> GoalSearchResult:
     """One goal search (fixed shapes, jitted).
 
@@ -230,11 +243,12 @@ def goal_search(
     region (the targets' region_size cells), so one large cluster does not outweigh several rooms;
     lookat_views: 0 (the paper): the look-at points are the goal's n_lookat most uncertain counted
     targets; > 0: they are chosen among the targets that this many views from the goal see (``view_cover``).
-    target_cell: metres, the targets' spread (``select_targets``; 0: the paper's plain top-k).
+    target_cell: metres, the targets' spread, spread_mask: (X, Y, Z) bool the voxels it caps or None
+    (all) (``select_targets``; target_cell 0: the paper's plain top-k).
     -> GoalSearchResult.
     """
     _check_config(cfg)
-    targets, target_unc, target_valid = select_targets(vol, reachable, cfg, agent, values, target_cell)
+    targets, target_unc, target_valid = select_targets(vol, reachable, cfg, agent, values, target_cell, spread_mask)
     free = jax.vmap(lambda g: goal_is_free(vol, g, cfg))(goals)
     goal_ok = free & goal_allowed
 

@@ -71,6 +71,8 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
         raise ValueError(f"PlanningConfig.path_planner must be 'auto', 'errt' or 'lattice', got {cfg.path_planner!r}")
     if cfg.travel_metric not in ("geodesic", "euclidean"):
         raise ValueError(f"PlanningConfig.travel_metric must be 'geodesic' or 'euclidean', got {cfg.travel_metric!r}")
+    if cfg.spread_targets not in ("all", "frontier"):
+        raise ValueError(f"PlanningConfig.spread_targets must be 'all' or 'frontier', got {cfg.spread_targets!r}")
     efficient = cfg.variant == "efficient"
     lattice_paths = resolved_path_planner(cfg) == "lattice"
     geodesic_travel = efficient and cfg.travel_metric == "geodesic"
@@ -163,7 +165,7 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
             weight = jnp.where(state.near_planned, cfg.revisit_factor, 1.0) if cfg.revisit_factor < 1.0 else None
             return goal_search(
                 search_vol, goals, reachable, allowed, cfg, position, values, cfg.travel_scale, cfg.region_size, cfg.lookat_views, cfg.min_goal_travel,
-                travel, weight, cfg.target_cell,
+                travel, weight, cfg.target_cell, front if cfg.spread_targets == "frontier" else None,
             )
         return goal_search(vol, goals, reachable, allowed, cfg, position if cfg.target_ties == "nearest" else None)
 
