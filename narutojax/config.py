@@ -424,7 +424,8 @@ def _coerce(value, annotation, where: str):
                 value = json.loads(value) if value.strip() else []
             return _to_tuple(value)
     except (TypeError, ValueError, json.JSONDecodeError) as err:
-        raise ValueError(f"config field {where}: cannot use {value!r} as {getattr(annotation, '__name__', annotation)}") from err
+        hint = " (a JSON list, e.g. [1.0, 2.0])" if annotation is tuple or typing.get_origin(annotation) is tuple else ""
+        raise ValueError(f"config field {where}: cannot use {value!r} as {getattr(annotation, '__name__', annotation)}{hint}") from err
     return value
 
 

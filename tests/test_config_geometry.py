@@ -33,6 +33,8 @@ def test_bad_config_values_name_the_field(tmp_path):
         C.override(C.demo(), ["camera.zoom=2"])
     with pytest.raises(ValueError, match=r"camera.downsample: cannot use 'two' as int"):
         C.override(C.demo(), ["camera.downsample=two"])
+    with pytest.raises(ValueError, match=r"goal_z_offsets: cannot use '0.6,1.0' as tuple \(a JSON list"):
+        C.override(C.demo(), ["planning.goal_z_offsets=0.6,1.0"])
     with pytest.raises(ValueError, match=r"must look like section.field=value"):
         C.override(C.demo(), ["camera.downsample"])
     (tmp_path / "bad.json").write_text('{"loop": {"steps": 1.5}}')
