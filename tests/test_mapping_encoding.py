@@ -165,6 +165,8 @@ def test_oneblob_matches_tcnn_formula():
     np.testing.assert_allclose(got, want, atol=1e-6)
     np.testing.assert_allclose(got.reshape(-1, 3, 16).sum(-1), 1.0, atol=1e-6)
     np.testing.assert_allclose(np.asarray(jax.vmap(lambda p: encoding.oneblob_reference(p, 16))(jnp.asarray(pts))), want, atol=1e-6)
+    batched = np.asarray(jax.jit(lambda p: encoding.oneblob(p, 16))(jnp.asarray(pts)))  # the mapper's batched form
+    np.testing.assert_array_equal(batched, np.asarray(jax.jit(jax.vmap(lambda p: encoding.oneblob(p, 16)))(jnp.asarray(pts))))
 
 
 def test_bad_bound_and_config_errors():

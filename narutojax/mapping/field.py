@@ -136,7 +136,7 @@ class Field:
     # ------------------------------------------------------------------ point kernels (x: (3,))
 
     def blob(self, x) -> jax.Array:
-        """OneBlob of a world point. x: (3,) -> (3 * bins,)."""
+        """OneBlob of world point(s). x: (..., 3) -> (..., 3 * bins)."""
         return encoding.oneblob(encoding.normalise(self.hash_spec, x), self.cfg.oneblob_bins)
 
     def decode(self, params: FieldParams, feats, blob) -> tuple[jax.Array, jax.Array, jax.Array]:
@@ -190,7 +190,7 @@ class Field:
         """``query`` over many points with the batched hash encoding. points: (N, 3) -> (N,), (N, 3), (N,)."""
         points = encoding.materialise(points)  # computed once, not once per corner / bin (see materialise)
         feats = encoding.hash_encode_batch(self.hash_spec, params.table, points)
-        blobs = jax.vmap(self.blob)(points)
+        blobs = self.blob(points)
         sdf, h, rgb = jax.vmap(self.decode, in_axes=(None, 0, 0))(params, feats, blobs)
         sigma2 = jax.vmap(self.sigma2_from, in_axes=(None, 0, 0, 0))(params, points, blobs, h)
         return sdf, rgb, sigma2
@@ -198,7 +198,7 @@ class Field:
     def sdf_and_color_batch(self, params: FieldParams, points) -> tuple[jax.Array, jax.Array]:
         """SDF and colour over many points (mesh extraction). points: (N, 3) -> (N,), (N, 3)."""
         feats = encoding.hash_encode_batch(self.hash_spec, params.table, points)
-        blobs = jax.vmap(self.blob)(points)
+        blobs = self.blob(points)
         sdf, _, rgb = jax.vmap(self.decode, in_axes=(None, 0, 0))(params, feats, blobs)
         return sdf, rgb
 
