@@ -119,14 +119,16 @@ def select_targets(vol: Volumes, reachable, cfg: PlanningConfig, agent=None, val
 
 
 def _spread_top_k(rank, k: int, per_cell: int, per_cell_k: int):
-    """Flat indices (k,) int32 and their validity (k,) bool of the k best ranks (X, Y, Z) when each cube of per_cell^3 voxels gives
-    at most per_cell_k of them (the targets spread over the scene instead of piling up in the
-    nearest unknown patch). Cells are aligned to the lattice's origin; -inf ranks never count."""
+    """The k best ranks (X, Y, Z) when each cube of per_cell^3 voxels gives at most per_cell_k of
+    them (the targets spread over the scene instead of piling up in the nearest unknown patch).
+    Cubes are aligned to the lattice's origin; -inf ranks never count.
+    -> flat indices (k,) int32, valid (k,) bool."""
     dims = rank.shape
     pad = [(0, (-n) % per_cell) for n in dims]
     cells = [(n + (-n) % per_cell) // per_cell for n in dims]
     blocks = jnp.pad(rank, pad, constant_values=-jnp.inf)
     flat_id = jnp.pad(jnp.arange(rank.size, dtype=jnp.int32).reshape(dims), pad)
+
     def to_cells(a):
         a = a.reshape(cells[0], per_cell, cells[1], per_cell, cells[2], per_cell)
         return a.transpose(0, 2, 4, 1, 3, 5).reshape(-1, per_cell**3)
