@@ -63,7 +63,7 @@ def test_lattice_distance_equals_breadth_first_search(vol):
 
 
 def _check_path(vol, res, start, goal, cfg):
-    path = path_ends_and_steps(res, start, goal, cfg)
+    path = path_ends_and_steps(res, start, goal, cfg, start_atol=1e-6)  # a lattice path starts exactly at the agent
     assert bool(_all_segments_free(vol, res.path, clearance(cfg)))  # the whole padded buffer: one shape, one compile
     return float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
 
