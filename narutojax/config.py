@@ -166,6 +166,7 @@ class PlanningConfig:
     lookat_view_gain: float = 0.25  # efficient: a second (third ...) view counts only if it adds at least this share of the first view's value
     min_goal_travel: float = 0.5  # efficient: a goal at least this far from the agent is preferred whenever one scores (look on the way, not turn in place again; 0: none)
     view_rays: tuple = (24, 14)  # efficient: rays (across, down) cast through the map each step for the observation counts
+    counts_from: str = "map"  # efficient: the observation counts' rays end at the map's first surface (map) or at the depth the simulator measures for the same pixels, cast every step (sensor; the counts' grid is then the camera's own)
     retire_after: int = 30  # efficient: a target observed this many steps without its sigma^2 dropping is retired
     revisit_factor: float = 0.25  # efficient: the score of a goal within 0.5 m of a goal planned before is multiplied by this (a viewpoint used once has given most of what it sees; 1: none)
     pending_steps: int = 10  # efficient: a surface target observed within this many steps is no target yet (the map has not trained on those frames: two map updates); 0: none
@@ -202,11 +203,14 @@ class LoopConfig:
 @dataclass(frozen=True)
 class TrackingConfig:
     enabled: bool = False  # track each frame's pose with the map frozen (Neural SLAM); False: the agent's pose is what it commanded
-    iters: int = 10  # Adam iterations per frame (Co-SLAM Replica: 10)
+    iters: int = 10  # optimiser iterations per frame (Co-SLAM Replica: 10)
+    optimizer: str = "gauss_newton"  # gauss_newton (ours: a damped Gauss-Newton step on the same losses' residuals each iteration) or adam (Co-SLAM: lr_rot / lr_trans; 10 steps move at most about 1 cm)
+    gn_damping: float = 0.01  # gauss_newton: Levenberg-Marquardt damping, a share of the normal matrix's diagonal added to it
+    gn_max_step: float = 0.05  # gauss_newton: an iteration's step is scaled down to at most this (radians of rotation, metres of translation)
     n_pixels: int = 1024  # pixels rendered per iteration (Co-SLAM: 1024)
     pool_pixels: int = 2048  # pixels cast per tracked frame (each with its depth-edge stencil); every iteration draws n_pixels of the usable ones
-    lr_rot: float = 1e-3  # Adam learning rate of the rotation update (axis-angle, radians; Co-SLAM Replica 1e-3)
-    lr_trans: float = 1e-3  # Adam learning rate of the translation update (metres; Co-SLAM Replica 1e-3)
+    lr_rot: float = 1e-3  # optimizer=adam: learning rate of the rotation update (axis-angle, radians; Co-SLAM Replica 1e-3)
+    lr_trans: float = 1e-3  # optimizer=adam: learning rate of the translation update (metres; Co-SLAM Replica 1e-3)
     w_rgb: float = 5.0  # colour loss weight (Co-SLAM tracks with its training weights)
     w_depth: float = 0.1  # depth loss weight
     w_sdf: float = 1000.0  # SDF (band) loss weight

@@ -130,7 +130,8 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
     bound = np.asarray(host.bound, np.float64)
     capacity = cfg.keyframe_capacity or config.loop.steps // cfg.keyframe_every + 1
     mapper = make_mapper(cfg, config.camera, bound, capacity=capacity)
-    planner = (planner_factory or make_planner)(config.planning, bound)
+    planner = planner_factory(config.planning, bound) if planner_factory else make_planner(config.planning, bound, camera=config.camera)
+    sensed_pixels = getattr(planner, "sensed_pixels", None)  # pixels the planner wants measured every step
     refused = getattr(planner, "refused", None) or _replan_after_refusal
     n_total = mapper.camera.width * mapper.camera.height
     tracking_on = config.tracking.enabled
@@ -223,7 +224,11 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
             return s, state.volumes, jnp.zeros((), jnp.float32), jnp.ones((), bool)
 
         mapper_state, volumes, loss, finite = jax.lax.cond(do_map, mapped, unmapped, mapper_state)
-        planner_state, next_pose, action = planner.step(state.planner, k_plan, volumes, pose)
+        if sensed_pixels is None:
+            planner_state, next_pose, action = planner.step(state.planner, k_plan, volumes, pose)
+        else:  # cast at the true pose, read at the agent's (like the frames)
+            view = observe_frame(host, state.gt_pose if sim_side else state.pose, jnp.asarray(sensed_pixels), jax.random.fold_in(k_plan, 2), timer="view_sim")
+            planner_state, next_pose, action = planner.step(state.planner, k_plan, volumes, pose, sensed=view.depth)
         if sim_side:
             executed = actuation.executed_move(jax.random.fold_in(k_plan, 1), state.gt_pose, pose, next_pose, config.noise)
             free = gt_move_free(host, state.gt_pose[:3, 3], executed[:3, 3])

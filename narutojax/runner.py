@@ -386,6 +386,9 @@ def module_timing(loop, state, records) -> dict:
         "sim_frames": len(host["sim"]),  # frames the simulator cast (the first and every keyframe / map-update step)
         "gt_collision_ms": 1e3 * float(np.median(host["gt_collision"])) if host["gt_collision"] else math.nan,
     }
+    if host.get("view_sim"):  # planning.counts_from="sensor": the counts' rays, cast every step
+        out["view_sim_ms_per_step"] = 1e3 * float(np.median(host["view_sim"]))
+        out["view_frames"] = len(host["view_sim"])
     cfg = loop.config.mapping
     frame = _last_frame(loop, state)
     update = loop.mapper.update

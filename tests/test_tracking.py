@@ -205,11 +205,12 @@ def converged():
     sensor.close()
 
 
-def _track_errors(converged, iters, shift, angle_deg, cases):
+def _track_errors(converged, iters, shift, angle_deg, cases, **overrides):
     """Track frames at the true poses of ``cases`` from priors perturbed by ``shift`` m / ``angle_deg``
-    (random directions). -> [(translation error m, rotation error deg, loss at the prior, loss)]."""
+    (random directions); overrides: TrackingConfig fields. -> [(translation error m, rotation error
+    deg, loss at the prior, loss)]."""
     mapper, params, sensor, camera, poses = converged
-    tracker = tracking.make_tracker(dataclasses.replace(C.TrackingConfig(), iters=iters), camera, mapper.field, camera.far)
+    tracker = tracking.make_tracker(dataclasses.replace(C.TrackingConfig(), iters=iters, **overrides), camera, mapper.field, camera.far)
     out = []
     for j in cases:
         key = jax.random.PRNGKey(10 + j)
@@ -230,23 +231,37 @@ def _track_errors(converged, iters, shift, angle_deg, cases):
     return out
 
 
-def test_tracking_pulls_perturbed_poses_back(converged):
-    # default iterations (10), priors 1 cm / 0.5 deg off: the rotation comes back within 0.25 deg
-    # (measured 0.14-0.23), the loss falls 4x or more; the translation moves at most lr_trans a step
-    # (1 mm), which 10 steps cannot always spend well (measured 0.1-1.3 cm: see the xfail below)
-    for t_err, r_err, loss0, loss in _track_errors(converged, 10, 0.01, 0.5, range(4)):
+def test_adam_tracking_pulls_perturbed_poses_back(converged):
+    # Co-SLAM's optimiser (Adam, lr 1e-3), default iterations (10), priors 1 cm / 0.5 deg off: the
+    # rotation comes back within 0.25 deg (measured 0.14-0.23), the loss falls 4x or more; the
+    # translation moves at most about lr_trans a step (1 mm), so it stays within 1.5 cm (measured 0.1-1.3)
+    for t_err, r_err, loss0, loss in _track_errors(converged, 10, 0.01, 0.5, range(4), optimizer="adam"):
         assert r_err < 0.25 and loss < 0.25 * loss0 and t_err < 0.015, (t_err, r_err)
-    # 100 iterations from 3 cm / 2 deg: rotation within 0.5 deg, translation at least halved, loss 20x down
-    for t_err, r_err, loss0, loss in _track_errors(converged, 100, 0.03, 2.0, (0, 2)):
-        assert r_err < 0.5 and t_err < 0.015 and loss < 0.05 * loss0, (t_err, r_err)
 
 
-@pytest.mark.xfail(strict=False, reason="issue 16's oracle thresholds: with Co-SLAM's lr 1e-3 some frames of this small map stop 1-2 cm off along a rotation-translation valley (measured in the report)")
-def test_issue_oracle_thresholds(converged):
-    for t_err, r_err, _, _ in _track_errors(converged, 10, 0.01, 0.5, range(4)):
-        assert t_err < 0.003 and r_err < 0.2, (t_err, r_err)
+def test_oracle_tracking_with_the_default_gauss_newton_steps(converged):
+    # issue 16's oracle: 1 cm / 0.5 deg back within 3 mm / 0.2 deg in the default 10 iterations
+    # (measured 0.7-1.4 mm, 0.015-0.024 deg), 3 cm / 2 deg within 1 cm / 0.5 deg in 100 (0.4-1.9 mm)
+    for t_err, r_err, loss0, loss in _track_errors(converged, C.TrackingConfig().iters, 0.01, 0.5, range(4)):
+        assert t_err < 0.003 and r_err < 0.2 and loss < loss0, (t_err, r_err)
     for t_err, r_err, _, _ in _track_errors(converged, 100, 0.03, 2.0, range(4)):
         assert t_err < 0.01 and r_err < 0.5, (t_err, r_err)
+
+
+def test_gauss_newton_residuals_square_to_the_tracking_loss():
+    from narutojax.mapping.render import Rendered
+
+    rng = np.random.default_rng(0)
+    n, m = 16, 12
+    z = jnp.asarray(np.sort(rng.uniform(0.1, 3.0, (n, m)), axis=1), jnp.float32)
+    depth = jnp.asarray(np.where(rng.uniform(size=n) < 0.8, rng.uniform(0.5, 2.5, n), 0.0), jnp.float32)
+    fields = {f.name: None for f in dataclasses.fields(Rendered)}
+    fields.update(rgb=jnp.asarray(rng.uniform(size=(n, 3)), jnp.float32), depth=jnp.asarray(rng.uniform(0.5, 2.5, n), jnp.float32), z=z, sdf=jnp.asarray(rng.normal(size=(n, m)), jnp.float32))
+    rendered = Rendered(**fields)
+    cfg = C.TrackingConfig()
+    rgb = jnp.asarray(rng.uniform(size=(n, 3)), jnp.float32)
+    r = tracking.tracking_residuals(cfg, 0.1, rendered, rgb, depth)
+    np.testing.assert_allclose(float(jnp.sum(r**2)), float(tracking.tracking_loss(cfg, 0.1, rendered, rgb, depth)), rtol=1e-5)
 
 
 # ----------------------------------------------------------------------------- the loop with tracking and noise

@@ -50,7 +50,7 @@ class HashGridSpec:
     resolutions: tuple  # (L,) res_l = ceil(scale_l) + 1
     level_sizes: tuple  # (L,) rows used by level l (dense: res^3 rounded up to 8; hashed: T)
     dense: tuple  # (L,) True where the level indexes directly
-    backend: str = "xla"  # hash_encode_batch's kernel: "auto", "native" or "xla" (MappingConfig.encoding_backend)
+    backend: str = "xla"  # hash_encode_batch's kernel: "auto", "native" or "xla" (MappingConfig.encoding_backend); "xla_autodiff": the XLA path without its custom VJP, so forward-mode derivatives work (the Gauss-Newton tracker)
 
     @property
     def out_dim(self) -> int:
@@ -227,6 +227,13 @@ def interpolate_rows(flat, rows, frac):
     return sum(corner_values[..., c, :] * weights[..., c, None] for c in range(rows.shape[-1]))
 
 
+def _interpolate_plain(flat, rows, frac):
+    """``interpolate_rows`` with JAX's own derivatives (forward and reverse mode; slower backward)."""
+    weights = corner_weights(frac)
+    corner_values = flat[rows]
+    return sum(corner_values[..., c, :] * weights[..., c, None] for c in range(rows.shape[-1]))
+
+
 def _interpolate_fwd(flat, rows, frac):
     return interpolate_rows(flat, rows, frac), (flat, rows, frac)
 
@@ -250,7 +257,7 @@ def uses_native(spec: HashGridSpec) -> bool:
     "auto": native when the extension is built and JAX's default backend is the CPU (GPU/TPU keep
     XLA); "native": always (a clear error when unbuilt or off the CPU); "xla": never.
     """
-    if spec.backend == "xla":
+    if spec.backend in ("xla", "xla_autodiff"):
         return False
     on_cpu = jax.default_backend() == "cpu"
     if spec.backend == "native":
@@ -280,8 +287,9 @@ def hash_encode_batch_xla(spec: HashGridSpec, table, points) -> jax.Array:
     x01 = materialise(normalise(spec, points))
     rows, frac = jax.vmap(hash_cells, in_axes=(None, 0), out_axes=1)(spec, x01)  # (L, N, 8), (L, N, 3)
     flat = table.reshape(spec.n_levels * spec.table_size, spec.features)
+    interpolate = _interpolate_plain if spec.backend == "xla_autodiff" else interpolate_rows
     # materialised before the transpose: fused into it, the gathers run 4x slower (strided writes)
-    feats = materialise(interpolate_rows(flat, rows, frac))  # (L, N, F)
+    feats = materialise(interpolate(flat, rows, frac))  # (L, N, F)
     return jnp.transpose(feats, (1, 0, 2)).reshape(points.shape[0], spec.out_dim)
 
 

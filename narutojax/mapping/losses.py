@@ -56,12 +56,12 @@ def depth_loss(depth_hat, depth) -> jax.Array:
     return _masked_mean((depth_hat - safe) ** 2, valid)
 
 
-def sdf_losses(z, sdf, depth, truncation: float, miss_free=None) -> tuple[jax.Array, jax.Array]:
-    """Band SDF and free-space losses (already weighted by the sample-count balance).
+def sdf_masks(z, depth, truncation: float, miss_free=None):
+    """The samples the band SDF and free-space losses take, and their sample-count balance.
 
-    z: (N, M), sdf: (N, M) truncation units, depth: (N,); miss_free: (N, M) bool or None, samples
-    of missed rays that count as free space (front samples) -> (sdf_loss (), free_loss ()).
-    """
+    z: (N, M), depth: (N,); miss_free: (N, M) bool or None -> (front (N, M) bool, band (N, M) bool,
+    d (N, 1) the depth (0 where invalid), free_balance (), band_balance ()): ``sdf_losses`` divides
+    each term's sum of squares by N M and multiplies it by its balance."""
     valid = valid_depth(depth)
     d = jnp.where(valid, depth, 0.0)[:, None]
     front = (z < d - truncation) & valid[:, None]
@@ -71,9 +71,19 @@ def sdf_losses(z, sdf, depth, truncation: float, miss_free=None) -> tuple[jax.Ar
     n_front = jnp.sum(front).astype(jnp.float32)
     n_band = jnp.sum(band).astype(jnp.float32)
     total = jnp.maximum(n_front + n_band, 1.0)
+    return front, band, d, 1.0 - n_front / total, 1.0 - n_band / total
+
+
+def sdf_losses(z, sdf, depth, truncation: float, miss_free=None) -> tuple[jax.Array, jax.Array]:
+    """Band SDF and free-space losses (already weighted by the sample-count balance).
+
+    z: (N, M), sdf: (N, M) truncation units, depth: (N,); miss_free: (N, M) bool or None, samples
+    of missed rays that count as free space (front samples) -> (sdf_loss (), free_loss ()).
+    """
+    front, band, d, free_balance, band_balance = sdf_masks(z, depth, truncation, miss_free)
     n_all = z.size
-    free = jnp.sum(jnp.where(front, (sdf - 1.0) ** 2, 0.0)) / n_all * (1.0 - n_front / total)
-    band_loss = jnp.sum(jnp.where(band, (z + sdf * truncation - d) ** 2, 0.0)) / n_all * (1.0 - n_band / total)
+    free = jnp.sum(jnp.where(front, (sdf - 1.0) ** 2, 0.0)) / n_all * free_balance
+    band_loss = jnp.sum(jnp.where(band, (z + sdf * truncation - d) ** 2, 0.0)) / n_all * band_balance
     return band_loss, free
 
 

@@ -7,7 +7,11 @@ prior: ``motion_prior``). Each of ``iters`` iterations renders ``n_pixels`` rays
 usable pixels, sums Co-SLAM's tracking losses (its training terms without smoothness: rgb, depth, sdf
 band and free space with ``w_rgb`` / ``w_depth`` / ``w_sdf`` / ``w_free``), takes the gradient with
 respect to xi only and steps two Adams (``lr_rot`` on omega, ``lr_trans`` on v; torch's default betas
-(0.9, 0.999) and eps 1e-8, as Co-SLAM's torch.optim.Adam). With ``keep_best`` the evaluated pose of
+(0.9, 0.999) and eps 1e-8, as Co-SLAM's torch.optim.Adam). With ``optimizer="gauss_newton"`` (ours)
+each iteration instead takes a Levenberg-Marquardt step on the same losses written as residuals
+(``tracking_residuals``; their Jacobian with respect to xi by 6 forward-mode derivatives): Adam's
+steps are at most about its learning rate (1 mm, 0.06 deg), so 10 of them cannot undo a 1 cm prior
+error, where Gauss-Newton converges in a few. With ``keep_best`` the evaluated pose of
 lowest loss is returned (Co-SLAM's ``tracking.best``); an iteration with a non-finite loss or gradient
 is skipped.
 
@@ -52,7 +56,9 @@ def check_tracking(cfg: TrackingConfig, camera_cfg: CameraConfig) -> int:
             raise ValueError(f"config field tracking.{name} must be >= 1, got {getattr(cfg, name)}")
     if cfg.n_pixels > cfg.pool_pixels:
         raise ValueError(f"config field tracking.n_pixels ({cfg.n_pixels}) must be <= tracking.pool_pixels ({cfg.pool_pixels})")
-    for name in ("lr_rot", "lr_trans", "w_rgb", "w_depth", "w_sdf", "w_free", "edge_jump"):
+    if cfg.optimizer not in ("adam", "gauss_newton"):
+        raise ValueError(f"config field tracking.optimizer must be 'adam' or 'gauss_newton', got {cfg.optimizer!r}")
+    for name in ("lr_rot", "lr_trans", "w_rgb", "w_depth", "w_sdf", "w_free", "edge_jump", "gn_damping", "gn_max_step"):
         value = getattr(cfg, name)
         if not (math.isfinite(value) and value >= 0):
             raise ValueError(f"config field tracking.{name} must be a finite number >= 0, got {value!r}")
@@ -83,7 +89,8 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
     """Build the tracker of ``cfg`` for frames of ``camera_cfg`` on the mapper's ``field`` (far: metres)."""
     border = check_tracking(cfg, camera_cfg)
     camera = make_camera(camera_cfg)
-    field = dataclasses.replace(field, hash_spec=dataclasses.replace(field.hash_spec, backend="xla"))
+    backend = "xla_autodiff" if cfg.optimizer == "gauss_newton" else "xla"  # Gauss-Newton's Jacobian is forward-mode
+    field = dataclasses.replace(field, hash_spec=dataclasses.replace(field.hash_spec, backend=backend))
     far = float(far)
     pool, n = cfg.pool_pixels, cfg.n_pixels
     width, height = camera.width, camera.height
@@ -114,6 +121,23 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
         rendered = render_rays(field, params, key, RayBatch(origins, directions, rgb, depth), far, geometry_in_sigma2=False)
         return tracking_loss(cfg, field.cfg.truncation, rendered, rgb, depth)
 
+    def residual_fn(xi, params, key, init_pose, pivot, dirs_cam, rgb, depth):
+        pose = geometry.tangent_update(init_pose, xi, pivot)
+        origins, directions = geometry.rays_to_world(pose, dirs_cam)
+        rendered = render_rays(field, params, key, RayBatch(origins, directions, rgb, depth), far, geometry_in_sigma2=False)
+        return tracking_residuals(cfg, field.cfg.truncation, rendered, rgb, depth)
+
+    def gauss_newton(xi, *args):
+        """-> (loss at xi, the damped Gauss-Newton step (6,), clipped to ``gn_max_step``)."""
+        r, jvp = jax.linearize(lambda x: residual_fn(x, *args), xi)
+        jac = jax.vmap(jvp, out_axes=1)(jnp.eye(6, dtype=xi.dtype))  # (R, 6)
+        hess = jac.T @ jac
+        grad = jac.T @ r
+        damped = hess + cfg.gn_damping * jnp.diag(jnp.diag(hess)) + 1e-12 * jnp.eye(6)
+        delta = -jnp.linalg.solve(damped, grad)
+        longest = jnp.maximum(jnp.linalg.norm(delta[:3]), jnp.linalg.norm(delta[3:]))
+        return r @ r, delta * jnp.minimum(1.0, cfg.gn_max_step / jnp.maximum(longest, 1e-12))
+
     def track_fn(params, frame: Frame, init_pose, key):
         params = jax.lax.stop_gradient(params)
         init_pose = jnp.asarray(init_pose, jnp.float32)
@@ -133,16 +157,22 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
             xi, rot_opt, trans_opt, best_xi, best_loss, first_loss = carry
             k_sel, k_render = jax.random.split(jax.random.fold_in(key, i))
             idx = jnp.arange(pool) if n == pool else jax.random.choice(k_sel, pool, (n,), replace=False, p=p)
-            loss, grad = value_and_grad(xi, params, k_render, init_pose, pivot, dirs_all[idx], frame.rgb[idx], frame.depth[idx])
-            finite = jnp.isfinite(loss) & jnp.all(jnp.isfinite(grad))
+            args = (params, k_render, init_pose, pivot, dirs_all[idx], frame.rgb[idx], frame.depth[idx])
+            if cfg.optimizer == "gauss_newton":
+                loss, step = gauss_newton(xi, *args)
+                finite = jnp.isfinite(loss) & jnp.all(jnp.isfinite(step))
+                new_xi, new_rot, new_trans = xi + jnp.where(finite, step, 0.0), rot_opt, trans_opt
+            else:
+                loss, grad = value_and_grad(xi, *args)
+                finite = jnp.isfinite(loss) & jnp.all(jnp.isfinite(grad))
+                grad = jnp.where(finite, grad, 0.0)
+                up_rot, new_rot = rot_tx.update(grad[:3], rot_opt)
+                up_trans, new_trans = trans_tx.update(grad[3:], trans_opt)
+                new_xi = jnp.concatenate([xi[:3] + up_rot, xi[3:] + up_trans])
             better = finite & (loss < best_loss)
             best_xi = jnp.where(better, xi, best_xi)
             best_loss = jnp.where(better, loss, best_loss)
             first_loss = jnp.where(i == 0, loss, first_loss)
-            grad = jnp.where(finite, grad, 0.0)
-            up_rot, new_rot = rot_tx.update(grad[:3], rot_opt)
-            up_trans, new_trans = trans_tx.update(grad[3:], trans_opt)
-            new_xi = jnp.concatenate([xi[:3] + up_rot, xi[3:] + up_trans])
             keep = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(finite, a, b), new, old)
             return keep(new_xi, xi), keep(new_rot, rot_opt), keep(new_trans, trans_opt), best_xi, best_loss, first_loss
 
@@ -168,6 +198,21 @@ def tracking_loss(cfg: TrackingConfig, truncation, rendered, rgb, depth) -> jax.
     depth_term = losses.depth_loss(rendered.depth, depth)
     sdf_term, free_term = losses.sdf_losses(rendered.z, rendered.sdf, depth, truncation)
     return cfg.w_rgb * rgb_term + cfg.w_depth * depth_term + cfg.w_sdf * sdf_term + cfg.w_free * free_term
+
+
+def tracking_residuals(cfg: TrackingConfig, truncation, rendered, rgb, depth) -> jax.Array:
+    """The residuals whose sum of squares is ``tracking_loss`` (each scaled by the square root of its
+    term's weight; the Gauss-Newton tracker's). -> (N (3 + 1 + 2 M),)."""
+    valid = losses.valid_depth(depth)
+    n_valid = jnp.maximum(jnp.sum(valid), 1).astype(jnp.float32)
+    safe = jnp.where(valid, depth, 0.0)
+    rgb_res = jnp.where(valid[:, None], rendered.rgb - rgb, 0.0) * jnp.sqrt(cfg.w_rgb / (3 * n_valid))
+    depth_res = jnp.where(valid, rendered.depth - safe, 0.0) * jnp.sqrt(cfg.w_depth / n_valid)
+    front, band, d, free_balance, band_balance = losses.sdf_masks(rendered.z, depth, truncation)
+    n_all = rendered.z.size
+    free_res = jnp.where(front, rendered.sdf - 1.0, 0.0) * jnp.sqrt(cfg.w_free * free_balance / n_all)
+    band_res = jnp.where(band, rendered.z + rendered.sdf * truncation - d, 0.0) * jnp.sqrt(cfg.w_sdf * band_balance / n_all)
+    return jnp.concatenate([rgb_res.reshape(-1), depth_res, band_res.reshape(-1), free_res.reshape(-1)])
 
 
 def orthonormal(pose) -> jax.Array:

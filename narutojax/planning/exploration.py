@@ -4,7 +4,11 @@
   camera's rays through the MAP (its SDF volume) from the pose; each voxel a ray crosses before its
   first map surface (SDF <= 0), within ``far``, counts one observation (once per step). A ray that
   meets no surface observes the free space it crosses. "Unknown" = count 0 (SPEC section 8);
-  sigma^2 stays the paper's surface uncertainty.
+  sigma^2 stays the paper's surface uncertainty. With ``planning.counts_from="sensor"``
+  (``observe_counts_sensed``) the same grid of pixels is cast by the simulator instead and each ray
+  observes the voxels up to its MEASURED range: where the young map is still free in front of real
+  geometry (low furniture, a door frame), the map's rays run on through it and count the unseen
+  space behind as observed, so it never becomes a frontier.
 - Retirement (``retired``): a target voxel observed ``retire_after`` times whose sigma^2 has not
   dropped below ``retire_ratio`` of its value at its first observation is no target any more
   (e.g. spurious surface behind an opening, where rays return nothing and sigma^2 never learns).
@@ -29,8 +33,23 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+
+from narutojax.mapping.frame import MISS_DEPTH
 
 from .volumes import Volumes, six_neighbours
+
+
+def view_pixels(intrinsics, width: int, height: int, n_u: int, n_v: int):
+    """The camera pixels nearest an n_u x n_v grid of the image (the sensed observation rays).
+    -> (flat pixel indices (n_u n_v,) int32 row-major, camera-frame directions (n_u n_v, 3), z = 1)."""
+    fx, fy, cx, cy = intrinsics
+    u = np.clip(np.round((np.arange(n_u) + 0.5) * (width / n_u) - 0.5), 0, width - 1)
+    v = np.clip(np.round((np.arange(n_v) + 0.5) * (height / n_v) - 0.5), 0, height - 1)
+    uu, vv = np.meshgrid(u, v, indexing="xy")
+    index = (vv * width + uu).astype(np.int32).reshape(-1)
+    dirs = np.stack([(uu - cx) / fx, (vv - cy) / fy, np.ones_like(uu)], axis=-1).reshape(-1, 3).astype(np.float32)
+    return index, dirs
 
 
 def view_directions(intrinsics, width: int, height: int, n_u: int, n_v: int):
@@ -64,9 +83,43 @@ def observe_counts(counts, first_sigma2, vol: Volumes, pose, dirs_cam, far: floa
     first observation, 0 before), pose: (4, 4), dirs_cam: (R, 3) -> (counts, first_sigma2)."""
     dirs = dirs_cam @ pose[:3, :3].T
     flat, valid = jax.vmap(lambda d: ray_voxels(vol, pose[:3, 3], d, far, n_samples))(dirs)
+    return add_observations(counts, first_sigma2, vol, flat, valid)
+
+
+def sensed_ray_voxels(vol: Volumes, origin, direction, depth, far: float, n_samples: int):
+    """Voxels one ray of the sensor observes: samples every far / n_samples along the unit direction
+    up to its measured range plus half a voxel (the surface voxel is seen). origin, direction: (3,)
+    (direction as cast: camera z = 1, so the range is depth x |direction|); depth: () z-depth as in
+    ``mapping.frame`` (> 0 a return, 0 invalid: observes nothing, ``MISS_DEPTH`` no return: free up
+    to far) -> flat voxel indices (n_samples,) int32, valid (n_samples,) bool."""
+    norm = jnp.linalg.norm(direction)
+    d = direction / norm
+    t = (jnp.arange(n_samples, dtype=jnp.float32) + 0.5) * (far / n_samples)
+    reach = jnp.where(depth == MISS_DEPTH, far, jnp.where(depth > 0.0, depth * norm + 0.5 * vol.voxel, 0.0))
+    pts = origin[None, :] + t[:, None] * d[None, :]
+    dims = jnp.array(vol.shape, jnp.int32)
+    idx = jnp.round((pts - vol.origin[None, :]) / vol.voxel).astype(jnp.int32)
+    inside = jnp.all((idx >= 0) & (idx < dims[None, :]), axis=1)
+    idx = jnp.clip(idx, 0, dims[None, :] - 1)
+    flat = (idx[:, 0] * dims[1] + idx[:, 1]) * dims[2] + idx[:, 2]
+    return flat, inside & (t <= reach) & (jnp.cumsum(~inside) == 0)
+
+
+def add_observations(counts, first_sigma2, vol: Volumes, flat, valid):
+    """One step's observed voxels (flat indices (R, S) with valid (R, S)) counted once each.
+    -> (counts (X, Y, Z) int32, first_sigma2 (X, Y, Z))."""
     seen = jnp.zeros((counts.size,), bool).at[flat.reshape(-1)].max(valid.reshape(-1)).reshape(counts.shape)
     first = seen & (counts == 0)
     return counts + seen.astype(counts.dtype), jnp.where(first, vol.uncertainty, first_sigma2)
+
+
+def observe_counts_sensed(counts, first_sigma2, vol: Volumes, pose, dirs_cam, depth, far: float, n_samples: int):
+    """``observe_counts`` from the sensor's depths of the same rays: dirs_cam (R, 3) camera-frame
+    directions (z = 1) of the pixels the simulator cast at ``pose`` (4, 4), depth (R,) their depths.
+    -> (counts, first_sigma2)."""
+    dirs = dirs_cam @ pose[:3, :3].T
+    flat, valid = jax.vmap(lambda d, z: sensed_ray_voxels(vol, pose[:3, 3], d, z, far, n_samples))(dirs, depth)
+    return add_observations(counts, first_sigma2, vol, flat, valid)
 
 
 def retired(counts, first_sigma2, vol: Volumes, retire_after: int, retire_ratio: float):

@@ -28,7 +28,7 @@ import numpy as np
 from narutojax.config import PlanningConfig
 
 from .escape import escape_path, nearest_free_point
-from .exploration import observe_counts, open_to_outside, target_values, view_directions
+from .exploration import observe_counts, observe_counts_sensed, open_to_outside, target_values, view_directions, view_pixels
 from .geodesic import lattice_plan
 from .goal_search import goal_search, goal_space, line_of_sight
 from .motion import ObserveQueue, in_view, look_while_moving, move_step, observe_queue, observe_step
@@ -61,8 +61,9 @@ def resolved_path_planner(cfg: PlanningConfig) -> str:
     return cfg.path_planner
 
 
-def make_planner(cfg: PlanningConfig, bound) -> Planner:
-    """Build the planner for a bound (3, 2) (concrete; fixes the goal space G)."""
+def make_planner(cfg: PlanningConfig, bound, camera=None) -> Planner:
+    """Build the planner for a bound (3, 2) (concrete; fixes the goal space G). camera: the
+    ``CameraConfig`` the frames come from; needed with ``counts_from="sensor"`` (the sensed pixels)."""
     if cfg.target_ties not in ("nearest", "index"):
         raise ValueError(f"PlanningConfig.target_ties must be 'nearest' or 'index', got {cfg.target_ties!r}")
     if cfg.variant not in ("paper", "efficient"):
@@ -73,7 +74,12 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
         raise ValueError(f"PlanningConfig.travel_metric must be 'geodesic' or 'euclidean', got {cfg.travel_metric!r}")
     if cfg.spread_targets not in ("all", "frontier"):
         raise ValueError(f"PlanningConfig.spread_targets must be 'all' or 'frontier', got {cfg.spread_targets!r}")
+    if cfg.counts_from not in ("map", "sensor"):
+        raise ValueError(f"PlanningConfig.counts_from must be 'map' or 'sensor', got {cfg.counts_from!r}")
     efficient = cfg.variant == "efficient"
+    sensed_counts = efficient and cfg.counts_from == "sensor"
+    if sensed_counts and camera is None:
+        raise ValueError("make_planner: planning.counts_from='sensor' needs the camera (make_planner(cfg, bound, camera=config.camera))")
     lattice_paths = resolved_path_planner(cfg) == "lattice"
     geodesic_travel = efficient and cfg.travel_metric == "geodesic"
     goals_np = goal_space(bound, cfg)
@@ -81,6 +87,10 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
     n_u, n_v = (int(v) for v in cfg.view_rays)
     half_u, half_v = np.tan(np.radians(cfg.view_hfov_deg) / 2), np.tan(np.radians(cfg.view_vfov_deg) / 2)
     view_dirs = view_directions((n_u / (2 * half_u), n_v / (2 * half_v), n_u / 2 - 0.5, n_v / 2 - 0.5), n_u, n_v, n_u, n_v)
+    sensed_pixels = None
+    if sensed_counts:
+        sensed_pixels, sensed_dirs = view_pixels(camera.intrinsics, camera.image_width, camera.image_height, n_u, n_v)
+        view_dirs = jnp.asarray(sensed_dirs)
     n_view_samples = int(np.ceil(cfg.view_range / (cfg.voxel / 2)))
     n_goals = goals_np.shape[0]
     n_move_check = segment_samples(cfg.max_translation, cfg.collision_step)
@@ -280,8 +290,10 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
     def do_stay(state: PlannerState, vol: Volumes, pose):
         return state.replace(stay_countdown=jnp.maximum(state.stay_countdown - 1, 0).astype(jnp.int32)), pose, jnp.int32(STAY)
 
-    def step(state: PlannerState, key, vol: Volumes, pose):
+    def step(state: PlannerState, key, vol: Volumes, pose, sensed=None):
         pose = jnp.asarray(pose, jnp.float32)
+        if sensed_counts and sensed is None:
+            raise ValueError("planner.step: planning.counts_from='sensor' needs the sensed depths at planner.sensed_pixels (sensed=...)")
         map_sum = jnp.sum(vol.sdf)
         state = state.replace(
             map_updates=state.map_updates + (map_sum != state.map_sum).astype(jnp.int32), map_sum=map_sum, n_steps=state.n_steps + 1
@@ -289,7 +301,10 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
         if cfg.remember_refusals:
             vol = with_blocked(vol, state.blocked)
         if efficient:
-            counts, first = observe_counts(state.seen_count, state.first_sigma2, vol, pose, view_dirs, cfg.view_range, n_view_samples)
+            if sensed_counts:
+                counts, first = observe_counts_sensed(state.seen_count, state.first_sigma2, vol, pose, view_dirs, sensed, cfg.view_range, n_view_samples)
+            else:
+                counts, first = observe_counts(state.seen_count, state.first_sigma2, vol, pose, view_dirs, cfg.view_range, n_view_samples)
             state = state.replace(seen_count=counts, first_sigma2=first, last_seen=jnp.where(counts > state.seen_count, state.n_steps, state.last_seen))
             # at the goal with nothing left to turn to: plan (and move) in this step instead of idling one
             lookat = mark_seen(state, vol, pose)
@@ -312,5 +327,6 @@ def make_planner(cfg: PlanningConfig, bound) -> Planner:
         )
 
     return Planner(
-        goals=goals_np, init=init, step=step, refused=refused, allowed_goals=allowed_goals, cfg=cfg, distances=distances, search=search, path_to=path_to
+        goals=goals_np, init=init, step=step, refused=refused, allowed_goals=allowed_goals, cfg=cfg, distances=distances, search=search, path_to=path_to,
+        sensed_pixels=sensed_pixels,
     )

@@ -12,6 +12,7 @@ import numpy as np
 from flax import struct
 
 from narutojax.config import PlanningConfig
+from narutojax.mapping.frame import MISS_DEPTH
 from narutojax.timing import median_ms
 from narutojax.trajectories import revisited_share
 
@@ -85,7 +86,9 @@ class Planner:
     and replanning in the same step as soon as none is left.
 
     goals: (G, 3) goal space; init(pose (4, 4)) -> PlannerState;
-    step(state, key, volumes, pose (4, 4)) -> (state, next_pose (4, 4), action () int32);
+    step(state, key, volumes, pose (4, 4), sensed=None) -> (state, next_pose (4, 4), action () int32),
+    sensed: (R,) the depths the simulator measured at ``sensed_pixels`` from ``pose`` (with
+    ``counts_from="sensor"``; else None); sensed_pixels: (R,) int32 camera pixels, or None;
     refused(state) -> state: the simulator refused the last move (ground-truth collision);
     allowed_goals(state) -> (G,) bool goals not under a ban; cfg: the PlanningConfig it was built with;
     the parts of a plan: distances(key, volumes, position) -> (reachable (X, Y, Z) bool, lattice
@@ -103,6 +106,7 @@ class Planner:
     distances: Callable | None = None
     search: Callable | None = None
     path_to: Callable | None = None
+    sensed_pixels: np.ndarray | None = None
 
     def summary(self, state: PlannerState) -> dict:
         """What the planner did, for metrics.json and the progress bar (host; the optional protocol
@@ -146,6 +150,9 @@ class Planner:
         allowed = self.allowed_goals(state)
         replanning = state.replace(plan_required=jnp.bool_(True), stay_countdown=jnp.int32(0))
         step = jax.jit(self.step)
+        if self.sensed_pixels is not None:  # every sensed ray a miss: the counts' longest rays
+            sensed = jnp.full((len(self.sensed_pixels),), MISS_DEPTH, jnp.float32)
+            step = jax.jit(lambda s, k, v, p: self.step(s, k, v, p, sensed=sensed))
         distances, search, path_to = jax.jit(self.distances), jax.jit(self.search), jax.jit(self.path_to)
         out = {"planning_step_ms": median_ms(lambda: jax.block_until_ready(step(replanning, key, volumes, pose)[1]), repeats=3)}
         reachable, dist = distances(key, volumes, position)
