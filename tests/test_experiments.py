@@ -104,3 +104,28 @@ def test_ablation_report_pairs_each_variant_with_full(tmp_path):
     assert "| procedural:room | NARUTO (full) | 3 | 96.17 ± 1.26 [93.04, 99.29] |" in table
     assert "| -1.10 ± 0.10 [-1.35, -0.85] | lower |" in table
     assert "| procedural:room | passive mapping | 0 | n/a |" in table
+
+
+def test_slam_report_lists_each_row_with_its_pose_error(tmp_path):
+    sys.path.insert(0, str(ROOT / "experiments"))
+    import slam
+
+    scene = "procedural:room"
+    rows = {name: (variant, overrides) for name, _, variant, overrides in slam.ROWS}
+    for name, ates in (("naruto-track-5mm", (1.0, 2.0)), ("dead-reckoning-5mm", (9.0, 11.0))):
+        variant, overrides = rows[name]
+        for job, ate in zip(sweep.make_jobs([scene], 2, [variant], 300, tmp_path / "jobs" / name, "demo", overrides), ates):
+            out = Path(job["out"])
+            out.mkdir(parents=True)
+            (out / "job.json").write_text(json.dumps(job))
+            (out / "metrics.json").write_text(json.dumps({"completion_ratio": 90.0, "accuracy_cm": 2.0, "completion_cm": 3.0, "ate_rmse_cm": ate, "gt_collisions": 1}))
+    subprocess.run(
+        [sys.executable, str(ROOT / "experiments" / "slam.py"), "--scenes", scene, "--trials", "2", "--out", str(tmp_path), "--report-only",
+         "--rows", "naruto-track-5mm,dead-reckoning-5mm"],
+        check=True, capture_output=True, text=True, cwd=ROOT,
+    )
+    table = (tmp_path / "slam.md").read_text()
+    # ATE 1, 2 -> mean 1.50, std 0.71, t interval 1.5 +- 12.706 x 0.5; 9, 11 -> 10.00 +- 1.41
+    assert "| naruto-track-5mm | NARUTO, tracking, moves 5 mm / 0.5 deg, depth 5 mm | 2 | 90.00 ± 0.00" in table
+    assert "| 1.50 ± 0.71 [-4.85, 7.85] | 2 |" in table
+    assert "| 10.00 ± 1.41 [-2.71, 22.71] | 2 |" in table
