@@ -72,7 +72,10 @@ def test_cli_run_applies_the_overrides_once(monkeypatch):
         calls.append(assignments)
         return original(config, assignments)
 
-    monkeypatch.setattr(C, "override", counting)
+    from narutojax import config_io
+
+    monkeypatch.setattr(C, "override", counting)  # counted wherever it is called from: the CLI or assemble
+    monkeypatch.setattr(config_io, "override", counting)
     captured = {}
 
     def fake_trials(cfg, out, resume=False, progress=True, **kwargs):
