@@ -14,6 +14,10 @@ functions are pure and traced inside the loop's jitted ``lax.scan``:
   records and ``metrics.json["actions"]`` count;
 - ``refused(state) -> state``: the simulator refused the last move (it entered ground-truth
   geometry), the pose did not change;
+- optional, ``sensed_pixels``: (R,) int32 camera pixel indices (row-major, of the camera's
+  downsampled image) or None; when set, the loop casts those pixels through the simulator every step
+  at the true pose and calls ``step(state, key, volumes, pose, sensed=depth (R,))`` (depth as in
+  ``mapping.frame``: > 0 return, 0 invalid, ``MISS_DEPTH`` no return);
 - optional, ``timing(state, volumes, pose) -> dict``: called by the runner once after the run, on the
   final planner state, volumes and pose, outside jit; returns ``{name: median milliseconds}`` rows
   that are merged into ``timing.json`` (the NARUTO planner times its step, reachability, goal search
