@@ -381,3 +381,32 @@ def test_the_planner_with_sensed_counts_needs_its_camera_and_the_depths():
         raise AssertionError("no error for a bad counts_from")
     except ValueError as err:
         assert "counts_from" in str(err) and "lidar" in str(err)
+
+
+def test_the_loop_counts_what_the_simulator_measured_at_the_sensed_pixels():
+    # counts_from=sensor: one step of the loop adds exactly the observations of the depths the sensor
+    # returns at the planner's pixels from the start pose (recomputed here on the host)
+    from narutojax import config as C
+    from narutojax import scenes
+    from narutojax.loop import make_loop
+    from narutojax.mapping.frame import MISS_DEPTH
+    from narutojax.runner import start_pose
+    from narutojax.sim import Sensor
+
+    cfg = C.override(C.debug(), ["planning.variant=efficient", "planning.counts_from=sensor", "loop.steps=2"])
+    sensor = Sensor(scenes.load(cfg.scene.spec, cfg.scene), cfg.camera, depth_noise=C.depth_noise(cfg))
+    loop = make_loop(cfg, sensor)
+    pixels = loop.planner.sensed_pixels
+    assert pixels is not None and len(pixels) == cfg.planning.view_rays[0] * cfg.planning.view_rays[1]
+    pose = np.asarray(start_pose(sensor, 0, cfg.loop), np.float32)
+    state, _ = loop.init(jax.random.PRNGKey(0), pose)
+    after, _ = loop.run_chunk(state, 1)
+    _, depth = sensor.render_pixels(pose, pixels, miss_depth=MISS_DEPTH)
+    n_samples = int(np.ceil(cfg.planning.view_range / (cfg.planning.voxel / 2)))
+    zero = jnp.zeros(state.volumes.shape, jnp.int32), jnp.zeros(state.volumes.shape, jnp.float32)
+    _, view_dirs = ex.view_pixels(cfg.camera.intrinsics, cfg.camera.image_width, cfg.camera.image_height, *cfg.planning.view_rays)
+    expected, _ = ex.observe_counts_sensed(*zero, state.volumes, jnp.asarray(pose), jnp.asarray(view_dirs), jnp.asarray(depth), cfg.planning.view_range, n_samples)
+    assert int(np.sum(expected)) > 100
+    np.testing.assert_array_equal(np.asarray(after.planner.seen_count), np.asarray(expected))
+    assert len(loop.host.seconds["view_sim"]) == 1  # cast once, under its own timer
+    sensor.close()
