@@ -120,6 +120,7 @@ class PlanningConfig:
     surface_band: float = 0.05  # uncertainty counts where 0 <= SDF < this (metres)
     goal_xy_step: float = 0.2  # goal spacing in x and y (metres)
     goal_z_offsets: tuple = (1.0, 2.0, 3.0)  # goal layers, metres above the bound's floor
+    efficient_goal_z_offsets: tuple = (1.0, 1.5, 2.0)  # efficient: its goal layers (metres above the bound's floor) in place of goal_z_offsets, with one at about a camera's height (the 2 m layer looked down on the office from 1.9 m: its low furniture sides were seen late); () = goal_z_offsets
     top_k: int = 300  # most uncertain reachable targets
     target_cell: float = 1.0  # efficient: the top_k targets spread out, each cube of this size (metres) on the lattice gives at most targets_per_cell of them (0: the plain top_k; the paper variant always takes the plain top_k)
     targets_per_cell: int = 2  # efficient, with target_cell > 0: the most targets one cube gives

@@ -15,7 +15,8 @@ from narutojax.planning.gt_sdf import gt_sdf_grid
 from narutojax.planning.planner import MOVE, make_planner
 from narutojax.planning.volumes import volumes_from_arrays
 
-CFG = dataclasses.replace(PlanningConfig(), variant="efficient", top_k=64, rrt_max_nodes=1024, rrt_max_iters=400, max_path_len=256)
+# the layers these cases were laid out for (1, 2, 3 m above the floor; the efficient default is 1, 1.5, 2)
+CFG = dataclasses.replace(PlanningConfig(), variant="efficient", efficient_goal_z_offsets=(), top_k=64, rrt_max_nodes=1024, rrt_max_iters=400, max_path_len=256)
 
 
 def small_world():

@@ -144,7 +144,7 @@ def test_efficient_planner_plans_the_lattice_path_and_scores_by_geodesic_travel(
     x = np.asarray(bound)[0, 0] + 0.1 * np.arange(sdf.shape[0])
     unknown_room = x[:, None, None] > 2.0
     vol = volumes_from_arrays(np.where(unknown_room, -0.2, sdf), np.where(unknown_room & (sdf > -1e9), 3.06, 0.02), bound, 0.1)
-    cfg = dataclasses.replace(PlanningConfig(), variant="efficient", goal_z_offsets=(1.0,), max_path_len=256)
+    cfg = dataclasses.replace(PlanningConfig(), variant="efficient", efficient_goal_z_offsets=(1.0,), max_path_len=256)
     assert resolved_path_planner(cfg) == "lattice" and resolved_path_planner(dataclasses.replace(cfg, variant="paper")) == "errt"
     planner = make_planner(cfg, bound)
     pose = look_at(jnp.array([0.8, 0.4, 1.0]), jnp.array([0.8, 0.0, 1.0]))

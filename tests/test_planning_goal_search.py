@@ -283,3 +283,13 @@ def test_travel_distances_divide_the_scores_and_unreachable_goals_score_zero(sma
     # travel without a scale only drops the unreachable goals
     res = goal_search(vol, goals, jnp.asarray(reachable), allowed, BASE, agent, travel=jnp.asarray(travel))
     np.testing.assert_allclose(np.asarray(res.scores), np.where(np.isfinite(travel), np.asarray(plain.scores), 0.0), rtol=1e-6)
+
+
+def test_the_efficient_planner_takes_its_own_goal_layers():
+    bound = [[0.0, 2.0], [0.0, 2.0], [-0.1, 3.0]]
+    paper = PlanningConfig(goal_z_offsets=(1.0, 2.0, 3.0), efficient_goal_z_offsets=(1.0, 1.5, 2.0))
+    efficient = dataclasses.replace(paper, variant="efficient")
+    assert sorted(set(np.round(goal_space(bound, paper)[:, 2], 3))) == [0.9, 1.9, 2.9]
+    assert sorted(set(np.round(goal_space(bound, efficient)[:, 2], 3))) == [0.9, 1.4, 1.9]
+    same = dataclasses.replace(efficient, efficient_goal_z_offsets=())  # (): the shared layers
+    assert sorted(set(np.round(goal_space(bound, same)[:, 2], 3))) == [0.9, 1.9, 2.9]

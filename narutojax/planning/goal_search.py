@@ -1,7 +1,7 @@
 """Uncertainty aggregation over the goal space (paper section 3.3, SPEC section 5).
 
 Goal space: x, y every ``goal_xy_step`` from the bound's minimum corner, z at the bound's floor
-plus ``goal_z_offsets`` (clipped to the bound). Goals fall on the 0.1 m voxel lattice, so their
+plus ``goal_z_offsets`` (the efficient planner: ``efficient_goal_z_offsets``; clipped to the bound). Goals fall on the 0.1 m voxel lattice, so their
 SDF tests read voxel values (nearest lookup, as the reference).
 
 Targets: the top-k most uncertain voxels that count (0 <= SDF < surface_band) and are reachable.
@@ -34,18 +34,26 @@ from .motion import in_view
 from .volumes import Volumes, _concrete_bound, nearest, surface_mask, trilinear
 
 
+def goal_layers(cfg: PlanningConfig) -> tuple:
+    """The goal layers' heights above the bound's floor (metres): ``efficient_goal_z_offsets`` for the
+    efficient planner where set, else ``goal_z_offsets``."""
+    if cfg.variant == "efficient" and len(cfg.efficient_goal_z_offsets) > 0:
+        return tuple(cfg.efficient_goal_z_offsets)
+    return tuple(cfg.goal_z_offsets)
+
+
 def goal_space(bound, cfg: PlanningConfig) -> np.ndarray:
-    """Candidate goal positions of a bound (3, 2). -> (G, 3) float32, ordered x, y, z ('ij')."""
+    """Candidate goal positions of a bound (3, 2), at the heights of ``goal_layers(cfg)``.
+    -> (G, 3) float32, ordered x, y, z ('ij')."""
     b = _concrete_bound(bound)
-    if not cfg.goal_xy_step > 0 or len(cfg.goal_z_offsets) == 0:
-        raise ValueError(
-            f"goal space: goal_xy_step must be > 0 and goal_z_offsets non-empty, got {cfg.goal_xy_step}, {cfg.goal_z_offsets}"
-        )
+    layers = goal_layers(cfg)
+    if not cfg.goal_xy_step > 0 or len(layers) == 0:
+        raise ValueError(f"goal space: goal_xy_step must be > 0 and goal_z_offsets non-empty, got {cfg.goal_xy_step}, {layers}")
     axes = []
     for a in range(2):
         n = int(math.floor((b[a, 1] - b[a, 0]) / cfg.goal_xy_step + 1e-3)) + 1
         axes.append(b[a, 0] + cfg.goal_xy_step * np.arange(n))
-    axes.append(np.clip(b[2, 0] + np.asarray(cfg.goal_z_offsets, np.float64), b[2, 0], b[2, 1]))
+    axes.append(np.clip(b[2, 0] + np.asarray(layers, np.float64), b[2, 0], b[2, 1]))
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3).astype(np.float32)
 
 
