@@ -202,7 +202,7 @@ class LoopConfig:
 class TrackingConfig:
     enabled: bool = False  # track each frame's pose with the map frozen (Neural SLAM); False: the agent's pose is what it commanded
     iters: int = 10  # optimiser iterations per frame (Co-SLAM Replica: 10)
-    optimizer: str = "gauss_newton"  # gauss_newton (ours: a damped Gauss-Newton step on the same losses' residuals each iteration) or adam (Co-SLAM: lr_rot / lr_trans; 10 steps move at most about 1 cm)
+    optimizer: str = "adam"  # adam (Co-SLAM: lr_rot / lr_trans; 10 steps move at most about 1 cm) or gauss_newton (ours: a damped Gauss-Newton step on the same losses' residuals each iteration; meets the oracle thresholds on a converged map, but on a young map it follows the map's errors: 3.5 cm off a perfect prior at the demo orbit's first tracked frame)
     gn_damping: float = 0.01  # gauss_newton: Levenberg-Marquardt damping, a share of the normal matrix's diagonal added to it
     gn_max_step: float = 0.05  # gauss_newton: an iteration's step is scaled down to at most this (radians of rotation, metres of translation)
     n_pixels: int = 1024  # pixels rendered per iteration (Co-SLAM: 1024)

@@ -239,12 +239,14 @@ def test_adam_tracking_pulls_perturbed_poses_back(converged):
         assert r_err < 0.25 and loss < 0.25 * loss0 and t_err < 0.015, (t_err, r_err)
 
 
-def test_oracle_tracking_with_the_default_gauss_newton_steps(converged):
-    # issue 16's oracle: 1 cm / 0.5 deg back within 3 mm / 0.2 deg in the default 10 iterations
-    # (measured 0.7-1.4 mm, 0.015-0.024 deg), 3 cm / 2 deg within 1 cm / 0.5 deg in 100 (0.4-1.9 mm)
-    for t_err, r_err, loss0, loss in _track_errors(converged, C.TrackingConfig().iters, 0.01, 0.5, range(4)):
+def test_gauss_newton_tracking_meets_the_oracle_thresholds(converged):
+    # issue 16's oracle with optimizer=gauss_newton: 1 cm / 0.5 deg back within 3 mm / 0.2 deg in the
+    # default 10 iterations (measured 0.7-1.4 mm, 0.015-0.024 deg), 3 cm / 2 deg within 1 cm / 0.5 deg
+    # in 100 (0.4-1.9 mm). Adam, the default, does not (test above); Gauss-Newton is not the default
+    # because on a young map it follows the map's errors (RESULTS, session 8)
+    for t_err, r_err, loss0, loss in _track_errors(converged, C.TrackingConfig().iters, 0.01, 0.5, range(4), optimizer="gauss_newton"):
         assert t_err < 0.003 and r_err < 0.2 and loss < loss0, (t_err, r_err)
-    for t_err, r_err, _, _ in _track_errors(converged, 100, 0.03, 2.0, range(4)):
+    for t_err, r_err, _, _ in _track_errors(converged, 100, 0.03, 2.0, range(4), optimizer="gauss_newton"):
         assert t_err < 0.01 and r_err < 0.5, (t_err, r_err)
 
 
