@@ -11,7 +11,8 @@ respect to xi only and steps two Adams (``lr_rot`` on omega, ``lr_trans`` on v; 
 each iteration instead takes a Levenberg-Marquardt step on the same losses written as residuals
 (``tracking_residuals``; their Jacobian with respect to xi by 6 forward-mode derivatives): Adam's
 steps are at most about its learning rate (1 mm, 0.06 deg), so 10 of them cannot undo a 1 cm prior
-error, where Gauss-Newton converges in a few. With ``keep_best`` the evaluated pose of
+error; on a converged map Gauss-Newton does in a few, but on a young map it follows the map's errors
+(Adam's small steps hold the prior better there), so Adam stays the default. With ``keep_best`` the evaluated pose of
 lowest loss is returned (Co-SLAM's ``tracking.best``); an iteration with a non-finite loss or gradient
 is skipped.
 
