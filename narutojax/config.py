@@ -218,6 +218,7 @@ class TrackingConfig:
     border: int = 20  # pixels at the image border left out, at full resolution (Co-SLAM ignore_edge_W / ignore_edge_H)
     edge_radius: int = 1  # depth-edge stencil: a pixel's 4 neighbours this many (downsampled) pixels away are cast with it
     edge_jump: float = 0.1  # a pixel is near a depth edge (left out) when a neighbour's depth differs by more than this (metres) or is invalid
+    max_depth_residual: float = 0.0  # leave out pixels whose depth rendered at the prior pose is more than this off the measured one (metres; ours, as KinectFusion's ICP distance threshold); 0: none (Co-SLAM)
     min_pixels: int = 64  # a frame with fewer usable pixels is not tracked (the prior pose is kept)
     motion_prior: str = "command"  # initial pose: command (the commanded relative move composed onto the last estimate: odometry), velocity (Co-SLAM's constant velocity) or previous
 

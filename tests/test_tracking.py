@@ -250,6 +250,28 @@ def test_gauss_newton_tracking_meets_the_oracle_thresholds(converged):
         assert t_err < 0.01 and r_err < 0.5, (t_err, r_err)
 
 
+def test_pixels_the_map_does_not_explain_at_the_prior_are_left_out(converged):
+    # a third of the frame's depths 0.4 m too far (space the map never saw): with max_depth_residual
+    # they are left out and the tracked pose is as good as on the clean frame; without, it is pulled off
+    mapper, params, sensor, camera, poses = converged
+    key = jax.random.PRNGKey(3)
+    out = {}
+    for name, threshold in (("clean", 0.0), ("corrupt", 0.0), ("rejected", 0.1)):
+        tracker = tracking.make_tracker(dataclasses.replace(C.TrackingConfig(), optimizer="gauss_newton", max_depth_residual=threshold), camera, mapper.field, camera.far)
+        stencil = tracker.pixels(key)
+        rgb, depth = sensor.render_pixels(poses[1], np.asarray(stencil), miss_depth=-1.0)
+        frame = tracker.frame_from(stencil, jnp.asarray(rgb), jnp.asarray(depth))
+        if name != "clean":
+            bad = np.arange(frame.depth.shape[0]) % 3 == 0
+            frame = frame.replace(depth=jnp.where(jnp.asarray(bad) & (frame.depth > 0), frame.depth + 0.4, frame.depth))
+        prior = poses[1].astype(np.float64).copy()
+        prior[:3, 3] += np.array([0.006, -0.006, 0.005])
+        pose, metrics = tracker.track(params, frame, jnp.asarray(prior, jnp.float32), key)
+        out[name] = (float(np.linalg.norm(np.asarray(pose)[:3, 3] - poses[1][:3, 3])), float(metrics["usable"]))
+    assert out["rejected"][1] < 0.72 * out["clean"][1]  # the corrupted third is out
+    assert out["rejected"][0] < 0.004 and out["clean"][0] < 0.004 and out["corrupt"][0] > 2 * out["rejected"][0], out
+
+
 def test_gauss_newton_residuals_square_to_the_tracking_loss():
     from narutojax.mapping.render import Rendered
 

@@ -20,7 +20,10 @@ Pixels: a tracked frame casts ``pool_pixels`` random pixels at least ``border`` 
 pixels inside the image, each with its 4-neighbour stencil ``edge_radius`` pixels away (5 pool rays;
 ``pixels``). ``frame_from`` keeps a pixel only when it and its neighbours have a return and no
 neighbour's depth differs by more than ``edge_jump`` (pixels near depth edges and with invalid depth
-are left out: their depth becomes 0). A frame with fewer than ``min_pixels`` usable pixels keeps the
+are left out: their depth becomes 0). With ``max_depth_residual`` > 0 the tracker also leaves out the
+pixels whose depth, rendered at the prior pose, differs from the measured one by more than that
+(ours; as KinectFusion's ICP drops correspondences beyond a distance): on a young map those rays see
+space the map has not learnt, and fitting them pulls the pose off. A frame with fewer than ``min_pixels`` usable pixels keeps the
 prior pose.
 
 The hash encoding is differentiated with respect to the points here, so the tracker's field uses the
@@ -59,7 +62,7 @@ def check_tracking(cfg: TrackingConfig, camera_cfg: CameraConfig) -> int:
         raise ValueError(f"config field tracking.n_pixels ({cfg.n_pixels}) must be <= tracking.pool_pixels ({cfg.pool_pixels})")
     if cfg.optimizer not in ("adam", "gauss_newton"):
         raise ValueError(f"config field tracking.optimizer must be 'adam' or 'gauss_newton', got {cfg.optimizer!r}")
-    for name in ("lr_rot", "lr_trans", "w_rgb", "w_depth", "w_sdf", "w_free", "edge_jump", "gn_damping", "gn_max_step"):
+    for name in ("lr_rot", "lr_trans", "w_rgb", "w_depth", "w_sdf", "w_free", "edge_jump", "gn_damping", "gn_max_step", "max_depth_residual"):
         value = getattr(cfg, name)
         if not (math.isfinite(value) and value >= 0):
             raise ValueError(f"config field tracking.{name} must be a finite number >= 0, got {value!r}")
@@ -143,9 +146,14 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
         params = jax.lax.stop_gradient(params)
         init_pose = jnp.asarray(init_pose, jnp.float32)
         usable = losses.valid_depth(frame.depth)
-        n_usable = jnp.sum(usable)
         uv = jnp.stack([frame.pixel_index % width, frame.pixel_index // width], axis=-1).astype(jnp.float32)
         dirs_all = geometry.pixel_directions(uv, camera.intrinsics)  # (pool, 3)
+        if cfg.max_depth_residual > 0:  # pixels the map does not explain at the prior (new or unmapped space) are left out
+            origins, directions = geometry.rays_to_world(init_pose, dirs_all)
+            at_prior = render_rays(field, params, jax.random.fold_in(key, 1 << 20), RayBatch(origins, directions, frame.rgb, frame.depth), far, geometry_in_sigma2=False)
+            usable = usable & (jnp.abs(at_prior.depth - frame.depth) <= cfg.max_depth_residual)
+        depth_all = jnp.where(usable, frame.depth, 0.0)
+        n_usable = jnp.sum(usable)
         p = jnp.where(n_usable > 0, usable / jnp.maximum(n_usable, 1), 1.0 / pool)
         pivot = None
         if cfg.pivot:  # the centroid of the usable pixels' points at the prior pose
@@ -158,7 +166,7 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
             xi, rot_opt, trans_opt, best_xi, best_loss, first_loss = carry
             k_sel, k_render = jax.random.split(jax.random.fold_in(key, i))
             idx = jnp.arange(pool) if n == pool else jax.random.choice(k_sel, pool, (n,), replace=False, p=p)
-            args = (params, k_render, init_pose, pivot, dirs_all[idx], frame.rgb[idx], frame.depth[idx])
+            args = (params, k_render, init_pose, pivot, dirs_all[idx], frame.rgb[idx], depth_all[idx])
             if cfg.optimizer == "gauss_newton":
                 loss, step = gauss_newton(xi, *args)
                 finite = jnp.isfinite(loss) & jnp.all(jnp.isfinite(step))
