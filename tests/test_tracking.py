@@ -256,8 +256,9 @@ def test_pixels_the_map_does_not_explain_at_the_prior_are_left_out(converged):
     mapper, params, sensor, camera, poses = converged
     key = jax.random.PRNGKey(3)
     out = {}
+    trackers = {t: tracking.make_tracker(dataclasses.replace(C.TrackingConfig(), optimizer="gauss_newton", max_depth_residual=t), camera, mapper.field, camera.far) for t in (0.0, 0.1)}
     for name, threshold in (("clean", 0.0), ("corrupt", 0.0), ("rejected", 0.1)):
-        tracker = tracking.make_tracker(dataclasses.replace(C.TrackingConfig(), optimizer="gauss_newton", max_depth_residual=threshold), camera, mapper.field, camera.far)
+        tracker = trackers[threshold]  # one compiled tracker per threshold
         stencil = tracker.pixels(key)
         rgb, depth = sensor.render_pixels(poses[1], np.asarray(stencil), miss_depth=-1.0)
         frame = tracker.frame_from(stencil, jnp.asarray(rgb), jnp.asarray(depth))
