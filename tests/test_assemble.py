@@ -72,10 +72,7 @@ def test_cli_run_applies_the_overrides_once(monkeypatch):
         calls.append(assignments)
         return original(config, assignments)
 
-    from narutojax import config_io
-
-    monkeypatch.setattr(C, "override", counting)  # counted wherever it is called from: the CLI or assemble
-    monkeypatch.setattr(config_io, "override", counting)
+    monkeypatch.setattr(C, "override", counting)
     captured = {}
 
     def fake_trials(cfg, out, resume=False, progress=True, **kwargs):
