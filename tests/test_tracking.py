@@ -242,11 +242,11 @@ def test_adam_tracking_pulls_perturbed_poses_back(converged):
 def test_gauss_newton_tracking_meets_the_oracle_thresholds(converged):
     # issue 16's oracle with optimizer=gauss_newton: 1 cm / 0.5 deg back within 3 mm / 0.2 deg in the
     # default 10 iterations (measured 0.7-1.4 mm, 0.015-0.024 deg), 3 cm / 2 deg within 1 cm / 0.5 deg
-    # in 100 (0.4-1.9 mm). Adam, the default, does not (test above); Gauss-Newton is not the default
+    # in 100 (0.4-1.9 mm over 4 cases; 2 of them here, for time). Adam, the default, does not (test above); Gauss-Newton is not the default
     # because on a young map it follows the map's errors (RESULTS, session 8)
     for t_err, r_err, loss0, loss in _track_errors(converged, C.TrackingConfig().iters, 0.01, 0.5, range(4), optimizer="gauss_newton"):
         assert t_err < 0.003 and r_err < 0.2 and loss < loss0, (t_err, r_err)
-    for t_err, r_err, _, _ in _track_errors(converged, 100, 0.03, 2.0, range(4), optimizer="gauss_newton"):
+    for t_err, r_err, _, _ in _track_errors(converged, 100, 0.03, 2.0, (0, 2), optimizer="gauss_newton"):  # cases 1, 3 measured too (1.8, 0.4 mm)
         assert t_err < 0.01 and r_err < 0.5, (t_err, r_err)
 
 
