@@ -49,6 +49,28 @@ def run_sweep(args, variants: list[str]) -> list[dict]:
     return [r for r in results if r["status"] != "failed"]
 
 
+def row_results(args, name: str, jobs: list[dict]) -> list[dict]:
+    """The finished results of one table row's jobs: with ``--report-only`` the jobs already finished,
+    else run (or reuse) them; failed jobs are printed under the row's name and left out."""
+    if args.report_only:
+        return [r for r in (sweep.finished(j) for j in jobs) if r is not None]
+    results = run_jobs(args, jobs)
+    for res in results:
+        if res["status"] == "failed":
+            print(f"job failed: {name} trial {res['job']['trial']}: {res['error']}", file=sys.stderr)
+    return [r for r in results if r["status"] != "failed"]
+
+
+def chosen_rows(rows: list[tuple], names: str) -> list[tuple]:
+    """The rows (tuples whose first item is the name) named in a comma list, in table order;
+    SystemExit names any unknown one."""
+    wanted = names.split(",")
+    unknown = set(wanted) - {r[0] for r in rows}
+    if unknown:
+        raise SystemExit(f"unknown row(s) {', '.join(sorted(unknown))}; known: {', '.join(r[0] for r in rows)}")
+    return [r for r in rows if r[0] in wanted]
+
+
 def run_jobs(args, jobs: list[dict]) -> list[dict]:
     """Run a job list where the arguments say: on Ray with ``--ray local|ADDRESS`` (one cluster for the
     whole script, connected on the first call), else in ``--workers`` local processes. -> results in job order."""

@@ -10,10 +10,9 @@ Comp, and the paired per-seed difference of Comp ratio against ours.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
-from common import metric_cells, paired, paired_call, parser, run_jobs, write_table
+from common import chosen_rows, metric_cells, paired, paired_call, parser, row_results, write_table
 
 from narutojax import sweep
 
@@ -36,23 +35,12 @@ def main() -> None:
     p = parser("deviations", "procedural:room", 300, 3)
     p.add_argument("--rows", default=",".join(r[0] for r in ROWS), help="comma list of row names")
     args = p.parse_args()
-    chosen = [r for r in ROWS if r[0] in args.rows.split(",")]
-    unknown = set(args.rows.split(",")) - {r[0] for r in ROWS}
-    if unknown:
-        raise SystemExit(f"unknown row(s) {', '.join(sorted(unknown))}; known: {', '.join(r[0] for r in ROWS)}")
+    chosen = chosen_rows(ROWS, args.rows)
     scenes = [s for s in args.scenes.split(",") if s]
     by_row = {}
     for name, _, overrides in chosen:
         jobs = sweep.make_jobs(scenes, args.trials, ["full"], args.steps, Path(args.out) / "jobs" / name, args.preset, [*args.overrides, *overrides])
-        if args.report_only:
-            results = [r for r in (sweep.finished(j) for j in jobs) if r is not None]
-        else:
-            results = run_jobs(args, jobs)
-            for res in results:
-                if res["status"] == "failed":
-                    print(f"job failed: {name} trial {res['job']['trial']}: {res['error']}", file=sys.stderr)
-            results = [r for r in results if r["status"] != "failed"]
-        by_row[name] = {(r["job"]["scene"], r["job"]["trial"]): r["metrics"] for r in results}
+        by_row[name] = {(r["job"]["scene"], r["job"]["trial"]): r["metrics"] for r in row_results(args, name, jobs)}
     ours = by_row.get("ours", {})
     header = ["row", "set back", "runs", "Comp ratio (%)", "Acc (cm)", "Comp (cm)", "GT collisions", "ratio - ours (paired)", "call"]
     rows = []

@@ -10,10 +10,9 @@ alignment: the first pose is known), and the GT collisions.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
-from common import metric_cells, parser, run_jobs, summarise, write_table
+from common import chosen_rows, metric_cells, parser, row_results, summarise, write_table
 
 from narutojax import sweep
 
@@ -38,24 +37,12 @@ def main() -> None:
     p = parser("slam", "procedural:room", 300, 1)
     p.add_argument("--rows", default=",".join(r[0] for r in ROWS), help="comma list of row names")
     args = p.parse_args()
-    names = args.rows.split(",")
-    unknown = set(names) - {r[0] for r in ROWS}
-    if unknown:
-        raise SystemExit(f"unknown row(s) {', '.join(sorted(unknown))}; known: {', '.join(r[0] for r in ROWS)}")
-    chosen = [r for r in ROWS if r[0] in names]
+    chosen = chosen_rows(ROWS, args.rows)
     scenes = [s for s in args.scenes.split(",") if s]
     by_row = {}
     for name, _, variant, overrides in chosen:
         jobs = sweep.make_jobs(scenes, args.trials, [variant], args.steps, Path(args.out) / "jobs" / name, args.preset, [*args.overrides, *overrides])
-        if args.report_only:
-            results = [r for r in (sweep.finished(j) for j in jobs) if r is not None]
-        else:
-            results = run_jobs(args, jobs)
-            for res in results:
-                if res["status"] == "failed":
-                    print(f"job failed: {name} trial {res['job']['trial']}: {res['error']}", file=sys.stderr)
-            results = [r for r in results if r["status"] != "failed"]
-        by_row[name] = results
+        by_row[name] = row_results(args, name, jobs)
     header = ["scene", "row", "what", "runs", "Comp ratio (%)", "Acc (cm)", "Comp (cm)", "ATE RMSE (cm)", "GT collisions"]
     rows = []
     for scene in scenes:

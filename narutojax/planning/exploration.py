@@ -61,21 +61,27 @@ def view_directions(intrinsics, width: int, height: int, n_u: int, n_v: int):
     return jnp.stack([(uu - cx) / fx, (vv - cy) / fy, jnp.ones_like(uu)], axis=-1).reshape(-1, 3)
 
 
-def ray_voxels(vol: Volumes, origin, direction, far: float, n_samples: int):
-    """Voxels one ray observes on the map: samples every far / n_samples along the unit direction
-    until the first sample with map SDF <= 0 (that one included: the surface is seen). origin,
-    direction: (3,) -> flat voxel indices (n_samples,) int32, valid (n_samples,) bool."""
-    d = direction / jnp.linalg.norm(direction)
+def _ray_lattice(vol: Volumes, origin, unit_direction, far: float, n_samples: int):
+    """The samples every far / n_samples along a unit ray and their voxels: -> (t (n_samples,),
+    flat voxel indices (n_samples,) int32, inside (n_samples,) bool: the ray has not left the lattice yet)."""
     t = (jnp.arange(n_samples, dtype=jnp.float32) + 0.5) * (far / n_samples)
-    pts = origin[None, :] + t[:, None] * d[None, :]
+    pts = origin[None, :] + t[:, None] * unit_direction[None, :]
     dims = jnp.array(vol.shape, jnp.int32)
     idx = jnp.round((pts - vol.origin[None, :]) / vol.voxel).astype(jnp.int32)
     inside = jnp.all((idx >= 0) & (idx < dims[None, :]), axis=1)
     idx = jnp.clip(idx, 0, dims[None, :] - 1)
     flat = (idx[:, 0] * dims[1] + idx[:, 1]) * dims[2] + idx[:, 2]
+    return t, flat, inside & (jnp.cumsum(~inside) == 0)
+
+
+def ray_voxels(vol: Volumes, origin, direction, far: float, n_samples: int):
+    """Voxels one ray observes on the map: samples every far / n_samples along the unit direction
+    until the first sample with map SDF <= 0 (that one included: the surface is seen). origin,
+    direction: (3,) -> flat voxel indices (n_samples,) int32, valid (n_samples,) bool."""
+    _, flat, inside = _ray_lattice(vol, origin, direction / jnp.linalg.norm(direction), far, n_samples)
     solid = vol.sdf.reshape(-1)[flat] <= 0.0
     before = jnp.cumsum(solid) - solid  # surfaces met before this sample
-    return flat, inside & (before == 0) & (jnp.cumsum(~inside) == 0)
+    return flat, inside & (before == 0)
 
 
 def observe_counts(counts, first_sigma2, vol: Volumes, pose, dirs_cam, far: float, n_samples: int):
@@ -93,16 +99,9 @@ def sensed_ray_voxels(vol: Volumes, origin, direction, depth, far: float, n_samp
     ``mapping.frame`` (> 0 a return, 0 invalid: observes nothing, ``MISS_DEPTH`` no return: free up
     to far) -> flat voxel indices (n_samples,) int32, valid (n_samples,) bool."""
     norm = jnp.linalg.norm(direction)
-    d = direction / norm
-    t = (jnp.arange(n_samples, dtype=jnp.float32) + 0.5) * (far / n_samples)
+    t, flat, inside = _ray_lattice(vol, origin, direction / norm, far, n_samples)
     reach = jnp.where(depth == MISS_DEPTH, far, jnp.where(depth > 0.0, depth * norm + 0.5 * vol.voxel, 0.0))
-    pts = origin[None, :] + t[:, None] * d[None, :]
-    dims = jnp.array(vol.shape, jnp.int32)
-    idx = jnp.round((pts - vol.origin[None, :]) / vol.voxel).astype(jnp.int32)
-    inside = jnp.all((idx >= 0) & (idx < dims[None, :]), axis=1)
-    idx = jnp.clip(idx, 0, dims[None, :] - 1)
-    flat = (idx[:, 0] * dims[1] + idx[:, 1]) * dims[2] + idx[:, 2]
-    return flat, inside & (t <= reach) & (jnp.cumsum(~inside) == 0)
+    return flat, inside & (t <= reach)
 
 
 def add_observations(counts, first_sigma2, vol: Volumes, flat, valid):
