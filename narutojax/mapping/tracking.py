@@ -119,16 +119,16 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
             depth=jnp.where(ok, centre, 0.0),
         )
 
-    def loss_fn(xi, params, key, init_pose, pivot, dirs_cam, rgb, depth):
-        pose = geometry.tangent_update(init_pose, xi, pivot)
+    def render_at(pose, params, key, dirs_cam, rgb, depth):
         origins, directions = geometry.rays_to_world(pose, dirs_cam)
-        rendered = render_rays(field, params, key, RayBatch(origins, directions, rgb, depth), far, geometry_in_sigma2=False)
+        return render_rays(field, params, key, RayBatch(origins, directions, rgb, depth), far, geometry_in_sigma2=False)
+
+    def loss_fn(xi, params, key, init_pose, pivot, dirs_cam, rgb, depth):
+        rendered = render_at(geometry.tangent_update(init_pose, xi, pivot), params, key, dirs_cam, rgb, depth)
         return tracking_loss(cfg, field.cfg.truncation, rendered, rgb, depth)
 
     def residual_fn(xi, params, key, init_pose, pivot, dirs_cam, rgb, depth):
-        pose = geometry.tangent_update(init_pose, xi, pivot)
-        origins, directions = geometry.rays_to_world(pose, dirs_cam)
-        rendered = render_rays(field, params, key, RayBatch(origins, directions, rgb, depth), far, geometry_in_sigma2=False)
+        rendered = render_at(geometry.tangent_update(init_pose, xi, pivot), params, key, dirs_cam, rgb, depth)
         return tracking_residuals(cfg, field.cfg.truncation, rendered, rgb, depth)
 
     def gauss_newton(xi, *args):
@@ -149,8 +149,7 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
         uv = jnp.stack([frame.pixel_index % width, frame.pixel_index // width], axis=-1).astype(jnp.float32)
         dirs_all = geometry.pixel_directions(uv, camera.intrinsics)  # (pool, 3)
         if cfg.max_depth_residual > 0:  # pixels the map does not explain at the prior (new or unmapped space) are left out
-            origins, directions = geometry.rays_to_world(init_pose, dirs_all)
-            at_prior = render_rays(field, params, jax.random.fold_in(key, 1 << 20), RayBatch(origins, directions, frame.rgb, frame.depth), far, geometry_in_sigma2=False)
+            at_prior = render_at(init_pose, params, jax.random.fold_in(key, 1 << 20), dirs_all, frame.rgb, frame.depth)
             usable = usable & (jnp.abs(at_prior.depth - frame.depth) <= cfg.max_depth_residual)
         depth_all = jnp.where(usable, frame.depth, 0.0)
         n_usable = jnp.sum(usable)
