@@ -14,14 +14,49 @@ import numpy as np
 from narutojax import geometry
 
 
+def rotations_to_quats(rotations: np.ndarray) -> np.ndarray:
+    """Rotation matrices (T, 3, 3) -> unit quaternions (T, 4) (w, x, y, z), w >= 0, in float64 on the
+    host: Shepperd's method as ``geometry.rotmat_to_quat`` (the best-conditioned of the four
+    candidates), vectorised, so that writing a 2000-pose file costs no per-pose device dispatch."""
+    r = np.asarray(rotations, np.float64).reshape(-1, 3, 3)
+    tr = r[:, 0, 0] + r[:, 1, 1] + r[:, 2, 2]
+    cands = np.stack(
+        [
+            np.stack([1 + tr, r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]], -1),
+            np.stack([r[:, 2, 1] - r[:, 1, 2], 1 + r[:, 0, 0] - r[:, 1, 1] - r[:, 2, 2], r[:, 0, 1] + r[:, 1, 0], r[:, 0, 2] + r[:, 2, 0]], -1),
+            np.stack([r[:, 0, 2] - r[:, 2, 0], r[:, 0, 1] + r[:, 1, 0], 1 - r[:, 0, 0] + r[:, 1, 1] - r[:, 2, 2], r[:, 1, 2] + r[:, 2, 1]], -1),
+            np.stack([r[:, 1, 0] - r[:, 0, 1], r[:, 0, 2] + r[:, 2, 0], r[:, 1, 2] + r[:, 2, 1], 1 - r[:, 0, 0] - r[:, 1, 1] + r[:, 2, 2]], -1),
+        ],
+        1,
+    )  # (T, 4 candidates, 4)
+    best = np.argmax(cands[:, [0, 1, 2, 3], [0, 1, 2, 3]], axis=1)
+    q = cands[np.arange(len(r)), best]
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    return np.where(q[:, :1] < 0, -q, q)
+
+
+def quats_to_rotations(quats: np.ndarray) -> np.ndarray:
+    """Quaternions (T, 4) (w, x, y, z), normalised here -> rotation matrices (T, 3, 3) in float64 on the
+    host (``geometry.quat_to_rotmat``, vectorised)."""
+    q = np.asarray(quats, np.float64).reshape(-1, 4)
+    w, x, y, z = (q / np.linalg.norm(q, axis=1, keepdims=True)).T
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        1,
+    )
+
+
 def write_tum(path, poses: np.ndarray, timestamps: np.ndarray | None = None) -> None:
     """Write poses (T, 4, 4) as a TUM trajectory file (timestamps default to the step index)."""
-    poses = np.asarray(poses, np.float64)
+    poses = np.asarray(poses, np.float64).reshape(-1, 4, 4)
     stamps = np.arange(len(poses), dtype=np.float64) if timestamps is None else np.asarray(timestamps, np.float64)
+    quats = rotations_to_quats(poses[:, :3, :3])
     lines = []
-    for stamp, pose in zip(stamps, poses):
-        w, x, y, z = np.asarray(geometry.rotmat_to_quat(pose[:3, :3]), np.float64)
-        t = pose[:3, 3]
+    for stamp, (w, x, y, z), t in zip(stamps, quats, poses[:, :3, 3]):
         lines.append(f"{stamp:.6f} {t[0]:.6f} {t[1]:.6f} {t[2]:.6f} {x:.8f} {y:.8f} {z:.8f} {w:.8f}")
     Path(path).write_text("\n".join(lines) + "\n")
 
@@ -48,12 +83,9 @@ def read_poses(path) -> np.ndarray:
     widths = {len(r) for r in rows}
     if widths == {8}:
         data = np.asarray(rows)
-        poses = []
-        for row in data:
-            qx, qy, qz, qw = row[4:8]
-            rot = np.asarray(geometry.quat_to_rotmat(np.array([qw, qx, qy, qz], np.float32)))
-            poses.append(np.asarray(geometry.pose_from(rot, row[1:4])))
-        out = np.stack(poses)
+        out = np.tile(np.eye(4), (len(data), 1, 1))
+        out[:, :3, :3] = quats_to_rotations(data[:, [7, 4, 5, 6]])  # TUM stores qx qy qz qw
+        out[:, :3, 3] = data[:, 1:4]
     elif widths == {16}:
         out = np.asarray(rows).reshape(-1, 4, 4)
     elif widths == {4}:

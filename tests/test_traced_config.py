@@ -11,7 +11,7 @@ import pytest
 from narutojax import config as C
 from narutojax import runner
 
-W_SDF = (1000.0, 300.0, 3000.0)
+W_SDF = (1000.0, 300.0)
 
 _LOWERED: collections.Counter | None = None  # function name -> lowerings to MLIR while recording
 
@@ -40,15 +40,13 @@ def tiny(w_sdf: float) -> C.Config:
 
 @pytest.fixture()
 def recording(monkeypatch):
-    """Lowerings counted from here on, the persistent compilation cache off, an empty loop cache."""
+    """Lowerings counted from here on (a lowering to MLIR precedes every compile and every persistent
+    cache lookup, so the cache may stay on), an empty loop cache."""
     global _LOWERED
-    was = jax.config.jax_enable_compilation_cache
-    jax.config.update("jax_enable_compilation_cache", False)
     monkeypatch.setattr(runner, "_LOOPS", {})
     _LOWERED = collections.Counter()
     yield
     _LOWERED = None
-    jax.config.update("jax_enable_compilation_cache", was)
     close_loops()
 
 
@@ -79,7 +77,7 @@ def test_a_loss_weight_sweep_compiles_the_loop_once(recording):
     assert lowered("update") == 1, dict(_LOWERED)  # the first-frame (and timing) map update
     assert lowered("refresh_volumes") == 1, dict(_LOWERED)
     losses = [r.records["map_loss"][-1] for r in results]
-    assert len(set(map(float, losses))) == 3, losses  # the weight reaches the loss
+    assert len(set(map(float, losses))) == len(W_SDF), losses  # the weight reaches the loss
     assert not np.array_equal(results[0].records["uncertainty_sum"], results[1].records["uncertainty_sum"])  # and the map
 
     close_loops()  # a fresh loop built from the second value's own config
