@@ -1,9 +1,11 @@
 """JAX's persistent compilation cache for narutojax's host programs.
 
-The active loop, the mapper and the planner compile for tens of seconds on a CPU. With the cache
-on, a second run of the same configuration (a rerun, another trial in a new process, a sweep
-worker, a notebook kernel) loads the compiled code from disk instead. The cache key covers the
-program, the JAX/XLA versions and the flags, so a stale entry is never used.
+The mapper, the first frame and the planner compile for seconds to tens of seconds on a CPU. With
+the cache on, a second run of the same configuration (a rerun, another trial in a new process, a
+sweep worker, a notebook kernel) loads them from disk instead. The loop's chunk program is the
+exception: it calls the simulator through host callbacks, and JAX never persists a program with host
+callbacks, so each process compiles it once (``timing.json`` ``loop_compile_s``). The cache key covers
+the program, the JAX/XLA versions and the flags, so a stale entry is never used.
 
 The CLI (except ``narutojax bench``, which measures compile times), the sweep workers and the
 test suite turn it on; library users call ``enable()`` themselves if they want it.
