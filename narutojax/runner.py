@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import resource
 import time
 from dataclasses import dataclass
@@ -28,6 +27,7 @@ from narutojax.ground_truth import backface_share, given_start_pose, gt_collisio
 from narutojax.loop import loop_knobs, make_loop
 from narutojax.mapping.mapper import check_finite
 from narutojax.planning.protocol import ACTION_NAMES, action_name
+from narutojax.run_timing import module_timing
 from narutojax.scenes import orient
 from narutojax.viz.run_data import planner_sample
 
@@ -340,7 +340,7 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
     metrics["stopped_early"] = stopped
     metrics.update(trajectory_metrics(poses, gt_poses))
     metrics.update(tracking=config.tracking.enabled, noise=dataclasses.asdict(config.noise))
-    timing = module_timing(loop, state, records)
+    timing = module_timing(loop, state)
     timing.update(
         init_and_first_frame_s=init_seconds,
         loop_compile_s=compile_seconds,
@@ -368,57 +368,3 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
         (out / "metrics.json").write_text(json.dumps(to_json_ready(metrics), indent=2) + "\n")
         (out / "timing.json").write_text(json.dumps(to_json_ready(timing), indent=2) + "\n")
     return metrics, timing
-
-
-def module_timing(loop, state, records) -> dict:
-    """Median milliseconds per module, like the paper's runtime figure.
-
-    Simulator and GT collision checks are timed in the host callbacks during the run; the
-    jitted modules are timed on the run's final state after compile (medians of 3 calls), since
-    inside one compiled scan step they cannot be timed separately. The planner's rows come from its
-    optional ``timing(state, volumes, pose)`` hook (``planning.protocol``); none without it.
-    """
-    from narutojax.timing import median_ms
-
-    host = loop.host.seconds
-    out = {
-        "sim_ms_per_frame": 1e3 * float(np.median(host["sim"])) if host["sim"] else math.nan,
-        "sim_frames": len(host["sim"]),  # frames the simulator cast (the first and every keyframe / map-update step)
-        "gt_collision_ms": 1e3 * float(np.median(host["gt_collision"])) if host["gt_collision"] else math.nan,
-    }
-    if host.get("view_sim"):  # planning.counts_from="sensor": the counts' rays, cast every step
-        out["view_sim_ms_per_step"] = 1e3 * float(np.median(host["view_sim"]))
-        out["view_frames"] = len(host["view_sim"])
-    cfg = loop.config.mapping
-    frame = _last_frame(loop, state)
-    update = loop.mapper.update
-    key = jax.random.PRNGKey(1)
-    out["mapping_update_ms"] = median_ms(lambda: jax.block_until_ready(update(state.mapper, key, frame, cfg.map_iters, state.knobs["mapping"])[0].iteration), repeats=3)
-    if loop.tracker is not None:  # one frame's tracking (iters iterations) on the final map, and its cast
-        tframe = _tracking_frame(loop, state)
-        track = loop.tracker.track
-        out["tracking_ms_per_frame"] = median_ms(lambda: jax.block_until_ready(track(state.mapper.params, tframe, state.pose, key)[0]), repeats=3)
-        cast = host.get("track_sim", [])
-        out["tracking_sim_ms_per_frame"] = 1e3 * float(np.median(cast)) if cast else math.nan
-        out["tracking_frames"] = len(cast)
-    out["volume_refresh_ms"] = median_ms(lambda: jax.block_until_ready(loop.refresh_volumes(state.mapper.params, state.knobs["mapping"]).sdf), repeats=3)
-    planner_timing = getattr(loop.planner, "timing", None)
-    if planner_timing is not None:
-        out.update(planner_timing(state.planner, state.volumes, state.pose))
-    return out
-
-
-def _tracking_frame(loop, state):
-    tracker = loop.tracker
-    stencil = np.asarray(tracker.pixels(jax.random.PRNGKey(2)))
-    rgb, depth = loop.host.sensor.render_pixels(np.asarray(state.gt_pose), stencil, miss_depth=loop.host.miss_depth)
-    return tracker.frame_from(jnp.asarray(stencil), jnp.asarray(rgb), jnp.asarray(depth))
-
-
-def _last_frame(loop, state):
-    from narutojax.mapping.frame import Frame
-
-    n = loop.mapper.n_pixels
-    idx = np.arange(n, dtype=np.int32) * (loop.mapper.camera.width * loop.mapper.camera.height // n)
-    rgb, depth = loop.host.sensor.render_pixels(np.asarray(state.pose), idx)
-    return Frame(c2w=state.pose, pixel_index=jnp.asarray(idx), rgb=jnp.asarray(rgb), depth=jnp.asarray(depth))
