@@ -183,7 +183,7 @@ def test_procedural_room_paths_are_free_on_the_gt_sdf_and_the_mesh():
     convex edges and thin legs)."""
     from narutojax import scenes
     from narutojax.planning.gt_sdf import gt_volumes
-    from narutojax.scenes.procedural import sample_free_points
+    from narutojax.scenes.layout_space import sample_free_points
     from narutojax.sim import Sensor
 
     scene = scenes.load("procedural:room")

@@ -8,14 +8,8 @@ import pytest
 
 from narutojax.config import CameraConfig
 from narutojax.scenes import SceneError, load
-from narutojax.scenes.procedural import (
-    PRESETS,
-    clearance_to_boxes,
-    make_procedural,
-    make_procedural_with_layout,
-    procedural_layout,
-    sample_free_points,
-)
+from narutojax.scenes.layout_space import clearance_to_boxes, sample_free_points
+from narutojax.scenes.procedural import PRESETS, make_procedural, make_procedural_with_layout, procedural_layout
 from narutojax.sim import Sensor
 
 

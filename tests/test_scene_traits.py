@@ -13,7 +13,8 @@ from narutojax import scenes
 from narutojax.config import SceneConfig
 from narutojax.scenes import SceneError, orient
 from narutojax.scenes import traits as tr
-from narutojax.scenes.procedural import layout_frame, layout_of, openings, procedural_layout, sample_free_points
+from narutojax.scenes.layout_space import layout_frame, layout_of, sample_free_points
+from narutojax.scenes.procedural import openings, procedural_layout
 from tests.test_procedural import moller_trumbore
 
 

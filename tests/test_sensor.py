@@ -45,7 +45,8 @@ def test_depth_matches_reference_on_loaded_mesh(tmp_path):
 
 @pytest.mark.parametrize("preset", ["room", "office", "apartment"])
 def test_depth_matches_reference_on_procedural_presets(preset):
-    from narutojax.scenes.procedural import make_procedural_with_layout, sample_free_points
+    from narutojax.scenes.layout_space import sample_free_points
+    from narutojax.scenes.procedural import make_procedural_with_layout
 
     scene, layout = make_procedural_with_layout(preset, 0)
     sensor = Sensor(scene, CameraConfig(downsample=8))
