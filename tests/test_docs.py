@@ -3,6 +3,7 @@ and the package's lazy public API resolves to the right objects."""
 
 import ast
 import dataclasses
+import inspect
 import subprocess
 import sys
 from pathlib import Path
@@ -22,12 +23,14 @@ DOCUMENTED_MODULES = [
     "narutojax",
     "narutojax.bench",
     "narutojax.config",
+    "narutojax.config_sections",
     "narutojax.docs_gen",
     "narutojax.geometry",
     "narutojax.loop",
     "narutojax.observation",
     "narutojax.passive",
     "narutojax.runner",
+    "narutojax.run_timing",
     "narutojax.sequences",
     "narutojax.sweep",
     "narutojax.trajectories",
@@ -58,6 +61,7 @@ DOCUMENTED_MODULES = [
     "narutojax.planning.volumes",
     "narutojax.scenes",
     "narutojax.scenes.base",
+    "narutojax.scenes.layout_space",
     "narutojax.scenes.boxmesh",
     "narutojax.scenes.floorplan",
     "narutojax.scenes.furniture",
@@ -121,7 +125,7 @@ def test_every_config_field_has_a_comment():
 def test_field_docs_reads_comments_types_and_defaults_from_source():
     docs = {d.name: d for d in docs_gen.field_docs(C.CameraConfig)}
     assert list(docs) == [f.name for f in dataclasses.fields(C.CameraConfig)]
-    source_line = next(line for line in Path(C.__file__).read_text().splitlines() if line.strip().startswith("downsample:"))
+    source_line = next(line for line in Path(inspect.getsourcefile(C.CameraConfig)).read_text().splitlines() if line.strip().startswith("downsample:"))
     assert docs["downsample"].comment == source_line.split("#", 1)[1].strip()
     assert docs["downsample"].type == "int" and docs["downsample"].default == repr(C.CameraConfig().downsample)
     assert docs_gen.field_docs(C.Config)[1].default == "CameraConfig()"
