@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from common import metric_cells, paired, paired_call, parser, run_sweep, write_table
+from common import code_match, metric_cells, paired, paired_call, parser, run_sweep, write_table
 
 ROWS = [
     ("full", "NARUTO (full)", (1.61, 1.66, 97.20)),
@@ -24,7 +24,7 @@ ROWS = [
 def main() -> None:
     args = parser("ablation", "procedural:room,procedural:office", 300, 5).parse_args()
     results = run_sweep(args, [v for v, _, _ in ROWS])
-    header = ["scene", "variant", "runs", "Comp ratio (%)", "Acc (cm)", "Comp (cm)", "ratio - Full (paired)", "call", "paper Acc / Comp / ratio (Replica)"]
+    header = ["scene", "variant", "runs", "Comp ratio (%)", "Acc (cm)", "Comp (cm)", "ratio - Full (paired)", "call", "code vs Full", "paper Acc / Comp / ratio (Replica)"]
     scenes = sorted({r["job"]["scene"] for r in results})
     by_key = {(r["job"]["scene"], r["job"]["variant"], r["job"]["trial"]): r["metrics"] for r in results}
     rows = []
@@ -33,7 +33,8 @@ def main() -> None:
             keys = sorted(k for k in by_key if k[1] == variant and scene in ("all scenes", k[0]))
             pairs = [k for k in keys if (k[0], "full", k[2]) in by_key]
             diff = paired([by_key[k].get("completion_ratio") for k in pairs], [by_key[(k[0], "full", k[2])].get("completion_ratio") for k in pairs])
-            versus = ("", "") if variant == "full" or diff.n == 0 else (diff.cell(), paired_call(diff))
+            code = code_match([by_key[k] for k in pairs], [by_key[(k[0], "full", k[2])] for k in pairs]) if pairs else ""
+            versus = ("", "", "") if variant == "full" or diff.n == 0 else (diff.cell(), paired_call(diff), code)
             rows.append([scene, label, len(keys), *metric_cells([by_key[k] for k in keys]), *versus, " / ".join(f"{p:.2f}" for p in paper)])
     notes = (
         f"Scenes: {args.scenes}; {args.trials} trial(s) each; {args.steps} steps; preset {args.preset}. "

@@ -135,6 +135,20 @@ def compare(a: Summary, b: Summary) -> str:
     return "inconclusive"
 
 
+def code_match(runs: list[dict], baselines: list[dict]) -> str:
+    """Whether paired runs came from the same sources (metrics.json ``code_fingerprint``,
+    ``narutojax.provenance``): runs and baselines are metrics dicts in pair order. -> "same" (every
+    pair shares one), "differs (k of n)" (k pairs do not), or "unrecorded (k of n)" (k pairs lack a
+    fingerprint: runs older than the field). A paired difference across other code measures more
+    than the row's switch."""
+    pairs = list(zip(runs, baselines))
+    unknown = sum(1 for a, b in pairs if not a.get("code_fingerprint") or not b.get("code_fingerprint"))
+    differ = sum(1 for a, b in pairs if a.get("code_fingerprint") and b.get("code_fingerprint") and a["code_fingerprint"] != b["code_fingerprint"])
+    if unknown:
+        return f"unrecorded ({unknown} of {len(pairs)})" + (f", differs ({differ})" if differ else "")
+    return f"differs ({differ} of {len(pairs)})" if differ else "same"
+
+
 def paired_call(diff: Summary) -> str:
     """The call on a paired difference a - b: 'higher' / 'lower' only where its 95 % interval
     excludes 0, else 'inconclusive' (also with fewer than 2 pairs)."""

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from common import chosen_rows, metric_cells, paired, paired_call, parser, row_results, write_table
+from common import chosen_rows, code_match, metric_cells, paired, paired_call, parser, row_results, write_table
 
 from narutojax import sweep
 
@@ -42,7 +42,7 @@ def main() -> None:
         jobs = sweep.make_jobs(scenes, args.trials, ["full"], args.steps, Path(args.out) / "jobs" / name, args.preset, [*args.overrides, *overrides])
         by_row[name] = {(r["job"]["scene"], r["job"]["trial"]): r["metrics"] for r in row_results(args, name, jobs)}
     ours = by_row.get("ours", {})
-    header = ["row", "set back", "runs", "Comp ratio (%)", "Acc (cm)", "Comp (cm)", "GT collisions", "ratio - ours (paired)", "call"]
+    header = ["row", "set back", "runs", "Comp ratio (%)", "Acc (cm)", "Comp (cm)", "GT collisions", "ratio - ours (paired)", "call", "code vs ours"]
     rows = []
     for name, what, _ in chosen:
         runs = by_row[name]
@@ -50,11 +50,15 @@ def main() -> None:
         diff = paired([runs[k].get("completion_ratio") for k in keys if k in ours], [ours[k].get("completion_ratio") for k in keys if k in ours])
         call = "" if name == "ours" else {"higher": "better than ours", "lower": "worse than ours", "inconclusive": "inconclusive"}[paired_call(diff)]
         collisions = sum(int(runs[k].get("gt_collisions", 0)) for k in keys)
-        rows.append([name, what, len(keys), *metric_cells([runs[k] for k in keys]), collisions, "" if name == "ours" or diff.n == 0 else diff.cell(), call])
+        pairs = [k for k in keys if k in ours]
+        code = "" if name == "ours" or not pairs else code_match([runs[k] for k in pairs], [ours[k] for k in pairs])
+        rows.append([name, what, len(keys), *metric_cells([runs[k] for k in keys]), collisions, "" if name == "ours" or diff.n == 0 else diff.cell(), call, code])
     notes = (
         f"Scenes: {args.scenes}; {args.trials} seed(s) per row; {args.steps} steps; preset {args.preset}. "
         "Cells: mean ± sample std [95 % t interval of the mean]. 'call' reads the paired per-seed difference "
-        "of Comp ratio against ours: a difference is called only where its 95 % interval excludes 0."
+        "of Comp ratio against ours: a difference is called only where its 95 % interval excludes 0. "
+        "'code vs ours': whether each pair ran the same sources (metrics.json code_fingerprint); a pair across "
+        "other code measures more than the row's switch, and 'unrecorded' runs predate the fingerprint."
     )
     write_table(Path(args.out), "deviations", header, rows, notes)
 

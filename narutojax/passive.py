@@ -34,6 +34,7 @@ from narutojax.mapping.frame import MISS_DEPTH, Frame
 from narutojax.mapping.mapper import check_finite, make_mapper
 from narutojax.mapping.tracking import make_tracker, motion_prior
 from narutojax.observation import stratified_pixels
+from narutojax.provenance import code_fingerprint
 from narutojax.scenes import orient
 from narutojax.sim import Sensor
 
@@ -210,6 +211,7 @@ def run_passive(config: Config, trajectory: str, steps: int, out_dir, active_ray
         final_loss=losses[-1] if losses else None,
         scene=scene.name,
         completion_curve={"steps": snapshots["steps"], "ratio": snapshots["ratio"]},
+        code_fingerprint=code_fingerprint(),
     )
     write_metrics_json(metrics, out / "metrics.json")
     sensor.close()
@@ -304,6 +306,7 @@ def run_sequence(config: Config, sequence_dir, out_dir, steps: int | None = None
         trajectory_length_m=trajectories.path_length(poses if has_gt else est),
         mapping_wall_s=map_seconds,
         final_loss=losses[-1] if losses else None,
+        code_fingerprint=code_fingerprint(),
     )
     write_metrics_json(metrics, out / "metrics.json")
     return json.loads((out / "metrics.json").read_text())

@@ -27,6 +27,7 @@ from narutojax.ground_truth import backface_share, given_start_pose, gt_collisio
 from narutojax.loop import loop_knobs, make_loop
 from narutojax.mapping.mapper import check_finite
 from narutojax.planning.protocol import ACTION_NAMES, action_name
+from narutojax.provenance import code_fingerprint
 from narutojax.run_timing import module_timing
 from narutojax.scenes import orient
 from narutojax.viz.run_data import planner_sample
@@ -333,6 +334,7 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
         exploration=exploration_stats(sensor, records["action"], gt_poses),
         wall_time_s=time.perf_counter() - wall_start,
         peak_memory_gb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2,
+        code_fingerprint=code_fingerprint(),  # which sources produced this run (narutojax.provenance)
     )
     summary = getattr(loop.planner, "summary", None)
     if summary is not None:

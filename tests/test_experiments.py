@@ -94,7 +94,8 @@ def test_ablation_report_pairs_each_variant_with_full(tmp_path):
             out = Path(job["out"])
             out.mkdir(parents=True)
             (out / "job.json").write_text(json.dumps(job))
-            (out / "metrics.json").write_text(json.dumps({"completion_ratio": seed_ratio + offset - 0.1 * job["trial"] * (variant != "full"), "accuracy_cm": 1.6, "completion_cm": 1.9}))
+            code = "bbbbbbbbbbbb" if variant != "full" and job["trial"] == 2 else "aaaaaaaaaaaa"  # one pair across other sources
+            (out / "metrics.json").write_text(json.dumps({"completion_ratio": seed_ratio + offset - 0.1 * job["trial"] * (variant != "full"), "accuracy_cm": 1.6, "completion_cm": 1.9, "code_fingerprint": code}))
     subprocess.run(
         [sys.executable, str(ROOT / "experiments" / "ablation.py"), "--scenes", scene, "--trials", "3", "--out", str(tmp_path), "--report-only"],
         check=True, capture_output=True, text=True, cwd=ROOT,
@@ -102,8 +103,16 @@ def test_ablation_report_pairs_each_variant_with_full(tmp_path):
     table = (tmp_path / "ablation.md").read_text()
     # full: 95, 96, 97.5 -> mean 96.17, std 1.26; w/o ActiveRay differs by -1.0, -1.1, -1.2 -> mean -1.10 +- 0.10, t interval [-1.35, -0.85]
     assert "| procedural:room | NARUTO (full) | 3 | 96.17 ± 1.26 [93.04, 99.29] |" in table
-    assert "| -1.10 ± 0.10 [-1.35, -0.85] | lower |" in table
+    assert "| -1.10 ± 0.10 [-1.35, -0.85] | lower | differs (1 of 3) |" in table
     assert "| procedural:room | passive mapping | 0 | n/a |" in table
+
+
+def test_code_match_names_pairs_across_other_sources():
+    same = [{"code_fingerprint": "a"}, {"code_fingerprint": "b"}]
+    assert common.code_match(same, same) == "same"
+    assert common.code_match(same, [{"code_fingerprint": "a"}, {"code_fingerprint": "c"}]) == "differs (1 of 2)"
+    assert common.code_match(same, [{}, {"code_fingerprint": "c"}]) == "unrecorded (1 of 2), differs (1)"
+    assert common.code_match([], []) == "same"
 
 
 def test_slam_report_lists_each_row_with_its_pose_error(tmp_path):
@@ -129,3 +138,25 @@ def test_slam_report_lists_each_row_with_its_pose_error(tmp_path):
     assert "| naruto-track-5mm | NARUTO, tracking, moves 5 mm / 0.5 deg, depth 5 mm | 2 | 90.00 ± 0.00" in table
     assert "| 1.50 ± 0.71 [-4.85, 7.85] | 2 |" in table
     assert "| 10.00 ± 1.41 [-2.71, 22.71] | 2 |" in table
+
+
+def test_code_fingerprint_follows_the_sources_only(tmp_path, monkeypatch):
+    from narutojax import provenance
+
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "a.py").write_text("x = 1\n")
+    (tmp_path / "sub" / "k.cc").write_text("int f();\n")
+
+    def fingerprint():
+        provenance.code_fingerprint.cache_clear()
+        return provenance.code_fingerprint()
+
+    monkeypatch.setattr(provenance, "PACKAGE", tmp_path)
+    first = fingerprint()
+    assert len(first) == 12 and fingerprint() == first
+    (tmp_path / "notes.txt").write_text("not a source")  # other files and built extensions do not count
+    (tmp_path / "_kernel.so").write_bytes(b"\x7fELF")
+    assert fingerprint() == first
+    (tmp_path / "sub" / "k.cc").write_text("int f(); // changed\n")
+    assert fingerprint() != first
+    provenance.code_fingerprint.cache_clear()

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from narutojax import config as C
+from narutojax.provenance import code_fingerprint
 from narutojax.runner import run, start_pose
 
 # the module fixture's run is shared by these tests: keep them on one xdist worker
@@ -49,6 +50,7 @@ def test_run_writes_every_output(uninterrupted):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["steps"] == 20 and metrics["gt_collisions"] == 0 and metrics["outside_poses"] == 0
+    assert metrics["code_fingerprint"] == code_fingerprint() and len(metrics["code_fingerprint"]) == 12  # which sources ran
     derived = C.load_derived(out / "config.json")  # what the run applied to the scene, beside the config
     np.testing.assert_allclose(derived["scene_to_world"], np.eye(4)) and C.load(out / "config.json")
     assert np.asarray(derived["scene_bound"]).shape == (3, 2)

@@ -1,0 +1,28 @@
+"""Which code produced a result: a fingerprint of the package's own source files.
+
+Sweeps reuse finished jobs across sessions, and a table that pairs a row run today with a baseline
+run sessions ago compares two programs, not one switch. Every run records ``code_fingerprint`` in
+metrics.json, and the experiment tables say where paired runs do not share it.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parent
+SOURCE_SUFFIXES = (".py", ".cc", ".h")
+
+
+@functools.lru_cache(maxsize=1)
+def code_fingerprint() -> str:
+    """12 hex digits of SHA-256 over the package's source files (``SOURCE_SUFFIXES``; relative path and
+    bytes, in sorted path order; caches and built extensions left out). The same sources give the same
+    fingerprint on every machine and checkout; a comment changes it too. -> str."""
+    digest = hashlib.sha256()
+    files = sorted(p for p in PACKAGE.rglob("*") if p.is_file() and p.suffix in SOURCE_SUFFIXES and "__pycache__" not in p.parts)
+    for path in files:
+        digest.update(path.relative_to(PACKAGE).as_posix().encode() + b"\0")
+        digest.update(path.read_bytes() + b"\0")
+    return digest.hexdigest()[:12]
