@@ -10,53 +10,19 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from narutojax import geometry
-
-
-def rotations_to_quats(rotations: np.ndarray) -> np.ndarray:
-    """Rotation matrices (T, 3, 3) -> unit quaternions (T, 4) (w, x, y, z), w >= 0, in float64 on the
-    host: Shepperd's method as ``geometry.rotmat_to_quat`` (the best-conditioned of the four
-    candidates), vectorised, so that writing a 2000-pose file costs no per-pose device dispatch."""
-    r = np.asarray(rotations, np.float64).reshape(-1, 3, 3)
-    tr = r[:, 0, 0] + r[:, 1, 1] + r[:, 2, 2]
-    cands = np.stack(
-        [
-            np.stack([1 + tr, r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]], -1),
-            np.stack([r[:, 2, 1] - r[:, 1, 2], 1 + r[:, 0, 0] - r[:, 1, 1] - r[:, 2, 2], r[:, 0, 1] + r[:, 1, 0], r[:, 0, 2] + r[:, 2, 0]], -1),
-            np.stack([r[:, 0, 2] - r[:, 2, 0], r[:, 0, 1] + r[:, 1, 0], 1 - r[:, 0, 0] + r[:, 1, 1] - r[:, 2, 2], r[:, 1, 2] + r[:, 2, 1]], -1),
-            np.stack([r[:, 1, 0] - r[:, 0, 1], r[:, 0, 2] + r[:, 2, 0], r[:, 1, 2] + r[:, 2, 1], 1 - r[:, 0, 0] - r[:, 1, 1] + r[:, 2, 2]], -1),
-        ],
-        1,
-    )  # (T, 4 candidates, 4)
-    best = np.argmax(cands[:, [0, 1, 2, 3], [0, 1, 2, 3]], axis=1)
-    q = cands[np.arange(len(r)), best]
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    return np.where(q[:, :1] < 0, -q, q)
-
-
-def quats_to_rotations(quats: np.ndarray) -> np.ndarray:
-    """Quaternions (T, 4) (w, x, y, z), normalised here -> rotation matrices (T, 3, 3) in float64 on the
-    host (``geometry.quat_to_rotmat``, vectorised)."""
-    q = np.asarray(quats, np.float64).reshape(-1, 4)
-    w, x, y, z = (q / np.linalg.norm(q, axis=1, keepdims=True)).T
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        1,
-    )
 
 
 def write_tum(path, poses: np.ndarray, timestamps: np.ndarray | None = None) -> None:
     """Write poses (T, 4, 4) as a TUM trajectory file (timestamps default to the step index)."""
     poses = np.asarray(poses, np.float64).reshape(-1, 4, 4)
     stamps = np.arange(len(poses), dtype=np.float64) if timestamps is None else np.asarray(timestamps, np.float64)
-    quats = rotations_to_quats(poses[:, :3, :3])
+    quats = Rotation.from_matrix(poses[:, :3, :3]).as_quat()  # (x, y, z, w), vectorised on the host
+    quats = np.where(quats[:, 3:] < 0, -quats, quats)  # w >= 0, as geometry.rotmat_to_quat
     lines = []
-    for stamp, (w, x, y, z), t in zip(stamps, quats, poses[:, :3, 3]):
+    for stamp, (x, y, z, w), t in zip(stamps, quats, poses[:, :3, 3]):
         lines.append(f"{stamp:.6f} {t[0]:.6f} {t[1]:.6f} {t[2]:.6f} {x:.8f} {y:.8f} {z:.8f} {w:.8f}")
     Path(path).write_text("\n".join(lines) + "\n")
 
@@ -84,7 +50,7 @@ def read_poses(path) -> np.ndarray:
     if widths == {8}:
         data = np.asarray(rows)
         out = np.tile(np.eye(4), (len(data), 1, 1))
-        out[:, :3, :3] = quats_to_rotations(data[:, [7, 4, 5, 6]])  # TUM stores qx qy qz qw
+        out[:, :3, :3] = Rotation.from_quat(data[:, 4:8]).as_matrix()  # TUM's qx qy qz qw is scipy's order
         out[:, :3, 3] = data[:, 1:4]
     elif widths == {16}:
         out = np.asarray(rows).reshape(-1, 4, 4)
@@ -123,8 +89,6 @@ def limit_motion(poses: np.ndarray, max_translation: float = 0.1, max_rotation_d
     its corners: positions keep less than the targets' clearance, in the room preset >= 13 cm).
     poses: (T, 4, 4) -> (T, 4, 4) float32.
     """
-    from scipy.spatial.transform import Rotation
-
     targets = np.asarray(poses, np.float64)
     out = targets.copy()
     max_angle = np.radians(max_rotation_deg)

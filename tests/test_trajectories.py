@@ -25,16 +25,21 @@ def _random_poses(n: int, seed: int) -> np.ndarray:
     return np.stack([np.asarray(p) for p in poses]).astype(np.float32)
 
 
-def test_host_quaternions_match_the_jax_conversions():
+def test_tum_quaternions_match_the_jax_conversions(tmp_path):
     poses = _random_poses(20, 3)
-    flips = np.diag([1.0, -1.0, -1.0]).astype(np.float32)  # a 180 deg turn: the w ~ 0 branch
-    rotations = np.concatenate([poses[:, :3, :3], flips[None], np.eye(3, dtype=np.float32)[None]])
-    quats = trajectories.rotations_to_quats(rotations)
-    for rot, q in zip(rotations, quats):
-        np.testing.assert_allclose(q, np.asarray(geometry.rotmat_to_quat(rot)), atol=1e-6)
-        np.testing.assert_allclose(trajectories.quats_to_rotations(q[None])[0], np.asarray(geometry.quat_to_rotmat(q.astype(np.float32))), atol=1e-6)
-    np.testing.assert_allclose(trajectories.quats_to_rotations(quats), rotations, atol=1e-6)
-    assert np.all(quats[:, 0] >= 0) and np.allclose(np.linalg.norm(quats, axis=1), 1.0)
+    flip = np.eye(4, dtype=np.float32)
+    flip[:3, :3] = np.diag([1.0, -1.0, -1.0])  # a 180 deg turn: the w ~ 0 branch
+    poses = np.concatenate([poses, flip[None], np.eye(4, dtype=np.float32)[None]])
+    trajectories.write_tum(tmp_path / "q.txt", poses)
+    rows = np.loadtxt(tmp_path / "q.txt")
+    quats = rows[:, [7, 4, 5, 6]]  # (w, x, y, z)
+    for pose, q in zip(poses, quats):
+        np.testing.assert_allclose(q, np.asarray(geometry.rotmat_to_quat(pose[:3, :3])), atol=1e-6)
+    back = trajectories.read_poses(tmp_path / "q.txt")
+    for q, pose in zip(quats, back):
+        np.testing.assert_allclose(pose[:3, :3], np.asarray(geometry.quat_to_rotmat(q.astype(np.float32))), atol=1e-6)
+    np.testing.assert_allclose(back, poses, atol=2e-6)
+    assert np.all(quats[:, 0] >= 0) and np.allclose(np.linalg.norm(quats, axis=1), 1.0, atol=1e-7)
 
 
 def test_tum_round_trip_and_4x4_files(tmp_path):
