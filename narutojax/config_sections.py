@@ -221,6 +221,7 @@ class TrackingConfig:
     edge_radius: int = 1  # depth-edge stencil: a pixel's 4 neighbours this many (downsampled) pixels away are cast with it
     edge_jump: float = 0.1  # a pixel is near a depth edge (left out) when a neighbour's depth differs by more than this (metres) or is invalid
     max_depth_residual: float = 0.0  # leave out pixels whose depth rendered at the prior pose is more than this off the measured one (metres; ours, as KinectFusion's ICP distance threshold); 0: none (Co-SLAM)
+    max_sigma2: float = 0.0  # leave out pixels whose measured surface point (placed by the prior pose) has a map sigma^2 above this (m^2; ours: space no keyframe observed keeps the initial sigma^2, about 3.06); 0: none (Co-SLAM)
     min_pixels: int = 64  # a frame with fewer usable pixels is not tracked (the prior pose is kept)
     motion_prior: str = "command"  # initial pose: command (the commanded relative move composed onto the last estimate: odometry), velocity (Co-SLAM's constant velocity) or previous
 

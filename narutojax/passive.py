@@ -91,13 +91,15 @@ def map_frames(config: Config, sensor, poses: np.ndarray, key, progress=None, on
     miss = MISS_DEPTH if cfg.miss_free_space else 0.0
     tracker = make_tracker(config.tracking, config.camera, mapper.field, config.camera.far) if config.tracking.enabled else None
     est, gt = np.array(poses, np.float32), np.array(poses, np.float32)
-    track_seconds = []
+    track_seconds, track_usable, track_kept = [], [], []
     losses = []
     for t in range(steps):
         if t > 0 and (tracker is not None or config.noise.moves):
-            gt[t], est[t], seconds = _slam_pose(config, source, tracker, state.params, poses, gt, est, t, jax.random.fold_in(jax.random.fold_in(key, 7), t), miss)
+            gt[t], est[t], seconds, track_metrics = _slam_pose(config, source, tracker, state.params, poses, gt, est, t, jax.random.fold_in(jax.random.fold_in(key, 7), t), miss)
             if seconds is not None:
                 track_seconds.append(seconds)
+                track_usable.append(float(track_metrics["usable"]))
+                track_kept.append(not bool(track_metrics["tracked"]))
         if not (t == 0 or t % cfg.keyframe_every == 0 or t % cfg.map_every == 0):  # a frame nobody uses is not cast
             if on_frame is not None:
                 on_frame(t, mapper, state)
@@ -120,14 +122,15 @@ def map_frames(config: Config, sensor, poses: np.ndarray, key, progress=None, on
         if on_frame is not None:
             on_frame(t, mapper, state)
     if trajectory is not None:
-        trajectory.update(est=est, gt=gt, track_seconds=track_seconds)
+        trajectory.update(est=est, gt=gt, track_seconds=track_seconds, track_usable=track_usable, track_kept=track_kept)
     return mapper, state, losses
 
 
 def _slam_pose(config: Config, source, tracker, params, commanded, gt, est, t: int, key, miss: float):
     """Frame t's true pose (the commanded move executed with actuation noise from the last true pose,
     refused into GT geometry; a recorded frame's: the given one) and the agent's estimate (tracked
-    from the motion prior, or the prior). -> (gt (4, 4), est (4, 4), tracking seconds or None)."""
+    from the motion prior, or the prior). -> (gt (4, 4), est (4, 4), tracking seconds or None, the
+    tracker's metrics or None)."""
     k_move, k_pix, k_track = jax.random.split(key, 3)
     if source.recorded:
         true_pose, target = gt[t], commanded[t]
@@ -139,14 +142,28 @@ def _slam_pose(config: Config, source, tracker, params, commanded, gt, est, t: i
     kind = config.tracking.motion_prior if tracker is not None else "command"
     prior = motion_prior(kind, jnp.asarray(est[t - 1]), jnp.asarray(est[max(t - 2, 0)]), jnp.asarray(commanded[t - 1]), jnp.asarray(target))
     if tracker is None:
-        return true_pose, np.asarray(prior), None
+        return true_pose, np.asarray(prior), None, None
     stencil = np.asarray(tracker.pixels(k_pix))
     rgb, depth = source.pixels(t, true_pose, stencil, noise_seed=[config.loop.seed, t, 1], miss_depth=miss)
     frame = tracker.frame_from(jnp.asarray(stencil), jnp.asarray(rgb), jnp.asarray(depth))
     start = time.perf_counter()
-    pose, _ = tracker.track(params, frame, prior, k_track)
+    pose, metrics = tracker.track(params, frame, prior, k_track)
     pose = np.asarray(pose)
-    return true_pose, pose, time.perf_counter() - start
+    return true_pose, pose, time.perf_counter() - start, metrics
+
+
+def tracking_summary(config: Config, slam: dict) -> dict:
+    """metrics.json's tracking figures from ``map_frames``' trajectory record: whether tracking was on,
+    the median ms per tracked frame (the first, compiling, call left out), the median share of a
+    frame's cast pixels the tracker used, and the frames it did not track (too few usable pixels: the
+    prior pose was kept)."""
+    seconds = slam["track_seconds"][1:]
+    return {
+        "tracking": config.tracking.enabled,
+        "tracking_ms_per_frame": 1e3 * float(np.median(seconds)) if seconds else None,
+        "tracking_usable_share": float(np.median(slam["track_usable"])) if slam["track_usable"] else None,
+        "tracking_untracked_frames": int(sum(slam["track_kept"])),
+    }
 
 
 def run_passive(config: Config, trajectory: str, steps: int, out_dir, active_rays: bool | None = None) -> dict:
@@ -197,10 +214,8 @@ def run_passive(config: Config, trajectory: str, steps: int, out_dir, active_ray
     from narutojax.eval.trajectory_error import trajectory_metrics
 
     metrics.update(trajectory_metrics(est, gt))
-    track_seconds = slam["track_seconds"][1:]  # the first call compiles
     metrics.update(
-        tracking=config.tracking.enabled,
-        tracking_ms_per_frame=1e3 * float(np.median(track_seconds)) if track_seconds else None,
+        **tracking_summary(config, slam),
         noise=dataclasses.asdict(config.noise),
         mode="passive",
         trajectory=trajectory,
@@ -293,12 +308,10 @@ def run_sequence(config: Config, sequence_dir, out_dir, steps: int | None = None
     uncertainty_file.save(out / "uncertainty.npz", mapper.field, state.params)
     save_slices(out / "slices.png", np.asarray(volumes.sdf), np.asarray(volumes.uncertainty), bound, title=f"{sequence.root.name} ({sequence.layout} sequence)")
     metrics = dict(trajectory_metrics(est, poses)) if has_gt else {"pose_metrics": "absent: the sequence has no GT poses"}
-    track_seconds = slam["track_seconds"][1:]  # the first call compiles
     metrics.update(
         mesh_metrics="absent: a recorded sequence has no GT mesh, so Acc / Comp / Comp ratio / MAD are not computed",
         mesh_faces=int(len(mesh.faces)),
-        tracking=config.tracking.enabled,
-        tracking_ms_per_frame=1e3 * float(np.median(track_seconds)) if track_seconds else None,
+        **tracking_summary(config, slam),
         mode="sequence",
         sequence=record,
         steps=steps,

@@ -221,5 +221,6 @@ def test_tracking_without_gt_starts_at_identity(recording, replica_dir, tmp_path
     assert not (out / "trajectory_gt.txt").exists() and (out / "mesh.ply").is_file()
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["tracking"] is True and "ate_rmse_cm" not in metrics and metrics["pose_metrics"].startswith("absent")
+    assert 0 < metrics["tracking_usable_share"] <= 1 and 0 <= metrics["tracking_untracked_frames"] <= N_FRAMES - 1
     assert metrics["sequence"]["bound_source"] == "back-projected depth at the first pose"
     assert json.loads((out / "config.json").read_text())["tracking"]["motion_prior"] == "velocity"  # no commands in a recording

@@ -273,6 +273,50 @@ def test_pixels_the_map_does_not_explain_at_the_prior_are_left_out(converged):
     assert out["rejected"][0] < 0.004 and out["clean"][0] < 0.004 and out["corrupt"][0] > 2 * out["rejected"][0], out
 
 
+def test_pixels_on_surface_the_map_never_observed_are_left_out(converged):
+    # a view turned 60 deg away from the keyframes: its pixels whose measured surface point (placed by
+    # the prior) still has the initial sigma^2 are left out with max_sigma2, exactly those of a
+    # per-pixel reference, and they are a real share of the frame
+    mapper, params, sensor, camera, poses = converged
+    key = jax.random.PRNGKey(5)
+    turned = poses[1].astype(np.float64).copy()
+    turned[:3, :3] = turned[:3, :3] @ Rotation.from_rotvec([0.0, np.deg2rad(60.0), 0.0]).as_matrix()
+    usable = {}
+    for threshold in (0.0, 1.0):
+        tracker = tracking.make_tracker(dataclasses.replace(C.TrackingConfig(), iters=1, max_sigma2=threshold), camera, mapper.field, camera.far)
+        stencil = tracker.pixels(key)
+        rgb, depth = sensor.render_pixels(turned.astype(np.float32), np.asarray(stencil), miss_depth=-1.0)
+        frame = tracker.frame_from(stencil, jnp.asarray(rgb), jnp.asarray(depth))
+        _, metrics = tracker.track(params, frame, jnp.asarray(turned, jnp.float32), key)
+        usable[threshold] = float(metrics["usable"]) * tracker.cfg.pool_pixels
+    # the reference: one pixel at a time, in float64 geometry
+    from narutojax.mapping.frame import make_camera
+
+    cam = make_camera(camera)
+    fx, fy, cx, cy = (float(v) for v in cam.intrinsics)
+    depth = np.asarray(frame.depth, np.float64)
+    count = 0
+    for index, d in zip(np.asarray(frame.pixel_index), depth):
+        if not d > 0:
+            continue
+        u, v = index % cam.width, index // cam.width  # pixel centres at integers, camera z forward, z-depth
+        ray = np.array([(u - cx) / fx, (v - cy) / fy, 1.0])
+        point = turned[:3, :3] @ (ray * d) + turned[:3, 3]
+        count += float(mapper.field.uncertainty(params, jnp.asarray(point, jnp.float32))) <= 1.0
+    assert abs(usable[1.0] - count) <= 2, (usable, count)  # float32 against float64 placement at the threshold
+    assert 0.1 * usable[0.0] < usable[1.0] < 0.9 * usable[0.0], usable
+
+
+def test_tracking_summary_reports_untracked_frames_and_the_usable_share():
+    from narutojax.passive import tracking_summary
+
+    slam = {"track_seconds": [2.0, 0.002, 0.004], "track_usable": [0.5, 0.9, 0.7], "track_kept": [False, True, True]}
+    out = tracking_summary(C.override(C.debug(), ["tracking.enabled=true"]), slam)
+    assert out == {"tracking": True, "tracking_ms_per_frame": pytest.approx(3.0), "tracking_usable_share": pytest.approx(0.7), "tracking_untracked_frames": 2}
+    off = tracking_summary(C.debug(), {"track_seconds": [], "track_usable": [], "track_kept": []})
+    assert off == {"tracking": False, "tracking_ms_per_frame": None, "tracking_usable_share": None, "tracking_untracked_frames": 0}
+
+
 def test_gauss_newton_residuals_square_to_the_tracking_loss():
     from narutojax.mapping.render import Rendered
 

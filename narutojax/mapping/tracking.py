@@ -23,7 +23,10 @@ neighbour's depth differs by more than ``edge_jump`` (pixels near depth edges an
 are left out: their depth becomes 0). With ``max_depth_residual`` > 0 the tracker also leaves out the
 pixels whose depth, rendered at the prior pose, differs from the measured one by more than that
 (ours; as KinectFusion's ICP drops correspondences beyond a distance): on a young map those rays see
-space the map has not learnt, and fitting them pulls the pose off. A frame with fewer than ``min_pixels`` usable pixels keeps the
+space the map has not learnt, and fitting them pulls the pose off. With ``max_sigma2`` > 0 (ours) the
+pixels whose measured surface point, placed by the prior pose, has a map uncertainty sigma^2 above it
+are left out: sigma^2 changes only where rays observed (paper section 3.2), so a surface no keyframe
+saw keeps the initial value, whatever the young SDF guesses there. A frame with fewer than ``min_pixels`` usable pixels keeps the
 prior pose.
 
 The hash encoding is differentiated with respect to the points here, so the tracker's field uses the
@@ -62,7 +65,7 @@ def check_tracking(cfg: TrackingConfig, camera_cfg: CameraConfig) -> int:
         raise ValueError(f"config field tracking.n_pixels ({cfg.n_pixels}) must be <= tracking.pool_pixels ({cfg.pool_pixels})")
     if cfg.optimizer not in ("adam", "gauss_newton"):
         raise ValueError(f"config field tracking.optimizer must be 'adam' or 'gauss_newton', got {cfg.optimizer!r}")
-    for name in ("lr_rot", "lr_trans", "w_rgb", "w_depth", "w_sdf", "w_free", "edge_jump", "gn_damping", "gn_max_step", "max_depth_residual"):
+    for name in ("lr_rot", "lr_trans", "w_rgb", "w_depth", "w_sdf", "w_free", "edge_jump", "gn_damping", "gn_max_step", "max_depth_residual", "max_sigma2"):
         value = getattr(cfg, name)
         if not (math.isfinite(value) and value >= 0):
             raise ValueError(f"config field tracking.{name} must be a finite number >= 0, got {value!r}")
@@ -151,6 +154,9 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
         if cfg.max_depth_residual > 0:  # pixels the map does not explain at the prior (new or unmapped space) are left out
             at_prior = render_at(init_pose, params, jax.random.fold_in(key, 1 << 20), dirs_all, frame.rgb, frame.depth)
             usable = usable & (jnp.abs(at_prior.depth - frame.depth) <= cfg.max_depth_residual)
+        if cfg.max_sigma2 > 0:  # pixels whose measured surface point the map has not learnt (paper Sec. 3.2's sigma^2) are left out
+            surface = init_pose[:3, :3] @ (dirs_all * frame.depth[:, None]).T + init_pose[:3, 3:4]  # (3, pool)
+            usable = usable & (jax.vmap(lambda x: field.uncertainty(params, x))(surface.T) <= cfg.max_sigma2)
         depth_all = jnp.where(usable, frame.depth, 0.0)
         n_usable = jnp.sum(usable)
         p = jnp.where(n_usable > 0, usable / jnp.maximum(n_usable, 1), 1.0 / pool)
