@@ -66,6 +66,7 @@ DOCUMENTED_MODULES = [
     "narutojax.scenes.boxmesh",
     "narutojax.scenes.floorplan",
     "narutojax.scenes.furniture",
+    "narutojax.scenes.furnishing",
     "narutojax.scenes.loaders",
     "narutojax.scenes.palette",
     "narutojax.scenes.procedural",
