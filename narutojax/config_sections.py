@@ -98,6 +98,9 @@ class MappingConfig:
     keyframe_pixel_ratio: float = 0.05  # share of a keyframe's pixels stored
     map_every: int = 5  # a map update every this many steps
     map_iters: int = 10  # iterations per map update
+    bundle_adjust: bool = False  # map updates also refine the keyframe poses and the current frame's (Co-SLAM's global bundle adjustment; the first keyframe stays fixed); for tracked scans (narutojax map --tracking)
+    ba_lr_rot: float = 1e-3  # bundle_adjust: Adam learning rate of the pose rotations (axis-angle, radians; Co-SLAM mapping lr_rot)
+    ba_lr_trans: float = 1e-3  # bundle_adjust: Adam learning rate of the pose translations (metres; Co-SLAM mapping lr_trans)
     n_rays: int = 2048  # rays per iteration from the keyframe database
     min_current_rays: int = 100  # at least this many current-frame rays per iteration
     keyframe_capacity: int = 0  # keyframes kept; 0: steps // keyframe_every + 1

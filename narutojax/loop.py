@@ -126,6 +126,8 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
     from narutojax.planning.planner import make_planner
 
     cfg = config.mapping
+    if cfg.bundle_adjust:
+        raise ValueError("config field mapping.bundle_adjust: the active loop does not refine poses yet; it is for passive and recorded scans (narutojax map ... --tracking --set mapping.bundle_adjust=true)")
     host = simulator_for(config, sensor)
     bound = np.asarray(host.bound, np.float64)
     capacity = cfg.keyframe_capacity or config.loop.steps // cfg.keyframe_every + 1

@@ -129,17 +129,41 @@ def test_composes_with_jit_grad_scan_cond_and_vmap():
 
 
 @built
-def test_differentiating_through_the_points_raises():
-    native, _ = specs("tiny")
-    table = random_table(jax.random.PRNGKey(8), native)
-    pts = random_points(jax.random.PRNGKey(9), TINY_BOUND, 10)
-    with pytest.raises(TypeError, match="no gradient with respect to the points"):
-        jax.grad(lambda p: jnp.sum(encoding.hash_encode_batch(native, table, p)))(pts)
-    with pytest.raises(TypeError, match="no gradient with respect to the points"):
-        jax.grad(lambda t, p: jnp.sum(encoding.hash_encode_batch(native, t, p)), argnums=(0, 1))(table, pts)
-    # the table alone is fine even when the points come from a traced computation
-    grad = jax.grad(lambda t, p: jnp.sum(encoding.hash_encode_batch(native, t, p * 1.0)))(table, pts)
-    assert float(jnp.abs(grad).sum()) > 0
+@pytest.mark.parametrize("grid", ["tiny", "replica"])
+def test_point_gradient_matches_xla(grid):
+    # reverse mode through the points (bundle adjustment, tracking): the native pass against XLA's
+    # autodiff of the same interpolation, on points inside and outside the bound
+    native, xla = specs(grid)
+    k_pts, k_table, k_probe = jax.random.split(jax.random.PRNGKey(9), 3)
+    pts = random_points(k_pts, GRIDS[grid][1], 20_000)
+    table = random_table(k_table, native)
+    probe = jax.random.normal(k_probe, (pts.shape[0], native.out_dim), jnp.float32)
+
+    def grads(spec):
+        loss = lambda t, p: jnp.sum(jnp.sin(encoding.hash_encode_batch(spec, t, p)) * probe)
+        return [np.asarray(g) for g in jax.jit(jax.grad(loss, argnums=(0, 1)))(table, pts)]
+
+    (g_table, g_pts), (want_table, want_pts) = grads(native), grads(xla)
+    assert np.abs(want_pts).max() > 1.0
+    assert np.abs(g_pts - want_pts).max() / np.abs(want_pts).max() <= 1e-5
+    assert np.abs(g_table - want_table).max() / np.abs(want_table).max() <= 1e-5
+    # forward mode is refused by JAX (a custom VJP), with its own message
+    with pytest.raises(TypeError, match="custom_vjp"):
+        jax.jvp(lambda p: encoding.hash_encode_batch(native, table, p), (pts[:4],), (jnp.ones_like(pts[:4]),))
+
+
+@built
+def test_the_mapper_iteration_compiles_without_the_point_gradient():
+    # nothing in a map iteration depends on the points' gradient: XLA removes its native call
+    from narutojax.mapping.bench import synthetic_frame
+    from narutojax.mapping.mapper import make_mapper
+
+    cfg = debug()
+    mapper = make_mapper(dataclasses.replace(cfg.mapping, encoding_backend="native"), cfg.camera, OFFICE0, capacity=2)
+    key = jax.random.PRNGKey(0)
+    state = mapper.add_keyframe(mapper.init(key), synthetic_frame(key, mapper))
+    text = jax.jit(mapper.iterate).lower(state, key, synthetic_frame(key, mapper)).compile().as_text()
+    assert native_encoding.TARGETS["table_grad"] in text and native_encoding.TARGETS["point_grad"] not in text
 
 
 @built

@@ -169,9 +169,16 @@ def test_tracking_config_errors_name_the_field():
 
 
 @pytest.fixture(scope="module")
-def converged():
+def converged(converged_state):
     """A map of procedural:room:1 converged on 6 nearby frames (debug mapper, 2^14 table, camera
     downsample 5, 400 iterations), with the scene's sensor and the frames' true poses."""
+    mapper, state, sensor, camera, poses, _ = converged_state
+    return mapper, state.params, sensor, camera, poses
+
+
+@pytest.fixture(scope="module")
+def converged_state():
+    """``converged`` with the whole mapper state and the last frame: (mapper, state, sensor, camera, poses, frame)."""
     from narutojax import scenes
     from narutojax.mapping.frame import MISS_DEPTH, Frame
     from narutojax.mapping.mapper import make_mapper
@@ -201,7 +208,7 @@ def converged():
         frame = Frame(c2w=jnp.asarray(pose), pixel_index=jnp.asarray(index), rgb=jnp.asarray(rgb), depth=jnp.asarray(depth))
         state = mapper.add_keyframe(state, frame)
     state, _ = mapper.update(state, jax.random.PRNGKey(1), frame, 400)
-    yield mapper, state.params, sensor, camera, poses
+    yield mapper, state, sensor, camera, poses, frame
     sensor.close()
 
 
@@ -315,6 +322,35 @@ def test_tracking_summary_reports_untracked_frames_and_the_usable_share():
     assert out == {"tracking": True, "tracking_ms_per_frame": pytest.approx(3.0), "tracking_usable_share": pytest.approx(0.7), "tracking_untracked_frames": 2}
     off = tracking_summary(C.debug(), {"track_seconds": [], "track_usable": [], "track_kept": []})
     assert off == {"tracking": False, "tracking_ms_per_frame": None, "tracking_usable_share": None, "tracking_untracked_frames": 0}
+
+
+def test_bundle_adjustment_pulls_a_displaced_keyframe_back(converged_state):
+    # keyframe 3 of the converged map stored 1 cm and 0.5 deg off its true pose: map updates with
+    # bundle_adjust move it back toward the truth; keyframe 0 stays bit for bit; without it nothing moves
+    from narutojax.mapping.mapper import make_mapper
+
+    mapper, state, sensor, camera, poses, frame = converged_state
+    off = _pose([0.0, np.deg2rad(0.5), 0.0], [0.0, 0.0, 0.0]) @ poses[3].astype(np.float64)
+    off[:3, 3] = poses[3][:3, 3] + np.array([0.006, -0.006, 0.005])
+    displaced = state.replace(keyframes=state.keyframes.replace(poses=state.keyframes.poses.at[3].set(jnp.asarray(off, jnp.float32))))
+    ba_mapper = make_mapper(dataclasses.replace(mapper.cfg, bundle_adjust=True), camera, mapper.bound, capacity=mapper.capacity)
+    adjusted, metrics = ba_mapper.update(displaced, jax.random.PRNGKey(7), frame, 60)
+    plain, plain_metrics = mapper.update(displaced, jax.random.PRNGKey(7), frame, 60)
+    error = lambda p: float(np.linalg.norm(np.asarray(p)[:3, 3] - poses[3][:3, 3]))
+    assert error(off) > 0.009 and error(adjusted.keyframes.poses[3]) < 0.5 * error(off), (error(off), error(adjusted.keyframes.poses[3]))
+    np.testing.assert_array_equal(np.asarray(adjusted.keyframes.poses[0]), np.asarray(state.keyframes.poses[0]))
+    np.testing.assert_array_equal(np.asarray(plain.keyframes.poses), np.asarray(displaced.keyframes.poses))
+    # the current frame is the latest keyframe: one shared correction, reported as the refined pose
+    np.testing.assert_array_equal(np.asarray(metrics["frame_c2w"]), np.asarray(adjusted.keyframes.poses[5]))
+    assert "frame_c2w" not in plain_metrics and bool(metrics["finite"])
+
+
+def test_bundle_adjustment_is_refused_by_the_active_loop():
+    from narutojax import runner
+
+    cfg = C.override(C.debug(), ["mapping.bundle_adjust=true"])
+    with pytest.raises(ValueError, match="mapping.bundle_adjust"):
+        runner.run(cfg)
 
 
 def test_gauss_newton_residuals_square_to_the_tracking_loss():

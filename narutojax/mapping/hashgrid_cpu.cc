@@ -188,6 +188,46 @@ NARUTOJAX_INLINE void TableGradLevels(const Layout& g, const float* points, cons
   }
 }
 
+// The points' gradient: per point and level, d(features)/d(frac) from the weights' derivatives
+// (the other two axes' weights, signed), each corner's row dotted with the cotangent, then
+// d(frac)/dx = scale / extent. Points are independent, so threads split them.
+template <int kF, bool kFma>
+NARUTOJAX_INLINE void PointGradRange(const Layout& g, const float* table, const float* points, const float* cot,
+                                     float* out, int64_t begin, int64_t end) {
+  const int64_t nf = kF > 0 ? kF : g.features;
+  const int64_t width = g.levels * nf;
+  for (int64_t n = begin; n < end; ++n) {
+    float x01[3];
+    Normalise(g, points + 3 * n, x01);
+    float dx01[3] = {0.0f, 0.0f, 0.0f};
+    for (int64_t l = 0; l < g.levels; ++l) {
+      Cell cell;
+      LevelCell<kFma>(g, l, x01, &cell);
+      const float scale = g.scales[l];
+      float frac[3];
+      for (int k = 0; k < 3; ++k) {
+        const float pos = Mad<kFma>(x01[k], scale, 0.5f);
+        frac[k] = pos - std::floor(pos);
+      }
+      const float w[3][2] = {{1.0f - frac[0], frac[0]}, {1.0f - frac[1], frac[1]}, {1.0f - frac[2], frac[2]}};
+      const float* gn = cot + n * width + l * nf;
+      float dfrac[3] = {0.0f, 0.0f, 0.0f};
+      for (int c = 0; c < 8; ++c) {
+        const int d[3] = {c & 1, (c >> 1) & 1, (c >> 2) & 1};
+        const float* row = table + static_cast<int64_t>(cell.row[c]) * nf;
+        float dot = 0.0f;
+        for (int64_t f = 0; f < nf; ++f) dot = Mad<kFma>(row[f], gn[f], dot);
+        for (int k = 0; k < 3; ++k) {
+          const float sign = d[k] ? 1.0f : -1.0f;
+          dfrac[k] += sign * w[(k + 1) % 3][d[(k + 1) % 3]] * w[(k + 2) % 3][d[(k + 2) % 3]] * dot;
+        }
+      }
+      for (int k = 0; k < 3; ++k) dx01[k] += dfrac[k] * scale;
+    }
+    for (int k = 0; k < 3; ++k) out[3 * n + k] = dx01[k] * g.inv_ext[k];
+  }
+}
+
 template <template <int> class Kernel, typename... Args>
 void DispatchF(int64_t features, Args&&... args) {
   switch (features) {
@@ -245,6 +285,14 @@ template <int kF>
 void TableGradPlain(const Layout& g, const float* points, const float* cot, float* grad, int64_t n, int64_t b, int64_t e) {
   TableGradLevels<kF, false>(g, points, cot, grad, n, b, e);
 }
+template <int kF>
+NARUTOJAX_FMA_TARGET void PointGradFma(const Layout& g, const float* table, const float* points, const float* cot, float* out, int64_t b, int64_t e) {
+  PointGradRange<kF, true>(g, table, points, cot, out, b, e);
+}
+template <int kF>
+void PointGradPlain(const Layout& g, const float* table, const float* points, const float* cot, float* out, int64_t b, int64_t e) {
+  PointGradRange<kF, false>(g, table, points, cot, out, b, e);
+}
 NARUTOJAX_FMA_TARGET void LevelCellFma(const Layout& g, int64_t level, const float x01[3], Cell* out) {
   LevelCell<true>(g, level, x01, out);
 }
@@ -263,6 +311,14 @@ struct GradKernel {
   static void Run(const Layout& g, const float* points, const float* cot, float* grad, int64_t n, int64_t threads) {
     const auto body = HostHasFma() ? TableGradFma<kF> : TableGradPlain<kF>;
     ParallelFor(g.levels, threads, [&](int64_t b, int64_t e) { body(g, points, cot, grad, n, b, e); });
+  }
+};
+
+template <int kF>
+struct PointGradKernel {
+  static void Run(const Layout& g, const float* table, const float* points, const float* cot, float* out, int64_t n, int64_t threads) {
+    const auto body = HostHasFma() ? PointGradFma<kF> : PointGradPlain<kF>;
+    ParallelFor(n, threads, [&](int64_t b, int64_t e) { body(g, table, points, cot, out, b, e); });
   }
 };
 
@@ -306,6 +362,25 @@ ffi::Error TableGradImpl(ffi::Buffer<ffi::F32> table, ffi::Buffer<ffi::F32> poin
   // Levels split over threads; a thread's share costs one pass over the points per level.
   const int64_t threads = std::min(ThreadCount(n_threads, n, kPointsPerThread), g.levels);
   DispatchF<GradKernel>(g.features, g, points.typed_data(), cot.typed_data(), grad->typed_data(), n, threads);
+  return ffi::Error::Success();
+}
+
+ffi::Error PointGradImpl(ffi::Buffer<ffi::F32> table, ffi::Buffer<ffi::F32> points, ffi::Buffer<ffi::F32> cot,
+                         ffi::ResultBuffer<ffi::F32> out, ffi::Span<const float> scales,
+                         ffi::Span<const int64_t> resolutions, ffi::Span<const int64_t> level_sizes,
+                         ffi::Span<const int32_t> dense, ffi::Span<const float> bound_min,
+                         ffi::Span<const float> bound_inv_extent, int32_t n_threads) {
+  Layout g;
+  if (auto err = MakeLayout(table.dimensions(), scales, resolutions, level_sizes, dense, bound_min, bound_inv_extent, &g);
+      !err.success())
+    return err;
+  int64_t n = 0;
+  if (auto err = PointCount(points.dimensions(), &n); !err.success()) return err;
+  if (cot.element_count() != static_cast<size_t>(n * g.levels * g.features))
+    return ffi::Error::InvalidArgument("features cotangent must be (N, L F)");
+  if (out->element_count() != static_cast<size_t>(n * 3)) return ffi::Error::InvalidArgument("points gradient must be (N, 3)");
+  const int64_t threads = ThreadCount(n_threads, n, kPointsPerThread);
+  DispatchF<PointGradKernel>(g.features, g, table.typed_data(), points.typed_data(), cot.typed_data(), out->typed_data(), n, threads);
   return ffi::Error::Success();
 }
 
@@ -369,3 +444,10 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(NarutojaxHashRows, RowsImpl,
                                   .Arg<ffi::Buffer<ffi::F32>>()
                                   .Ret<ffi::Buffer<ffi::S32>>()
                                   .Ret<ffi::Buffer<ffi::F32>>() NARUTOJAX_LAYOUT_ATTRS);
+
+XLA_FFI_DEFINE_HANDLER_SYMBOL(NarutojaxHashPointGrad, PointGradImpl,
+                              ffi::Ffi::Bind()
+                                  .Arg<ffi::Buffer<ffi::F32>>()
+                                  .Arg<ffi::Buffer<ffi::F32>>()
+                                  .Arg<ffi::Buffer<ffi::F32>>()
+                                  .Ret<ffi::Buffer<ffi::F32>>() NARUTOJAX_LAYOUT_ATTRS.Attr<int32_t>("n_threads"));

@@ -11,7 +11,15 @@ Optimisers (optax), one per parameter group:
   never moves from its initial value (exactly).
 
 One iteration: draw a ray batch (active or random, ``sampling``), render it, sum the losses
-(``losses``), take one gradient of everything, step the optimisers. An iteration whose loss or
+(``losses``), take one gradient of everything, step the optimisers.
+
+Bundle adjustment (``bundle_adjust``, Co-SLAM's global BA; off by default): an update also optimises a
+tangent-space correction xi = (omega, v) (``geometry.tangent_update``) of every stored keyframe's
+pose but the first and of the current frame's, with Adam (``ba_lr_rot`` / ``ba_lr_trans``); the rays
+of each batch are cast from the corrected poses, so the gradient reaches them. The corrections start
+at 0 in each update and are folded into the keyframe poses at its end; ``update``'s metrics then carry
+the refined current pose (``frame_c2w``). When the current frame is also the latest keyframe (the
+same pose), the two share one correction. An iteration whose loss or
 gradient is not finite is skipped (parameters and optimiser states unchanged) and reported in
 ``metrics["finite"]``; so is a frame with non-finite values. ``check_finite`` raises on the host.
 
@@ -35,6 +43,7 @@ import numpy as np
 import optax
 from flax import struct
 
+from narutojax import geometry
 from narutojax.config import CameraConfig, MappingConfig, with_traced
 from narutojax.mapping import keyframes, losses, sampling
 from narutojax.mapping.field import Field, FieldParams, make_field
@@ -73,7 +82,7 @@ class Mapper:
     uncertainty_tx: Any  # optax transformation of the uncertainty
     init: Callable  # (key) -> MapperState
     add_keyframe: Callable  # (state, frame) -> state  [jitted]
-    iterate: Callable  # (state, key, frame, knobs=None) -> (state, metrics) one iteration  [pure, not jitted]
+    iterate: Callable  # (state, key, frame, knobs=None, ba=None) -> (state, metrics[, ba]) one iteration  [pure, not jitted]
     update: Callable  # (state, key, frame, n_iters, knobs=None) -> (state, metrics)  [jitted, n_iters and knobs traced]
 
     def first_frame(self, state: MapperState, key, frame: Frame, knobs=None):
@@ -157,18 +166,50 @@ def make_mapper(mapping_cfg: MappingConfig, camera_cfg: CameraConfig, bound, cap
         terms["sigma2_hat"] = jnp.sum(jnp.where(valid, rendered.sigma2, 0.0)) / jnp.maximum(jnp.sum(valid), 1)
         return total, terms
 
-    def iterate(state: MapperState, key, frame: Frame, knobs=None):
+    def batch(k_batch, cfg, field, params, db, frame):
+        if cfg.active_rays:
+            return sampling.active_batch(k_batch, cfg, db, frame, functools.partial(field.uncertainty_batch, params))
+        return sampling.random_batch(k_batch, cfg, db, frame)
+
+    rot_tx, trans_tx = optax.adam(cfg.ba_lr_rot), optax.adam(cfg.ba_lr_trans)
+
+    def corrected(db: KeyframeDB, frame: Frame, xi):
+        """The database and frame with poses moved by xi (K + 1, 6): rows 0..K-1 the keyframes (row 0,
+        the first keyframe, never moves), row K the current frame, shared with the latest keyframe when
+        that is the same pose."""
+        last = jnp.maximum(db.count - 1, 0)
+        same = jnp.all(db.poses[last] == frame.c2w)  # the current frame is the latest keyframe
+        frame_xi = jnp.where(same & (last == 0), 0.0, xi[capacity])  # ... and that is the first: fixed
+        rows = jnp.where(((jnp.arange(capacity) == last) & same)[:, None], frame_xi[None], xi[:capacity])
+        rows = rows.at[0].set(0.0)
+        poses = jax.vmap(geometry.tangent_update)(db.poses, rows)
+        return db.replace(poses=poses), frame.replace(c2w=geometry.tangent_update(frame.c2w, frame_xi))
+
+    def ba_loss_fn(params, xi, k_batch, k_render, db, frame, lattice, cfg, field):
+        db, frame = corrected(db, frame, xi)
+        rays = batch(k_batch, cfg, field, jax.lax.stop_gradient(params), db, frame)
+        return loss_fn(params, k_render, rays, lattice, cfg, field)
+
+    def iterate(state: MapperState, key, frame: Frame, knobs=None, ba=None):
+        """One iteration; ba: None, or (xi (K + 1, 6), rotation Adam state, translation Adam state) of
+        bundle adjustment, then returned stepped as a third output."""
         cfg, field, (grid_tx, decoder_tx, uncertainty_tx) = configured(knobs)
         k_batch, k_render, k_smooth = jax.random.split(key, 3)
         params = state.params
         db = state.keyframes
-        if cfg.active_rays:
-            rays = sampling.active_batch(k_batch, cfg, db, frame, functools.partial(field.uncertainty_batch, params))
-        else:
-            rays = sampling.random_batch(k_batch, cfg, db, frame)
         lattice = losses.smoothness_lattice(k_smooth, bound, cfg.smooth_lattice, cfg.smooth_spacing, cfg.smooth_margin)
-        (total, terms), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, k_render, rays, lattice, cfg, field)
-        finite = jnp.isfinite(total) & _finite_tree(grads)
+        if ba is None:
+            rays = batch(k_batch, cfg, field, params, db, frame)
+            (total, terms), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, k_render, rays, lattice, cfg, field)
+            finite = jnp.isfinite(total) & _finite_tree(grads)
+        else:
+            xi, rot_opt, trans_opt = ba
+            (total, terms), (grads, g_xi) = jax.value_and_grad(ba_loss_fn, argnums=(0, 1), has_aux=True)(params, xi, k_batch, k_render, db, frame, lattice, cfg, field)
+            finite = jnp.isfinite(total) & _finite_tree(grads) & jnp.all(jnp.isfinite(g_xi))
+            r_up, new_rot = rot_tx.update(g_xi[:, :3], rot_opt)
+            t_up, new_trans = trans_tx.update(g_xi[:, 3:], trans_opt)
+            stepped_ba = (xi + jnp.concatenate([r_up, t_up], axis=1), new_rot, new_trans)
+            ba = jax.tree_util.tree_map(lambda new, old: jnp.where(finite, new, old), stepped_ba, ba)
 
         g_up, grid_opt = grid_tx.update(grads.table, state.grid_opt, params.table)
         d_up, decoder_opt = decoder_tx.update(grads.decoders, state.decoder_opt, params.decoders)
@@ -181,19 +222,35 @@ def make_mapper(mapping_cfg: MappingConfig, camera_cfg: CameraConfig, bound, cap
         stepped = state.replace(params=new_params, grid_opt=grid_opt, decoder_opt=decoder_opt, uncertainty_opt=unc_opt, iteration=state.iteration + 1)
         kept = jax.tree_util.tree_map(lambda new, old: jnp.where(finite, new, old), stepped, state)
         metrics = {"loss": total, **terms, "finite": finite}
-        return kept, metrics
+        return (kept, metrics) if ba is None else (kept, metrics, ba)
 
     def update(state: MapperState, key, frame: Frame, n_iters, knobs=None):
         zero = {k: jnp.zeros((), jnp.float32) for k in METRIC_KEYS}
+        refined = {}
+        if not cfg.bundle_adjust:
 
-        def body(i, carry):
-            st, _, all_finite = carry
-            st, metrics = iterate(st, jax.random.fold_in(key, i), frame, knobs)
-            return st, {k: metrics[k] for k in METRIC_KEYS}, all_finite & metrics["finite"]
+            def body(i, carry):
+                st, _, all_finite = carry
+                st, metrics = iterate(st, jax.random.fold_in(key, i), frame, knobs)
+                return st, {k: metrics[k] for k in METRIC_KEYS}, all_finite & metrics["finite"]
 
-        state, last, all_finite = jax.lax.fori_loop(0, n_iters, body, (state, zero, jnp.ones((), bool)))
+            state, last, all_finite = jax.lax.fori_loop(0, n_iters, body, (state, zero, jnp.ones((), bool)))
+        else:
+            xi0 = jnp.zeros((capacity + 1, 6), jnp.float32)
+
+            def body(i, carry):
+                st, _, all_finite, ba = carry
+                st, metrics, ba = iterate(st, jax.random.fold_in(key, i), frame, knobs, ba)
+                return st, {k: metrics[k] for k in METRIC_KEYS}, all_finite & metrics["finite"], ba
+
+            init = (state, zero, jnp.ones((), bool), (xi0, rot_tx.init(xi0[:, :3]), trans_tx.init(xi0[:, 3:])))
+            state, last, all_finite, (xi, _, _) = jax.lax.fori_loop(0, n_iters, body, init)
+            db, moved = corrected(state.keyframes, frame, xi)
+            state = state.replace(keyframes=db)
+            refined = {"frame_c2w": moved.c2w}
         inputs_ok = frame_finite(frame)
         metrics = {
+            **refined,
             **last,
             "finite": all_finite & inputs_ok,
             "inputs_finite": inputs_ok,

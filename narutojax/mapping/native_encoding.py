@@ -10,17 +10,19 @@ results are bit-identical for any thread count and run to run.
 Build and loading. ``setup.py`` compiles ``hashgrid_cpu.cc`` as an optional setuptools extension
 ``narutojax.mapping._hashgrid_cpu`` against the XLA FFI headers that jaxlib ships
 (``jaxlib/include``; jaxlib is in ``build-system.requires``, so PEP 517 build isolation has them).
-It is a plain shared library with three C symbols and no Python bindings: ctypes loads it,
+It is a plain shared library with four C symbols and no Python bindings: ctypes loads it,
 ``jax.ffi.pycapsule`` wraps each handler and ``jax.ffi.register_ffi_target`` registers it for
 platform "cpu". Nothing but the C ABI of the typed XLA FFI crosses, so no nanobind/pybind is
 needed. Without a compiler the install still succeeds (one warning line) and ``available()`` is
 False: ``encoding_backend = "auto"`` then uses XLA, ``"native"`` raises ``build_hint()``.
 
-Differentiation: a custom VJP whose table gradient is the native scatter-add. Nothing in
-narutojax differentiates the encoding with respect to the points (ray points and lattices do not
-depend on parameters), so that is not implemented: differentiating through the points raises a
-``TypeError`` rather than returning a silent zero. ``vmap`` works (sequentially, one call per
-batch element).
+Differentiation: a custom VJP whose table gradient is the native scatter-add and whose points'
+gradient is a second native pass (per point and level, the trilinear weights' derivatives times
+each corner row's dot with the cotangent; points split over threads). The mapper's ray points do not
+depend on parameters, and XLA removes the unused points' call there; bundle adjustment
+(``mapping.bundle_adjust``) and the tracker differentiate through the points. Forward mode (jvp) is
+not available through a custom VJP (the Gauss-Newton tracker uses the ``xla_autodiff`` path).
+``vmap`` works (sequentially, one call per batch element).
 """
 
 from __future__ import annotations
@@ -35,8 +37,8 @@ import jax.numpy as jnp
 import numpy as np
 
 EXTENSION = "narutojax.mapping._hashgrid_cpu"
-TARGETS = {"encode": "narutojax_hash_encode", "table_grad": "narutojax_hash_table_grad", "rows": "narutojax_hash_rows"}
-_SYMBOLS = {"encode": "NarutojaxHashEncode", "table_grad": "NarutojaxHashTableGrad", "rows": "NarutojaxHashRows"}
+TARGETS = {"encode": "narutojax_hash_encode", "table_grad": "narutojax_hash_table_grad", "point_grad": "narutojax_hash_point_grad", "rows": "narutojax_hash_rows"}
+_SYMBOLS = {"encode": "NarutojaxHashEncode", "table_grad": "NarutojaxHashTableGrad", "point_grad": "NarutojaxHashPointGrad", "rows": "NarutojaxHashRows"}
 _lock = threading.Lock()
 _state: dict = {}  # "ok": bool, "reason": str once load() has run
 
@@ -123,42 +125,28 @@ def _encode_fwd(spec, table, points, n_threads):
 
 def _encode_bwd(spec, n_threads, saved, cotangent):
     table, points = saved
-    call = jax.ffi.ffi_call(TARGETS["table_grad"], jax.ShapeDtypeStruct(table.shape, jnp.float32), vmap_method="sequential")
-    grad = call(table, points, cotangent.astype(jnp.float32), **_layout_attrs(spec), n_threads=np.int32(n_threads))
-    # The points' cotangent: never used, _no_point_gradient refuses to differentiate through them.
-    return grad, jnp.zeros_like(points)
+    cotangent = cotangent.astype(jnp.float32)
+    attrs = {**_layout_attrs(spec), "n_threads": np.int32(n_threads)}
+    grad = jax.ffi.ffi_call(TARGETS["table_grad"], jax.ShapeDtypeStruct(table.shape, jnp.float32), vmap_method="sequential")(table, points, cotangent, **attrs)
+    # The points' gradient: a separate call without side effects, so XLA drops it where nothing uses it
+    # (the mapper's ray points do not depend on parameters; bundle adjustment's do).
+    point_grad = jax.ffi.ffi_call(TARGETS["point_grad"], jax.ShapeDtypeStruct(points.shape, jnp.float32), vmap_method="sequential")(table, points, cotangent, **attrs)
+    return grad, point_grad
 
 
 _encode.defvjp(_encode_fwd, _encode_bwd)
-
-
-@jax.custom_jvp
-def _no_point_gradient(points):
-    """Identity on the points that raises when something differentiates through them."""
-    return points
-
-
-@functools.partial(_no_point_gradient.defjvp, symbolic_zeros=True)
-def _no_point_gradient_jvp(primals, tangents):
-    (points,), (tangent,) = primals, tangents
-    if not isinstance(tangent, jax.custom_derivatives.SymbolicZero):
-        raise TypeError(
-            "the native hash encoding (MappingConfig.encoding_backend='native' or 'auto' on the CPU) has no gradient "
-            "with respect to the points, only the table; use encoding_backend='xla' to differentiate through the points"
-        )
-    return points, tangent
 
 
 def encode(spec, table, points, n_threads: int = 0) -> jax.Array:
     """Hash features of many world points with the native kernel (needs ``available()``).
 
     spec: HashGridSpec, table: (L, T, F) float32, points: (N, 3) -> (N, L * F) float32, level-major
-    per point as ``encoding.hash_encode_batch``. Differentiable in ``table`` only. n_threads: 0 uses
-    every core; the result does not depend on it.
+    per point as ``encoding.hash_encode_batch``. Reverse-mode differentiable in ``table`` and in the
+    points (forward mode is not: a custom VJP). n_threads: 0 uses every core; the result does not
+    depend on it.
     """
     require()
-    points = _no_point_gradient(jnp.asarray(points, jnp.float32))
-    return _encode(spec, jnp.asarray(table, jnp.float32), points, int(n_threads))
+    return _encode(spec, jnp.asarray(table, jnp.float32), jnp.asarray(points, jnp.float32), int(n_threads))
 
 
 def table_grad(spec, table, points, cotangent, n_threads: int = 0) -> jax.Array:

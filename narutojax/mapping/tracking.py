@@ -29,8 +29,9 @@ are left out: sigma^2 changes only where rays observed (paper section 3.2), so a
 saw keeps the initial value, whatever the young SDF guesses there. A frame with fewer than ``min_pixels`` usable pixels keeps the
 prior pose.
 
-The hash encoding is differentiated with respect to the points here, so the tracker's field uses the
-XLA encoding (the native CPU kernel has no point gradient).
+The hash encoding is differentiated with respect to the points here: Adam uses the mapper's encoding
+backend (the native CPU kernel has a points' gradient), Gauss-Newton the ``xla_autodiff`` path (its
+Jacobian is forward-mode).
 """
 
 from __future__ import annotations
@@ -83,7 +84,7 @@ class Tracker:
     """Pure tracking functions of one configuration, camera and field (see ``make_tracker``)."""
 
     cfg: TrackingConfig
-    field: Field  # the mapper's field on the XLA encoding
+    field: Field  # the mapper's field (on the xla_autodiff encoding for Gauss-Newton)
     far: float  # sampling range (metres)
     n_cast: int  # rays cast per tracked frame: 5 pool_pixels
     pixels: Callable  # (key) -> (n_cast,) int32 stencil pixel indices, pool-major: [centres, +u, -u, +v, -v]
@@ -96,8 +97,8 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
     """Build the tracker of ``cfg`` for frames of ``camera_cfg`` on the mapper's ``field`` (far: metres)."""
     border = check_tracking(cfg, camera_cfg)
     camera = make_camera(camera_cfg)
-    backend = "xla_autodiff" if cfg.optimizer == "gauss_newton" else "xla"  # Gauss-Newton's Jacobian is forward-mode
-    field = dataclasses.replace(field, hash_spec=dataclasses.replace(field.hash_spec, backend=backend))
+    if cfg.optimizer == "gauss_newton":  # its Jacobian is forward-mode, which no custom VJP has
+        field = dataclasses.replace(field, hash_spec=dataclasses.replace(field.hash_spec, backend="xla_autodiff"))
     far = float(far)
     pool, n = cfg.pool_pixels, cfg.n_pixels
     width, height = camera.width, camera.height
