@@ -288,30 +288,26 @@ def test_pixels_on_surface_the_map_never_observed_are_left_out(converged):
     key = jax.random.PRNGKey(5)
     turned = poses[1].astype(np.float64).copy()
     turned[:3, :3] = turned[:3, :3] @ Rotation.from_rotvec([0.0, np.deg2rad(60.0), 0.0]).as_matrix()
-    usable = {}
-    for threshold in (0.0, 1.0):
-        tracker = tracking.make_tracker(dataclasses.replace(C.TrackingConfig(), iters=1, max_sigma2=threshold), camera, mapper.field, camera.far)
-        stencil = tracker.pixels(key)
-        rgb, depth = sensor.render_pixels(turned.astype(np.float32), np.asarray(stencil), miss_depth=-1.0)
-        frame = tracker.frame_from(stencil, jnp.asarray(rgb), jnp.asarray(depth))
-        _, metrics = tracker.track(params, frame, jnp.asarray(turned, jnp.float32), key)
-        usable[threshold] = float(metrics["usable"]) * tracker.cfg.pool_pixels
-    # the reference: one pixel at a time, in float64 geometry
+    tracker = tracking.make_tracker(dataclasses.replace(C.TrackingConfig(), iters=1, max_sigma2=1.0), camera, mapper.field, camera.far)
+    stencil = tracker.pixels(key)
+    rgb, depth = sensor.render_pixels(turned.astype(np.float32), np.asarray(stencil), miss_depth=-1.0)
+    frame = tracker.frame_from(stencil, jnp.asarray(rgb), jnp.asarray(depth))
+    _, metrics = tracker.track(params, frame, jnp.asarray(turned, jnp.float32), key)
+    kept = float(metrics["usable"]) * tracker.cfg.pool_pixels
+    # the reference: each pixel's surface point placed in float64, then one lookup of the map's sigma^2
     from narutojax.mapping.frame import make_camera
 
     cam = make_camera(camera)
     fx, fy, cx, cy = (float(v) for v in cam.intrinsics)
-    depth = np.asarray(frame.depth, np.float64)
-    count = 0
-    for index, d in zip(np.asarray(frame.pixel_index), depth):
-        if not d > 0:
-            continue
-        u, v = index % cam.width, index // cam.width  # pixel centres at integers, camera z forward, z-depth
-        ray = np.array([(u - cx) / fx, (v - cy) / fy, 1.0])
-        point = turned[:3, :3] @ (ray * d) + turned[:3, 3]
-        count += float(mapper.field.uncertainty(params, jnp.asarray(point, jnp.float32))) <= 1.0
-    assert abs(usable[1.0] - count) <= 2, (usable, count)  # float32 against float64 placement at the threshold
-    assert 0.1 * usable[0.0] < usable[1.0] < 0.9 * usable[0.0], usable
+    index, d = np.asarray(frame.pixel_index), np.asarray(frame.depth, np.float64)
+    u, v = index % cam.width, index // cam.width  # pixel centres at integers, camera z forward, z-depth
+    rays = np.stack([(u - cx) / fx, (v - cy) / fy, np.ones(len(u))], axis=1)
+    points = (rays * d[:, None]) @ turned[:3, :3].T + turned[:3, 3]
+    sigma2 = np.asarray(jax.jit(jax.vmap(lambda x: mapper.field.uncertainty(params, x)))(jnp.asarray(points, jnp.float32)))
+    with_depth = int(np.sum(d > 0))
+    count = int(np.sum((d > 0) & (sigma2 <= 1.0)))
+    assert abs(kept - count) <= 2, (kept, count)  # float32 against float64 placement at the threshold
+    assert 0.1 * with_depth < kept < 0.9 * with_depth, (kept, with_depth)
 
 
 def test_tracking_summary_reports_untracked_frames_and_the_usable_share():
