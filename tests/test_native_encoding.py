@@ -92,10 +92,12 @@ def test_one_and_two_threads_and_reruns_are_bit_identical():
     for threads in (1, 2, 3, 2):
         feats = jax.jit(lambda t, p, k=threads: native_encoding.encode(native, t, p, n_threads=k))(table, pts)
         grad = jax.jit(lambda t, p, c, k=threads: native_encoding.table_grad(native, t, p, c, n_threads=k))(table, pts, cot)
-        outs.append((np.asarray(feats), np.asarray(grad)))
-    for feats, grad in outs[1:]:
+        point_grad = jax.jit(jax.grad(lambda p, k=threads: jnp.sum(native_encoding.encode(native, table, p, n_threads=k) * cot)))(pts)
+        outs.append((np.asarray(feats), np.asarray(grad), np.asarray(point_grad)))
+    for feats, grad, point_grad in outs[1:]:
         np.testing.assert_array_equal(feats, outs[0][0])
         np.testing.assert_array_equal(grad, outs[0][1])
+        np.testing.assert_array_equal(point_grad, outs[0][2])
 
 
 @built
