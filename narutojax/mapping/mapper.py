@@ -13,15 +13,17 @@ Optimisers (optax), one per parameter group:
 One iteration: draw a ray batch (active or random, ``sampling``), render it, sum the losses
 (``losses``), take one gradient of everything, step the optimisers.
 
+An iteration whose loss or gradient is not finite is skipped (parameters and optimiser states
+unchanged) and reported in ``metrics["finite"]``; so is a frame with non-finite values.
+``check_finite`` raises on the host.
+
 Bundle adjustment (``bundle_adjust``, Co-SLAM's global BA; off by default): an update also optimises a
 tangent-space correction xi = (omega, v) (``geometry.tangent_update``) of every stored keyframe's
 pose but the first and of the current frame's, with Adam (``ba_lr_rot`` / ``ba_lr_trans``); the rays
 of each batch are cast from the corrected poses, so the gradient reaches them. The corrections start
 at 0 in each update and are folded into the keyframe poses at its end; ``update``'s metrics then carry
 the refined current pose (``frame_c2w``). When the current frame is also the latest keyframe (the
-same pose), the two share one correction. An iteration whose loss or
-gradient is not finite is skipped (parameters and optimiser states unchanged) and reported in
-``metrics["finite"]``; so is a frame with non-finite values. ``check_finite`` raises on the host.
+same pose), the two share one correction.
 
 Traced settings: ``iterate`` and ``update`` take optional ``knobs``, {field: () float32} of the
 mapping fields in ``config.TRACED_FIELDS`` (loss weights, learning rates, epsilons, weight decay,
