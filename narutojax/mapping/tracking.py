@@ -157,7 +157,7 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
             usable = usable & (jnp.abs(at_prior.depth - frame.depth) <= cfg.max_depth_residual)
         if cfg.max_sigma2 > 0:  # pixels whose measured surface point the map has not learnt (paper Sec. 3.2's sigma^2) are left out
             surface = init_pose[:3, :3] @ (dirs_all * frame.depth[:, None]).T + init_pose[:3, 3:4]  # (3, pool)
-            usable = usable & (jax.vmap(lambda x: field.uncertainty(params, x))(surface.T) <= cfg.max_sigma2)
+            usable = usable & (field.uncertainty_batch(params, surface.T) <= cfg.max_sigma2)
         depth_all = jnp.where(usable, frame.depth, 0.0)
         n_usable = jnp.sum(usable)
         p = jnp.where(n_usable > 0, usable / jnp.maximum(n_usable, 1), 1.0 / pool)
