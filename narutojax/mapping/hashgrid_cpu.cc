@@ -328,16 +328,35 @@ ffi::Error PointCount(ffi::AnyBuffer::Dimensions dims, int64_t* n) {
   return ffi::Error::Success();
 }
 
+// Every handler's inputs: the table's layout from the attributes, and the number of (N, 3) points.
+ffi::Error LayoutAndPoints(ffi::AnyBuffer::Dimensions table_dims, ffi::AnyBuffer::Dimensions point_dims,
+                           ffi::Span<const float> scales, ffi::Span<const int64_t> resolutions,
+                           ffi::Span<const int64_t> level_sizes, ffi::Span<const int32_t> dense,
+                           ffi::Span<const float> bound_min, ffi::Span<const float> bound_inv_extent, Layout* g,
+                           int64_t* n) {
+  if (auto err = MakeLayout(table_dims, scales, resolutions, level_sizes, dense, bound_min, bound_inv_extent, g);
+      !err.success())
+    return err;
+  return PointCount(point_dims, n);
+}
+
+// The gradients' features cotangent must be (N, L F).
+ffi::Error CotangentCount(const ffi::Buffer<ffi::F32>& cot, const Layout& g, int64_t n) {
+  if (cot.element_count() != static_cast<size_t>(n * g.levels * g.features))
+    return ffi::Error::InvalidArgument("features cotangent must be (N, L F)");
+  return ffi::Error::Success();
+}
+
 ffi::Error EncodeImpl(ffi::Buffer<ffi::F32> table, ffi::Buffer<ffi::F32> points, ffi::ResultBuffer<ffi::F32> out,
                       ffi::Span<const float> scales, ffi::Span<const int64_t> resolutions,
                       ffi::Span<const int64_t> level_sizes, ffi::Span<const int32_t> dense,
                       ffi::Span<const float> bound_min, ffi::Span<const float> bound_inv_extent, int32_t n_threads) {
   Layout g;
-  if (auto err = MakeLayout(table.dimensions(), scales, resolutions, level_sizes, dense, bound_min, bound_inv_extent, &g);
+  int64_t n = 0;
+  if (auto err = LayoutAndPoints(table.dimensions(), points.dimensions(), scales, resolutions, level_sizes, dense, bound_min,
+                                 bound_inv_extent, &g, &n);
       !err.success())
     return err;
-  int64_t n = 0;
-  if (auto err = PointCount(points.dimensions(), &n); !err.success()) return err;
   if (out->element_count() != static_cast<size_t>(n * g.levels * g.features))
     return ffi::Error::InvalidArgument("features output must be (N, L F)");
   const int64_t threads = ThreadCount(n_threads, n, kPointsPerThread);
@@ -351,13 +370,12 @@ ffi::Error TableGradImpl(ffi::Buffer<ffi::F32> table, ffi::Buffer<ffi::F32> poin
                          ffi::Span<const int32_t> dense, ffi::Span<const float> bound_min,
                          ffi::Span<const float> bound_inv_extent, int32_t n_threads) {
   Layout g;
-  if (auto err = MakeLayout(table.dimensions(), scales, resolutions, level_sizes, dense, bound_min, bound_inv_extent, &g);
+  int64_t n = 0;
+  if (auto err = LayoutAndPoints(table.dimensions(), points.dimensions(), scales, resolutions, level_sizes, dense, bound_min,
+                                 bound_inv_extent, &g, &n);
       !err.success())
     return err;
-  int64_t n = 0;
-  if (auto err = PointCount(points.dimensions(), &n); !err.success()) return err;
-  if (cot.element_count() != static_cast<size_t>(n * g.levels * g.features))
-    return ffi::Error::InvalidArgument("features cotangent must be (N, L F)");
+  if (auto err = CotangentCount(cot, g, n); !err.success()) return err;
   if (grad->element_count() != table.element_count()) return ffi::Error::InvalidArgument("table gradient must be (L, T, F)");
   // Levels split over threads; a thread's share costs one pass over the points per level.
   const int64_t threads = std::min(ThreadCount(n_threads, n, kPointsPerThread), g.levels);
@@ -371,13 +389,12 @@ ffi::Error PointGradImpl(ffi::Buffer<ffi::F32> table, ffi::Buffer<ffi::F32> poin
                          ffi::Span<const int32_t> dense, ffi::Span<const float> bound_min,
                          ffi::Span<const float> bound_inv_extent, int32_t n_threads) {
   Layout g;
-  if (auto err = MakeLayout(table.dimensions(), scales, resolutions, level_sizes, dense, bound_min, bound_inv_extent, &g);
+  int64_t n = 0;
+  if (auto err = LayoutAndPoints(table.dimensions(), points.dimensions(), scales, resolutions, level_sizes, dense, bound_min,
+                                 bound_inv_extent, &g, &n);
       !err.success())
     return err;
-  int64_t n = 0;
-  if (auto err = PointCount(points.dimensions(), &n); !err.success()) return err;
-  if (cot.element_count() != static_cast<size_t>(n * g.levels * g.features))
-    return ffi::Error::InvalidArgument("features cotangent must be (N, L F)");
+  if (auto err = CotangentCount(cot, g, n); !err.success()) return err;
   if (out->element_count() != static_cast<size_t>(n * 3)) return ffi::Error::InvalidArgument("points gradient must be (N, 3)");
   const int64_t threads = ThreadCount(n_threads, n, kPointsPerThread);
   DispatchF<PointGradKernel>(g.features, g, table.typed_data(), points.typed_data(), cot.typed_data(), out->typed_data(), n, threads);
@@ -390,11 +407,11 @@ ffi::Error RowsImpl(ffi::Buffer<ffi::F32> table, ffi::Buffer<ffi::F32> points, f
                     ffi::Span<const int32_t> dense, ffi::Span<const float> bound_min,
                     ffi::Span<const float> bound_inv_extent) {
   Layout g;
-  if (auto err = MakeLayout(table.dimensions(), scales, resolutions, level_sizes, dense, bound_min, bound_inv_extent, &g);
+  int64_t n = 0;
+  if (auto err = LayoutAndPoints(table.dimensions(), points.dimensions(), scales, resolutions, level_sizes, dense, bound_min,
+                                 bound_inv_extent, &g, &n);
       !err.success())
     return err;
-  int64_t n = 0;
-  if (auto err = PointCount(points.dimensions(), &n); !err.success()) return err;
   if (rows->element_count() != static_cast<size_t>(n * g.levels * 8) || weights->element_count() != rows->element_count())
     return ffi::Error::InvalidArgument("rows and weights outputs must be (N, L, 8)");
   const auto level_cell = HostHasFma() ? LevelCellFma : LevelCellPlain;
