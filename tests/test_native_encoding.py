@@ -37,6 +37,14 @@ def random_table(key, spec, scale=1.0):
     return jax.random.uniform(key, (spec.n_levels, spec.table_size, spec.features), jnp.float32, -scale, scale)
 
 
+def gradient_case(grid, seed, n):
+    """(native spec, xla spec, n random points, a random table, a random features cotangent) of a named grid."""
+    native, xla = specs(grid)
+    k_pts, k_table, k_probe = jax.random.split(jax.random.PRNGKey(seed), 3)
+    pts = random_points(k_pts, GRIDS[grid][1], n)
+    return native, xla, pts, random_table(k_table, native), jax.random.normal(k_probe, (n, native.out_dim), jnp.float32)
+
+
 def xla_rows(spec, points):
     """XLA's corner rows and weights, (N, L, 8) each (jitted, as the mapper runs them)."""
     cells = jax.jit(jax.vmap(encoding.hash_corners, in_axes=(None, 0)), static_argnums=0)
@@ -60,11 +68,7 @@ def test_corner_rows_are_bit_identical_to_xla(grid):
 @built
 @pytest.mark.parametrize("grid", list(GRIDS))
 def test_features_and_table_gradient_match_xla(grid):
-    native, xla = specs(grid)
-    k_pts, k_table, k_probe = jax.random.split(jax.random.PRNGKey(2), 3)
-    pts = random_points(k_pts, GRIDS[grid][1], 30_000)
-    table = random_table(k_table, native)
-    probe = jax.random.normal(k_probe, (pts.shape[0], native.out_dim), jnp.float32)
+    native, xla, pts, table, probe = gradient_case(grid, 2, 30_000)
 
     def run(spec):
         # points as arguments: closed over, XLA would constant-fold their corners without FMAs
@@ -135,11 +139,7 @@ def test_composes_with_jit_grad_scan_cond_and_vmap():
 def test_point_gradient_matches_xla(grid):
     # reverse mode through the points (bundle adjustment, tracking): the native pass against XLA's
     # autodiff of the same interpolation, on points inside and outside the bound
-    native, xla = specs(grid)
-    k_pts, k_table, k_probe = jax.random.split(jax.random.PRNGKey(9), 3)
-    pts = random_points(k_pts, GRIDS[grid][1], 20_000)
-    table = random_table(k_table, native)
-    probe = jax.random.normal(k_probe, (pts.shape[0], native.out_dim), jnp.float32)
+    native, xla, pts, table, probe = gradient_case(grid, 9, 20_000)
 
     def grads(spec):
         loss = lambda t, p: jnp.sum(jnp.sin(encoding.hash_encode_batch(spec, t, p)) * probe)
