@@ -92,7 +92,6 @@ def map_frames(config: Config, sensor, poses: np.ndarray, key, progress=None, on
     tracker = make_tracker(config.tracking, config.camera, mapper.field, config.camera.far) if config.tracking.enabled else None
     est, gt = np.array(poses, np.float32), np.array(poses, np.float32)
     track_seconds, track_usable, track_kept = [], [], []
-    keyframe_steps = []  # the frame of each keyframe row
     losses = []
     for t in range(steps):
         if t > 0 and (tracker is not None or config.noise.moves):
@@ -109,8 +108,6 @@ def map_frames(config: Config, sensor, poses: np.ndarray, key, progress=None, on
         rgb, depth = source.pixels(t, gt[t], pixel_index, noise_seed=config.loop.seed * 1_000_003 + t, miss_depth=miss)
         frame = Frame(c2w=jnp.asarray(est[t]), pixel_index=jnp.asarray(pixel_index), rgb=jnp.asarray(rgb), depth=jnp.asarray(depth))
         k_t = jax.random.fold_in(k_map, t)
-        if t == 0 or t % cfg.keyframe_every == 0:
-            keyframe_steps.append(t)
         if t == 0:
             state, metrics = mapper.first_frame(state, k_t, frame)
         elif t % cfg.keyframe_every == 0:
@@ -119,8 +116,8 @@ def map_frames(config: Config, sensor, poses: np.ndarray, key, progress=None, on
             state, metrics = mapper.update(state, k_t, frame, cfg.map_iters)
         if cfg.bundle_adjust and (t == 0 or t % cfg.map_every == 0):  # the update refined this frame's and the keyframes' poses
             est[t] = np.asarray(metrics["frame_c2w"])
-            stored = min(len(keyframe_steps), mapper.capacity)
-            est[keyframe_steps[:stored]] = np.asarray(state.keyframes.poses[:stored])
+            stored = int(state.keyframes.count)  # keyframe row r is frame r * keyframe_every
+            est[: stored * cfg.keyframe_every : cfg.keyframe_every] = np.asarray(state.keyframes.poses[:stored])
         if t == 0 or t % cfg.map_every == 0:
             check_finite(metrics, t)
             losses.append(float(metrics["loss"]))
