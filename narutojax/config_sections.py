@@ -209,6 +209,7 @@ class TrackingConfig:
     iters: int = 10  # optimiser iterations per frame (Co-SLAM Replica: 10)
     optimizer: str = "adam"  # adam (Co-SLAM: lr_rot / lr_trans; 10 steps move at most about 1 cm) or gauss_newton (ours: a damped Gauss-Newton step on the same losses' residuals each iteration; meets the oracle thresholds on a converged map, but on a young map it follows the map's errors: 3.5 cm off a perfect prior at the demo orbit's first tracked frame)
     gn_damping: float = 0.01  # gauss_newton: Levenberg-Marquardt damping, a share of the normal matrix's diagonal added to it
+    gn_degenerate: float = 0.0  # gauss_newton: no step along the normal matrix's eigen-directions whose eigenvalue is below this share of the largest (ours: degeneracy-aware steps; a view of a plane fixes 3 of the 6 directions); 0: every direction, the damped step
     gn_max_step: float = 0.05  # gauss_newton: an iteration's step is scaled down to at most this (radians of rotation, metres of translation)
     n_pixels: int = 1024  # pixels rendered per iteration (Co-SLAM: 1024)
     pool_pixels: int = 2048  # pixels cast per tracked frame (each with its depth-edge stencil); every iteration draws n_pixels of the usable ones
@@ -225,6 +226,8 @@ class TrackingConfig:
     edge_jump: float = 0.1  # a pixel is near a depth edge (left out) when a neighbour's depth differs by more than this (metres) or is invalid
     max_depth_residual: float = 0.0  # leave out pixels whose depth rendered at the prior pose is more than this off the measured one (metres; ours, as KinectFusion's ICP distance threshold); 0: none (Co-SLAM)
     max_sigma2: float = 0.0  # leave out pixels whose measured surface point (placed by the prior pose) has a map sigma^2 above this (m^2; ours: space no keyframe observed keeps the initial sigma^2, about 3.06); 0: none (Co-SLAM)
+    objective: str = "render"  # render (Co-SLAM: the rgb / depth / sdf-band / free-space losses of rays rendered through the map) or surface (ours: point-to-SDF, each usable pixel's measured point placed by the pose should sit on the map's zero level set, residual = its SDF in metres, Huber-weighted; one SDF query per pixel, every usable pool pixel each iteration)
+    huber: float = 0.02  # objective=surface: Huber threshold of the point-to-SDF residual (metres); larger residuals are down-weighted by huber / |r|
     min_pixels: int = 64  # a frame with fewer usable pixels is not tracked (the prior pose is kept)
     motion_prior: str = "command"  # initial pose: command (the commanded relative move composed onto the last estimate: odometry), velocity (Co-SLAM's constant velocity) or previous
 

@@ -160,3 +160,18 @@ def test_code_fingerprint_follows_the_sources_only(tmp_path, monkeypatch):
     (tmp_path / "sub" / "k.cc").write_text("int f(); // changed\n")
     assert fingerprint() != first
     provenance.code_fingerprint.cache_clear()
+
+
+def test_tracking_from_truth_reports_each_trackers_error(tmp_path):
+    import tracking_from_truth
+
+    # a tracker that never has enough pixels keeps the prior, here the true pose: exactly 0; Co-SLAM's
+    # moves off it by the map's errors, but (the debug map after 3 frames) by less than 5 cm
+    tracking_from_truth.main(["--scene", "procedural:room:1", "--preset", "debug", "--steps", "4", "--out", str(tmp_path),
+                              "--tracker", "coslam:n_pixels=64,pool_pixels=128,iters=3", "--tracker", "stays:n_pixels=64,pool_pixels=128,iters=3,min_pixels=100000"])
+    errors = {k: np.asarray(v) for k, v in json.loads((tmp_path / "tracking_from_truth.json").read_text()).items()}
+    assert errors["stays"].shape == (3, 3) and np.all(errors["stays"][:, 0] == 0.0) and np.all(errors["stays"][:, 1] < 1e-9)
+    assert np.all(errors["coslam"][:, 0] > 0) and np.all(errors["coslam"][:, 0] < 0.05) and np.all(errors["coslam"][:, 2] > 0.5)
+    assert "| stays | 0.00 |" in (tmp_path / "tracking_from_truth.md").read_text()
+    with pytest.raises(ValueError, match="--tracker"):
+        tracking_from_truth.parse_tracker(":iters=3")

@@ -29,6 +29,15 @@ are left out: sigma^2 changes only where rays observed (paper section 3.2), so a
 saw keeps the initial value, whatever the young SDF guesses there. A frame with fewer than ``min_pixels`` usable pixels keeps the
 prior pose.
 
+Objectives: ``render`` (Co-SLAM's losses of rays rendered through the map, above) or ``surface``
+(ours; ``surface_residuals``): each usable pixel's measured point, placed by the pose, should sit on the
+map's zero level set, the residual its SDF in metres, Huber-weighted. One SDF query a pixel instead of
+a rendered ray's 43 samples, so every usable pool pixel is used every iteration; the zero level set is
+what every view trains to the same place, where the SDF band's targets (distances along the training
+rays) differ from view to view. With ``gn_degenerate`` > 0 a Gauss-Newton step leaves out the
+directions the frame does not constrain (``well_constrained_solve``): a view of one wall fixes neither
+the slide along it nor the turn about its normal, and there the step would follow the map's errors.
+
 The hash encoding is differentiated with respect to the points here: Adam uses the mapper's encoding
 backend (the native CPU kernel has a points' gradient), Gauss-Newton the ``xla_autodiff`` path (its
 Jacobian is forward-mode).
@@ -54,6 +63,7 @@ from narutojax.mapping.render import render_rays
 
 STENCIL = ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1))  # (du, dv) of a pixel's depth-edge stencil, centre first
 MOTION_PRIORS = ("command", "velocity", "previous")
+OBJECTIVES = ("render", "surface")
 METRIC_KEYS = ("loss_init", "loss", "usable", "tracked")
 
 
@@ -66,10 +76,14 @@ def check_tracking(cfg: TrackingConfig, camera_cfg: CameraConfig) -> int:
         raise ValueError(f"config field tracking.n_pixels ({cfg.n_pixels}) must be <= tracking.pool_pixels ({cfg.pool_pixels})")
     if cfg.optimizer not in ("adam", "gauss_newton"):
         raise ValueError(f"config field tracking.optimizer must be 'adam' or 'gauss_newton', got {cfg.optimizer!r}")
-    for name in ("lr_rot", "lr_trans", "w_rgb", "w_depth", "w_sdf", "w_free", "edge_jump", "gn_damping", "gn_max_step", "max_depth_residual", "max_sigma2"):
+    for name in ("lr_rot", "lr_trans", "w_rgb", "w_depth", "w_sdf", "w_free", "edge_jump", "gn_damping", "gn_max_step", "gn_degenerate", "max_depth_residual", "max_sigma2"):
         value = getattr(cfg, name)
         if not (math.isfinite(value) and value >= 0):
             raise ValueError(f"config field tracking.{name} must be a finite number >= 0, got {value!r}")
+    if cfg.objective not in OBJECTIVES:
+        raise ValueError(f"config field tracking.objective must be one of {', '.join(OBJECTIVES)}, got {cfg.objective!r}")
+    if not (math.isfinite(cfg.huber) and cfg.huber > 0):
+        raise ValueError(f"config field tracking.huber must be a finite number > 0, got {cfg.huber!r}")
     if cfg.motion_prior not in MOTION_PRIORS:
         raise ValueError(f"config field tracking.motion_prior must be one of {', '.join(MOTION_PRIORS)}, got {cfg.motion_prior!r}")
     border = max(int(math.ceil(max(cfg.border, 0) / camera_cfg.downsample)), cfg.edge_radius)
@@ -127,13 +141,25 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
         origins, directions = geometry.rays_to_world(pose, dirs_cam)
         return render_rays(field, params, key, RayBatch(origins, directions, rgb, depth), far, geometry_in_sigma2=False)
 
-    def loss_fn(xi, params, key, init_pose, pivot, dirs_cam, rgb, depth):
+    def render_loss_fn(xi, params, key, init_pose, pivot, dirs_cam, rgb, depth):
         rendered = render_at(geometry.tangent_update(init_pose, xi, pivot), params, key, dirs_cam, rgb, depth)
         return tracking_loss(cfg, field.cfg.truncation, rendered, rgb, depth)
 
-    def residual_fn(xi, params, key, init_pose, pivot, dirs_cam, rgb, depth):
+    def render_residual_fn(xi, params, key, init_pose, pivot, dirs_cam, rgb, depth):
         rendered = render_at(geometry.tangent_update(init_pose, xi, pivot), params, key, dirs_cam, rgb, depth)
         return tracking_residuals(cfg, field.cfg.truncation, rendered, rgb, depth)
+
+    def surface_residual_fn(xi, params, key, init_pose, pivot, dirs_cam, rgb, depth):
+        del key, rgb
+        pose = geometry.tangent_update(init_pose, xi, pivot)
+        return surface_residuals(field, params, pose, dirs_cam * depth[:, None], losses.valid_depth(depth), cfg.huber)
+
+    def surface_loss_fn(*args):
+        r = surface_residual_fn(*args)
+        return r @ r
+
+    # every objective: (xi, params, key, init_pose, pivot, dirs_cam (N, 3), rgb (N, 3), depth (N,)) -> loss () / residuals (R,)
+    loss_fn, residual_fn = (surface_loss_fn, surface_residual_fn) if cfg.objective == "surface" else (render_loss_fn, render_residual_fn)
 
     def gauss_newton(xi, *args):
         """-> (loss at xi, the damped Gauss-Newton step (6,), clipped to ``gn_max_step``)."""
@@ -141,8 +167,11 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
         jac = jax.vmap(jvp, out_axes=1)(jnp.eye(6, dtype=xi.dtype))  # (R, 6)
         hess = jac.T @ jac
         grad = jac.T @ r
-        damped = hess + cfg.gn_damping * jnp.diag(jnp.diag(hess)) + 1e-12 * jnp.eye(6)
-        delta = -jnp.linalg.solve(damped, grad)
+        if cfg.gn_degenerate > 0:
+            delta = -well_constrained_solve(hess, grad, cfg.gn_damping, cfg.gn_degenerate)
+        else:
+            damped = hess + cfg.gn_damping * jnp.diag(jnp.diag(hess)) + 1e-12 * jnp.eye(6)
+            delta = -jnp.linalg.solve(damped, grad)
         longest = jnp.maximum(jnp.linalg.norm(delta[:3]), jnp.linalg.norm(delta[3:]))
         return r @ r, delta * jnp.minimum(1.0, cfg.gn_max_step / jnp.maximum(longest, 1e-12))
 
@@ -171,7 +200,8 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
         def body(i, carry):
             xi, rot_opt, trans_opt, best_xi, best_loss, first_loss = carry
             k_sel, k_render = jax.random.split(jax.random.fold_in(key, i))
-            idx = jnp.arange(pool) if n == pool else jax.random.choice(k_sel, pool, (n,), replace=False, p=p)
+            every = n == pool or cfg.objective == "surface"  # one SDF query a pixel: all usable pixels, every iteration
+            idx = jnp.arange(pool) if every else jax.random.choice(k_sel, pool, (n,), replace=False, p=p)
             args = (params, k_render, init_pose, pivot, dirs_all[idx], frame.rgb[idx], depth_all[idx])
             if cfg.optimizer == "gauss_newton":
                 loss, step = gauss_newton(xi, *args)
@@ -228,6 +258,41 @@ def tracking_residuals(cfg: TrackingConfig, truncation, rendered, rgb, depth) ->
     free_res = jnp.where(front, rendered.sdf - 1.0, 0.0) * jnp.sqrt(cfg.w_free * free_balance / n_all)
     band_res = jnp.where(band, rendered.z + rendered.sdf * truncation - d, 0.0) * jnp.sqrt(cfg.w_sdf * band_balance / n_all)
     return jnp.concatenate([rgb_res.reshape(-1), depth_res, band_res.reshape(-1), free_res.reshape(-1)])
+
+
+def well_constrained_solve(hess, grad, damping: float, degenerate: float) -> jax.Array:
+    """The damped Gauss-Newton solution of hess x = grad restricted to the well-constrained directions
+    (Zhang, Kaess and Singh 2016, "On degeneracy of optimization-based state estimation problems").
+
+    The normal matrix is first scaled to unit diagonal (D hess D, D = diag(hess)^-1/2: radians and
+    metres, and a near and a far view, become comparable); in its eigenbasis, directions whose
+    eigenvalue is below ``degenerate`` times the largest get no step (a view of one wall fixes neither
+    the slide along it nor the turn about its normal, and there the step would follow the map's
+    errors), the others the Levenberg-Marquardt step g_i / (lambda_i (1 + damping)).
+    hess: (6, 6), grad: (6,) -> (6,)."""
+    diag = jnp.diag(hess)
+    scale = jax.lax.rsqrt(jnp.maximum(diag, 1e-6 * jnp.max(diag) + 1e-30))  # an unconstrained column stays near 0
+    lam, vec = jnp.linalg.eigh(hess * scale[:, None] * scale[None, :])
+    keep = lam > degenerate * lam[-1]
+    g = vec.T @ (grad * scale)
+    return scale * (vec @ jnp.where(keep, g / jnp.maximum(lam * (1.0 + damping), 1e-30), 0.0))
+
+
+def surface_residuals(field: Field, params, pose, cam_points, valid, huber: float) -> jax.Array:
+    """Point-to-SDF residuals (the ``surface`` objective; as Bylow et al.'s SDF tracking): each measured
+    point, placed in the world by ``pose``, should lie on the map's zero level set.
+
+    pose: (4, 4) camera-to-world, cam_points: (N, 3) camera-frame points (pixel direction times depth),
+    valid: (N,) bool -> (N,) residuals: the SDF at the point in metres, scaled by the square root of its
+    Huber weight (1 within ``huber`` metres, huber / |r| beyond; held fixed in the derivative, as in
+    iteratively reweighted least squares) and by 1 / sqrt(number valid), 0 where not valid; their sum
+    of squares is the objective."""
+    world = cam_points @ pose[:3, :3].T + pose[:3, 3][None, :]
+    sdf = field.sdf_and_color_batch(params, world)[0] * field.cfg.truncation
+    magnitude = jax.lax.stop_gradient(jnp.abs(sdf))
+    weight = jnp.sqrt(jnp.where(magnitude <= huber, 1.0, huber / jnp.maximum(magnitude, 1e-12)))
+    n_valid = jnp.maximum(jnp.sum(valid), 1).astype(jnp.float32)
+    return jnp.where(valid, sdf * weight, 0.0) / jnp.sqrt(n_valid)
 
 
 def orthonormal(pose) -> jax.Array:
