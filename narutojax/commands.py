@@ -33,9 +33,21 @@ def config_from_args(args, spec: str | None, preset: str | None, **loop_fields):
     ``--set scene.data_root=...`` wins)."""
     from narutojax.config import assemble
 
+    return assemble(spec, preset, command_overrides(args), **loop_fields)
+
+
+def command_overrides(args) -> list[str]:
+    """A command's config overrides: ``--data-root`` as ``scene.data_root``, then the ``--set`` ones."""
     data_root = getattr(args, "data_root", "")
-    overrides = [*([f"scene.data_root={data_root}"] if data_root else []), *getattr(args, "overrides", [])]
-    return assemble(spec, preset, overrides, **loop_fields)
+    return [*([f"scene.data_root={data_root}"] if data_root else []), *getattr(args, "overrides", [])]
+
+
+def run_folder_config(args, run_dir):
+    """A finished run folder's Config: its config.json with the command's ``--data-root`` and ``--set``
+    overrides (``narutojax eval RUN --set loop.eval_points=...``). ValueError names a bad override."""
+    from narutojax import config as C
+
+    return C.override(C.load(Path(run_dir) / "config.json"), command_overrides(args))
 
 
 def parse_start(text: str) -> tuple:
@@ -221,7 +233,7 @@ def cmd_eval(args) -> int:
     for name in ("config.json", "mesh.ply", "trajectory.txt"):
         if not (run_dir / name).is_file():
             raise FileNotFoundError(f"{run_dir}: no {name}; expected a finished run folder")
-    cfg = C.load(run_dir / "config.json")
+    cfg = run_folder_config(args, run_dir)
     scene = scenes.load(args.gt, cfg.scene) if args.gt else scenes.load(cfg.scene.spec, cfg.scene)
     recon = trimesh.load(run_dir / "mesh.ply", force="mesh", process=False)
     poses = trajectories.read_poses(run_dir / "trajectory.txt")

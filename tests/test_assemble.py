@@ -115,3 +115,14 @@ def test_cli_start_flag_sets_loop_start_and_rejects_bad_values(monkeypatch, caps
     with pytest.raises(SystemExit):
         _args(["run", "procedural:room", "--start", "1.5,2.0"])
     assert "--start must be x,y,z or x,y,z,yaw_deg" in capsys.readouterr().err
+
+
+def test_eval_applies_its_overrides_to_the_run_folders_config(tmp_path):
+    from narutojax.commands import run_folder_config
+
+    C.save(C.assemble("procedural:room", "debug"), tmp_path / "config.json")
+    args = _args(["eval", str(tmp_path), "--set", "loop.eval_points=1234", "--data-root", "/scans"])
+    cfg = run_folder_config(args, tmp_path)
+    assert cfg.loop.eval_points == 1234 and cfg.scene.data_root == "/scans" and cfg.scene.spec == "procedural:room"
+    with pytest.raises(ValueError, match="loop.no_such_field"):
+        run_folder_config(_args(["eval", str(tmp_path), "--set", "loop.no_such_field=1"]), tmp_path)
