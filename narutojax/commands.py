@@ -224,7 +224,6 @@ def cmd_eval(args) -> int:
 
     import trimesh
 
-    from narutojax import config as C
     from narutojax import scenes, trajectories
     from narutojax.eval.evaluate import evaluate
     from narutojax.eval.report import markdown_table, write_metrics_json
