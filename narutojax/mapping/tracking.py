@@ -196,12 +196,12 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
             centroid = jnp.sum(jnp.where(usable[:, None], cam_points, 0.0), axis=0) / jnp.maximum(n_usable, 1)
             pivot = init_pose[:3, :3] @ centroid + init_pose[:3, 3]
         value_and_grad = jax.value_and_grad(loss_fn)
+        every_pixel = n == pool or cfg.objective == "surface"  # surface: one SDF query a pixel, so all pool pixels every iteration
 
         def body(i, carry):
             xi, rot_opt, trans_opt, best_xi, best_loss, first_loss = carry
             k_sel, k_render = jax.random.split(jax.random.fold_in(key, i))
-            every = n == pool or cfg.objective == "surface"  # one SDF query a pixel: all usable pixels, every iteration
-            idx = jnp.arange(pool) if every else jax.random.choice(k_sel, pool, (n,), replace=False, p=p)
+            idx = jnp.arange(pool) if every_pixel else jax.random.choice(k_sel, pool, (n,), replace=False, p=p)
             args = (params, k_render, init_pose, pivot, dirs_all[idx], frame.rgb[idx], depth_all[idx])
             if cfg.optimizer == "gauss_newton":
                 loss, step = gauss_newton(xi, *args)
