@@ -42,7 +42,7 @@ def errors_from_truth(cfg: C.Config, trackers: dict[str, C.Config], trajectory: 
     """Per-frame errors of each tracker config from the true pose. -> {name: (steps - 1, 3) array of
     (translation error m, rotation error deg, usable pixel share)}."""
     scene = scenes.load(cfg.scene.spec, cfg.scene)
-    sensor = Sensor(scene, cfg.camera)
+    sensor = Sensor(scene, cfg.camera, depth_noise=C.depth_noise(cfg))  # --set noise.depth_std applies, as in narutojax map
     poses = passive_poses(sensor, trajectory, steps)
     built: dict = {}
     rows: dict[str, list] = {name: [] for name in trackers}
@@ -57,7 +57,7 @@ def errors_from_truth(cfg: C.Config, trackers: dict[str, C.Config], trajectory: 
         for name, tracker in built.items():
             key = jax.random.PRNGKey(t)
             stencil = np.asarray(tracker.pixels(key))
-            rgb, depth = sensor.render_pixels(true, stencil)
+            rgb, depth = sensor.render_pixels(true, stencil, noise_seed=[cfg.loop.seed, t + 1, 1])  # passive._slam_pose's seed
             frame = tracker.frame_from(jnp.asarray(stencil), jnp.asarray(rgb), jnp.asarray(depth))
             pose, metrics = tracker.track(state.params, frame, jnp.asarray(true), key)
             pose = np.asarray(pose, np.float64)
