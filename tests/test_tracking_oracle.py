@@ -8,17 +8,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+from test_tracking import _pose
 
 from narutojax import config as C
 from narutojax import geometry
 from narutojax.mapping import tracking
-
-
-def _pose(rotvec, t):
-    out = np.eye(4)
-    out[:3, :3] = Rotation.from_rotvec(rotvec).as_matrix()
-    out[:3, 3] = t
-    return out
 
 # ----------------------------------------------------------------------------- oracle: a converged map
 
