@@ -52,7 +52,7 @@ def errors_from_truth(cfg: C.Config, trackers: dict[str, C.Config], trajectory: 
             return
         if not built:
             for name, tcfg in trackers.items():
-                built[name] = make_tracker(dataclasses.replace(tcfg.tracking, enabled=True), cfg.camera, mapper.field, cfg.camera.far)
+                built[name] = make_tracker(dataclasses.replace(tcfg.tracking, enabled=True, frontend="none", backend="map"), cfg.camera, mapper.field, cfg.camera.far)  # the map trackers alone
         true = poses[t + 1]
         for name, tracker in built.items():
             key = jax.random.PRNGKey(t)

@@ -229,6 +229,19 @@ class TrackingConfig:
     objective: str = "render"  # render (Co-SLAM: the rgb / depth / sdf-band / free-space losses of rays rendered through the map) or surface (ours: point-to-SDF, each usable pixel's measured point placed by the pose should sit on the map's zero level set, residual = its SDF in metres, Huber-weighted; one SDF query per pixel, every usable pool pixel each iteration)
     huber: float = 0.02  # objective=surface: Huber threshold of the point-to-SDF residual (metres); larger residuals are down-weighted by huber / |r|
     min_pixels: int = 64  # a frame with fewer usable pixels is not tracked (the prior pose is kept)
+    frontend: str = "icp"  # icp (ours: frame-to-frame projective point-to-plane ICP of a depth grid, mapping.odometry; depth alone does not walk off a good prior as the young map does) or none (Co-SLAM: the map tracker starts from the motion prior)
+    backend: str = "none"  # none (the front end's pose is the estimate) or map (Co-SLAM's tracker against the frozen map, iters iterations, from the front end's pose); Co-SLAM: frontend=none, backend=map
+    icp_stride: int = 2  # frontend=icp: the grid casts every icp_stride-th pixel of the mapper's camera both ways
+    icp_iters: int = 20  # frontend=icp: Gauss-Newton iterations per frame
+    icp_max_dist: float = 0.05  # frontend=icp: a point and the reference pixel it projects to are paired only within this (metres)
+    icp_huber: float = 0.01  # frontend=icp: Huber threshold of the point-to-plane residual (metres)
+    icp_residual_std: float = 0.02  # frontend=icp: the point-to-plane residual's std (metres) in the MAP step against the motion prior: larger than the depth noise, as the residuals are not independent (imperfect normals, grid association); 0.005 lets a plane's noise move the slides it does not fix
+    icp_prior_translation: float = 0.01  # frontend=icp: the motion prior's translation std per axis (metres); a direction the view does not constrain (the slide along a wall) keeps the prior
+    icp_prior_rotation_deg: float = 1.0  # frontend=icp: the motion prior's rotation std per axis (degrees)
+    icp_normal_radius: int = 1  # frontend=icp: the reference normals' central differences reach this many grid pixels
+    icp_smooth: int = 0  # frontend=icp: half width (grid pixels) of the edge-aware box filter on the reference points before their normals (0: none; 2 halves the normals' noise but bends them at creases: on the demo orbit 0.55 cm ATE after 150 noise-free frames against 0.17 cm without)
+    icp_max_bend_deg: float = 20.0  # frontend=icp: a reference pixel whose one-sided normals bend more than this from its central normal (a crease, a corner) is not paired
+    icp_min_matches: int = 200  # frontend=icp: with fewer pairs the prior is kept
     motion_prior: str = "command"  # initial pose: command (the commanded relative move composed onto the last estimate: odometry), velocity (Co-SLAM's constant velocity) or previous
 
 

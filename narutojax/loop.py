@@ -37,6 +37,7 @@ from narutojax import actuation
 from narutojax.config import Config, depth_noise, traced_values
 from narutojax.mapping.frame import Frame
 from narutojax.mapping.mapper import METRIC_KEYS, Mapper, MapperState, make_mapper
+from narutojax.mapping.odometry import OdometryReference
 from narutojax.mapping.tracking import make_tracker, motion_prior
 from narutojax.observation import HostSimulator, Simulator, gt_move_free, observe_frame, stratified_pixels
 from narutojax.planning.volumes import Volumes, make_volumes, target_uncertainty
@@ -55,6 +56,7 @@ class LoopState:
     key: jax.Array  # PRNG key
     step: jax.Array  # () int32 steps done
     gt_refusals: jax.Array  # () int32 moves the simulator refused (would have entered GT geometry)
+    odometry: OdometryReference  # tracking.frontend=icp: the last tracked frame's depth grid and estimated pose (else a 1 x 1 blank)
     knobs: dict  # {section: {field: () float32}} the config's traced fields (``loop_knobs``), constant through a run
 
 
@@ -139,6 +141,10 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
     tracking_on = config.tracking.enabled
     tracker = make_tracker(config.tracking, config.camera, mapper.field, config.camera.far) if tracking_on else None
     sim_side = tracking_on or config.noise.moves  # the true pose can differ from the agent's
+    odometry = tracker.odometry if tracker is not None else None
+
+    def blank_reference() -> OdometryReference:
+        return odometry.blank_reference() if odometry is not None else OdometryReference(depth=jnp.zeros((1, 1), jnp.float32), pose=jnp.eye(4, dtype=jnp.float32))
 
     def refresh_volumes(params, knobs) -> Volumes:
         return make_volumes(
@@ -172,6 +178,7 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
             key=k_loop,
             step=jnp.int32(1),
             gt_refusals=jnp.int32(0),
+            odometry=blank_reference(),
             knobs=knobs,
         )
         return state, metrics
@@ -193,20 +200,32 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
         return jax.eval_shape(init_from_frame, key, start_pose, frame, loop_knobs(config))[0]
 
     def track_step(state: LoopState, k_pix):
-        """The agent's pose for this step's frames: the prior, tracked against the frozen map (first step: known)."""
+        """The agent's pose for this step's frames: the prior, tracked (ICP from the last frame's depth
+        grid with frontend=icp, then against the frozen map); first step: known. -> (pose (4, 4),
+        tracking loss (), the OdometryReference for the next step)."""
         if not tracking_on:
-            return state.pose, jnp.zeros((), jnp.float32)
+            return state.pose, jnp.zeros((), jnp.float32), state.odometry
         k_tpix, k_tobs, k_track = jax.random.split(jax.random.fold_in(k_pix, 1), 3)
-        stencil = tracker.pixels(k_tpix)
-        cast = observe_frame(host, state.gt_pose, stencil, k_tobs, timer="track_sim")
-        tracked, metrics = tracker.track_fn(state.mapper.params, tracker.frame_from(stencil, cast.rgb, cast.depth), state.pose, k_track)
+        if tracker.casts_pool:
+            stencil = tracker.pixels(k_tpix)
+            cast = observe_frame(host, state.gt_pose, stencil, k_tobs, timer="track_sim")
+            frame = tracker.frame_from(stencil, cast.rgb, cast.depth)
+        else:
+            frame = tracker.blank_frame()
+        odometry_input = None
+        if odometry is not None:
+            grid = observe_frame(host, state.gt_pose, jnp.asarray(odometry.pixel_index), jax.random.fold_in(k_tobs, 3), timer="odometry_sim").depth
+            odometry_input = (grid.reshape(odometry.shape), state.odometry)
+        tracked, metrics = tracker.track_fn(state.mapper.params, frame, state.pose, k_track, odometry_input)
         first = state.step == 1  # the start pose is known
-        return jnp.where(first, state.pose, tracked), jnp.where(first, 0.0, metrics["loss"])
+        pose = jnp.where(first, state.pose, tracked)
+        reference = state.odometry if odometry is None else OdometryReference(depth=odometry_input[0], pose=pose)
+        return pose, jnp.where(first, 0.0, metrics["loss"]), reference
 
     def step(state: LoopState):
         key, k_pix, k_map, k_plan = jax.random.split(state.key, 4)
         t = state.step
-        pose, track_loss = track_step(state, k_pix)
+        pose, track_loss, reference = track_step(state, k_pix)
         # only keyframe and map-update steps use a frame: the others cast nothing (same keys either way)
         used = (t % cfg.keyframe_every == 0) | (t % cfg.map_every == 0)
         n_pix = mapper.n_pixels
@@ -253,6 +272,7 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
             key=key,
             step=t + 1,
             gt_refusals=state.gt_refusals + (~free).astype(jnp.int32),
+            odometry=reference,
             knobs=state.knobs,
         )
         record = StepRecord(

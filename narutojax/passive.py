@@ -32,6 +32,7 @@ from narutojax import config as config_module
 from narutojax.config import Config
 from narutojax.mapping.frame import MISS_DEPTH, Frame
 from narutojax.mapping.mapper import check_finite, make_mapper
+from narutojax.mapping.odometry import OdometryReference
 from narutojax.mapping.tracking import make_tracker, motion_prior
 from narutojax.observation import stratified_pixels
 from narutojax.provenance import code_fingerprint
@@ -93,9 +94,13 @@ def map_frames(config: Config, sensor, poses: np.ndarray, key, progress=None, on
     est, gt = np.array(poses, np.float32), np.array(poses, np.float32)
     track_seconds, track_usable, track_kept = [], [], []
     losses = []
+    odometry = tracker.odometry if tracker is not None else None
+    reference = None  # frontend=icp: the last frame's depth grid at its estimated pose
     for t in range(steps):
+        if t == 0 and odometry is not None:
+            reference = OdometryReference(depth=jnp.asarray(_odometry_grid(config, source, odometry, 0, gt[0], miss)), pose=jnp.asarray(est[0]))
         if t > 0 and (tracker is not None or config.noise.moves):
-            gt[t], est[t], seconds, track_metrics = _slam_pose(config, source, tracker, state.params, poses, gt, est, t, jax.random.fold_in(jax.random.fold_in(key, 7), t), miss)
+            gt[t], est[t], seconds, track_metrics, reference = _slam_pose(config, source, tracker, state.params, poses, gt, est, t, jax.random.fold_in(jax.random.fold_in(key, 7), t), miss, reference)
             if seconds is not None:
                 track_seconds.append(seconds)
                 track_usable.append(float(track_metrics["usable"]))
@@ -130,11 +135,18 @@ def map_frames(config: Config, sensor, poses: np.ndarray, key, progress=None, on
     return mapper, state, losses
 
 
-def _slam_pose(config: Config, source, tracker, params, commanded, gt, est, t: int, key, miss: float):
+def _odometry_grid(config: Config, source, odometry, t: int, pose, miss: float) -> np.ndarray:
+    """Frame t's depth grid for the ICP front end, cast at its true pose (4, 4). -> (h, w) float32."""
+    _, depth = source.pixels(t, pose, odometry.pixel_index, noise_seed=[config.loop.seed, t, 2], miss_depth=miss)
+    return np.asarray(depth, np.float32).reshape(odometry.shape)
+
+
+def _slam_pose(config: Config, source, tracker, params, commanded, gt, est, t: int, key, miss: float, reference=None):
     """Frame t's true pose (the commanded move executed with actuation noise from the last true pose,
     refused into GT geometry; a recorded frame's: the given one) and the agent's estimate (tracked
-    from the motion prior, or the prior). -> (gt (4, 4), est (4, 4), tracking seconds or None, the
-    tracker's metrics or None)."""
+    from the motion prior, or the prior). reference: frontend=icp, the last frame's
+    ``OdometryReference``. -> (gt (4, 4), est (4, 4), tracking seconds or None, the tracker's metrics
+    or None, the reference for the next frame)."""
     k_move, k_pix, k_track = jax.random.split(key, 3)
     if source.recorded:
         true_pose, target = gt[t], commanded[t]
@@ -146,14 +158,23 @@ def _slam_pose(config: Config, source, tracker, params, commanded, gt, est, t: i
     kind = config.tracking.motion_prior if tracker is not None else "command"
     prior = motion_prior(kind, jnp.asarray(est[t - 1]), jnp.asarray(est[max(t - 2, 0)]), jnp.asarray(commanded[t - 1]), jnp.asarray(target))
     if tracker is None:
-        return true_pose, np.asarray(prior), None, None
-    stencil = np.asarray(tracker.pixels(k_pix))
-    rgb, depth = source.pixels(t, true_pose, stencil, noise_seed=[config.loop.seed, t, 1], miss_depth=miss)
-    frame = tracker.frame_from(jnp.asarray(stencil), jnp.asarray(rgb), jnp.asarray(depth))
+        return true_pose, np.asarray(prior), None, None, reference
+    if tracker.casts_pool:
+        stencil = np.asarray(tracker.pixels(k_pix))
+        rgb, depth = source.pixels(t, true_pose, stencil, noise_seed=[config.loop.seed, t, 1], miss_depth=miss)
+        frame = tracker.frame_from(jnp.asarray(stencil), jnp.asarray(rgb), jnp.asarray(depth))
+    else:
+        frame = tracker.blank_frame()
+    odometry_input = None
+    if tracker.odometry is not None:
+        odometry_input = (jnp.asarray(_odometry_grid(config, source, tracker.odometry, t, true_pose, miss)), reference)
     start = time.perf_counter()
-    pose, metrics = tracker.track(params, frame, prior, k_track)
+    pose, metrics = tracker.track(params, frame, prior, k_track, odometry_input)
     pose = np.asarray(pose)
-    return true_pose, pose, time.perf_counter() - start, metrics
+    seconds = time.perf_counter() - start
+    if odometry_input is not None:
+        reference = OdometryReference(depth=odometry_input[0], pose=jnp.asarray(pose))
+    return true_pose, pose, seconds, metrics, reference
 
 
 def tracking_summary(config: Config, slam: dict) -> dict:

@@ -40,10 +40,13 @@ def module_timing(loop, state) -> dict:
     if loop.tracker is not None:  # one frame's tracking (iters iterations) on the final map, and its cast
         tframe = _tracking_frame(loop, state)
         track = loop.tracker.track
-        out["tracking_ms_per_frame"] = median_ms(lambda: jax.block_until_ready(track(state.mapper.params, tframe, state.pose, key)[0]), repeats=3)
-        cast = host.get("track_sim", [])
-        out["tracking_sim_ms_per_frame"] = 1e3 * float(np.median(cast)) if cast else math.nan
-        out["tracking_frames"] = len(cast)
+        odometry_input = _odometry_input(loop, state)
+        out["tracking_ms_per_frame"] = median_ms(lambda: jax.block_until_ready(track(state.mapper.params, tframe, state.pose, key, odometry_input)[0]), repeats=3)
+        cast, grid = host.get("track_sim", []), host.get("odometry_sim", [])
+        out["tracking_sim_ms_per_frame"] = 1e3 * float(np.median(cast)) if cast else math.nan  # the map tracker's pixels (backend=map)
+        if grid:  # frontend=icp: the depth grid cast each tracked step
+            out["odometry_sim_ms_per_frame"] = 1e3 * float(np.median(grid))
+        out["tracking_frames"] = max(len(cast), len(grid))
     out["volume_refresh_ms"] = median_ms(lambda: jax.block_until_ready(loop.refresh_volumes(state.mapper.params, state.knobs["mapping"]).sdf), repeats=3)
     planner_timing = getattr(loop.planner, "timing", None)
     if planner_timing is not None:
@@ -51,8 +54,19 @@ def module_timing(loop, state) -> dict:
     return out
 
 
+def _odometry_input(loop, state):
+    """frontend=icp: the final true pose's depth grid and the loop's last reference; else None."""
+    odometry = loop.tracker.odometry
+    if odometry is None:
+        return None
+    _, depth = loop.host.sensor.render_pixels(np.asarray(state.gt_pose), odometry.pixel_index, miss_depth=loop.host.miss_depth)
+    return jnp.asarray(np.asarray(depth, np.float32).reshape(odometry.shape)), state.odometry
+
+
 def _tracking_frame(loop, state):
     tracker = loop.tracker
+    if not tracker.casts_pool:
+        return tracker.blank_frame()
     stencil = np.asarray(tracker.pixels(jax.random.PRNGKey(2)))
     rgb, depth = loop.host.sensor.render_pixels(np.asarray(state.gt_pose), stencil, miss_depth=loop.host.miss_depth)
     return tracker.frame_from(jnp.asarray(stencil), jnp.asarray(rgb), jnp.asarray(depth))

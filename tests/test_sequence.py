@@ -212,7 +212,7 @@ def test_tracking_without_gt_starts_at_identity(recording, replica_dir, tmp_path
     out = tmp_path / "out"
     fx, fy, cx, cy = (recording["intrinsics"][k] for k in ("fx", "fy", "cx", "cy"))
     sets = ["camera.width=120", "camera.height=68", f"camera.fx={fx}", f"camera.fy={fy}", f"camera.cx={cx}", f"camera.cy={cy}", "camera.downsample=1",
-            "tracking.iters=3", "tracking.n_pixels=64", "tracking.pool_pixels=128"]
+            "tracking.frontend=none", "tracking.backend=map", "tracking.iters=3", "tracking.n_pixels=64", "tracking.pool_pixels=128"]
     args = ["map", "--sequence", str(no_gt), "--tracking", "--out", str(out), "--preset", "debug"]
     assert cli.main(args + [a for s in sets for a in ("--set", s)]) == 0
     est = trajectories.read_poses(out / "trajectory_est.txt")

@@ -14,6 +14,8 @@ from narutojax import config as C
 from narutojax import geometry
 from narutojax.mapping import tracking
 
+COSLAM = dataclasses.replace(C.TrackingConfig(), frontend="none", backend="map")  # the map tracker alone, as Co-SLAM's
+
 # ----------------------------------------------------------------------------- oracle: a converged map
 
 
@@ -66,7 +68,7 @@ def _track_errors(converged, iters, shift, angle_deg, cases, **overrides):
     (random directions; a list: one value per case); overrides: TrackingConfig fields.
     -> [(translation error m, rotation error deg, loss at the prior, loss)]."""
     mapper, params, sensor, camera, poses = converged
-    tracker = tracking.make_tracker(dataclasses.replace(C.TrackingConfig(), iters=iters, **overrides), camera, mapper.field, camera.far)
+    tracker = tracking.make_tracker(dataclasses.replace(COSLAM, iters=iters, **overrides), camera, mapper.field, camera.far)
     out = []
     shifts = shift if isinstance(shift, list) else [shift] * len(cases)
     angles = angle_deg if isinstance(angle_deg, list) else [angle_deg] * len(cases)
@@ -102,7 +104,7 @@ def test_gauss_newton_tracking_meets_the_oracle_thresholds(converged):
     # default 10 iterations (measured 0.7-1.4 mm, 0.015-0.024 deg), 3 cm / 2 deg within 1 cm / 0.5 deg
     # in 100 (0.4-1.9 mm over 4 cases; 2 of them here, for time). Adam, the default, does not (test above); Gauss-Newton is not the default
     # because on a young map it follows the map's errors (RESULTS, session 8)
-    for t_err, r_err, loss0, loss in _track_errors(converged, C.TrackingConfig().iters, 0.01, 0.5, range(4), optimizer="gauss_newton"):
+    for t_err, r_err, loss0, loss in _track_errors(converged, COSLAM.iters, 0.01, 0.5, range(4), optimizer="gauss_newton"):
         assert t_err < 0.003 and r_err < 0.2 and loss < loss0, (t_err, r_err)
     for t_err, r_err, _, _ in _track_errors(converged, 100, 0.03, 2.0, (0, 2), optimizer="gauss_newton"):  # cases 1, 3 measured too (1.8, 0.4 mm)
         assert t_err < 0.01 and r_err < 0.5, (t_err, r_err)
@@ -114,7 +116,7 @@ def test_pixels_the_map_does_not_explain_at_the_prior_are_left_out(converged):
     mapper, params, sensor, camera, poses = converged
     key = jax.random.PRNGKey(3)
     out = {}
-    trackers = {t: tracking.make_tracker(dataclasses.replace(C.TrackingConfig(), optimizer="gauss_newton", max_depth_residual=t), camera, mapper.field, camera.far) for t in (0.0, 0.1)}
+    trackers = {t: tracking.make_tracker(dataclasses.replace(COSLAM, optimizer="gauss_newton", max_depth_residual=t), camera, mapper.field, camera.far) for t in (0.0, 0.1)}
     for name, threshold in (("clean", 0.0), ("corrupt", 0.0), ("rejected", 0.1)):
         tracker = trackers[threshold]  # one compiled tracker per threshold
         stencil = tracker.pixels(key)
@@ -139,7 +141,7 @@ def test_pixels_on_surface_the_map_never_observed_are_left_out(converged):
     key = jax.random.PRNGKey(5)
     turned = poses[1].astype(np.float64).copy()
     turned[:3, :3] = turned[:3, :3] @ Rotation.from_rotvec([0.0, np.deg2rad(60.0), 0.0]).as_matrix()
-    tracker = tracking.make_tracker(dataclasses.replace(C.TrackingConfig(), iters=1, max_sigma2=1.0), camera, mapper.field, camera.far)
+    tracker = tracking.make_tracker(dataclasses.replace(COSLAM, iters=1, max_sigma2=1.0), camera, mapper.field, camera.far)
     stencil = tracker.pixels(key)
     rgb, depth = sensor.render_pixels(turned.astype(np.float32), np.asarray(stencil), miss_depth=-1.0)
     frame = tracker.frame_from(stencil, jnp.asarray(rgb), jnp.asarray(depth))
@@ -262,7 +264,7 @@ def test_surface_tracking_meets_the_oracle_thresholds(converged):
     # within 3 mm / 0.2 deg (measured 0.8-1.3 mm, 0.02-0.03 deg), and from 3 cm / 2 deg already within
     # the 100-iteration bar of 1 cm / 0.5 deg (the same 0.8-1.3 mm: both priors reach the map's minimum)
     cases = [0, 1, 2, 3, 0, 2]
-    errors = _track_errors(converged, C.TrackingConfig().iters, [0.01] * 4 + [0.03] * 2, [0.5] * 4 + [2.0] * 2, cases, objective="surface", optimizer="gauss_newton")
+    errors = _track_errors(converged, COSLAM.iters, [0.01] * 4 + [0.03] * 2, [0.5] * 4 + [2.0] * 2, cases, objective="surface", optimizer="gauss_newton")
     for t_err, r_err, loss0, loss in errors[:4]:
         assert t_err < 0.003 and r_err < 0.2 and loss < loss0, (t_err, r_err)
     for t_err, r_err, _, _ in errors[4:]:

@@ -59,19 +59,36 @@ from narutojax.config import CameraConfig, TrackingConfig
 from narutojax.mapping import losses
 from narutojax.mapping.field import Field
 from narutojax.mapping.frame import Frame, RayBatch, make_camera
+from narutojax.mapping.odometry import Odometry, make_odometry
 from narutojax.mapping.render import render_rays
 
 STENCIL = ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1))  # (du, dv) of a pixel's depth-edge stencil, centre first
 MOTION_PRIORS = ("command", "velocity", "previous")
 OBJECTIVES = ("render", "surface")
+FRONTENDS = ("none", "icp")
+BACKENDS = ("map", "none")
 METRIC_KEYS = ("loss_init", "loss", "usable", "tracked")
 
 
 def check_tracking(cfg: TrackingConfig, camera_cfg: CameraConfig) -> int:
     """Validate ``cfg`` for the camera; -> the border in downsampled pixels. ValueError names the field."""
-    for name in ("iters", "n_pixels", "pool_pixels", "edge_radius"):
+    if cfg.frontend not in FRONTENDS:
+        raise ValueError(f"config field tracking.frontend must be one of {', '.join(FRONTENDS)}, got {cfg.frontend!r}")
+    if cfg.backend not in BACKENDS:
+        raise ValueError(f"config field tracking.backend must be one of {', '.join(BACKENDS)}, got {cfg.backend!r}")
+    if cfg.frontend == "none" and cfg.backend == "none":
+        raise ValueError("config fields tracking.frontend and tracking.backend are both 'none': nothing would track (Co-SLAM: frontend=none, backend=map; ours: frontend=icp)")
+    for name in ("iters", "n_pixels", "pool_pixels", "edge_radius") + (("icp_stride", "icp_iters", "icp_min_matches") if cfg.frontend == "icp" else ()):
         if getattr(cfg, name) < 1:
             raise ValueError(f"config field tracking.{name} must be >= 1, got {getattr(cfg, name)}")
+    if cfg.frontend == "icp":
+        for name in ("icp_max_dist", "icp_huber", "icp_residual_std", "icp_prior_translation", "icp_prior_rotation_deg"):
+            value = getattr(cfg, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"config field tracking.{name} must be a finite number > 0, got {value!r}")
+        for name in ("icp_normal_radius", "icp_smooth"):
+            if getattr(cfg, name) < (1 if name == "icp_normal_radius" else 0):
+                raise ValueError(f"config field tracking.{name} must be >= {1 if name == 'icp_normal_radius' else 0}, got {getattr(cfg, name)}")
     if cfg.n_pixels > cfg.pool_pixels:
         raise ValueError(f"config field tracking.n_pixels ({cfg.n_pixels}) must be <= tracking.pool_pixels ({cfg.pool_pixels})")
     if cfg.optimizer not in ("adam", "gauss_newton"):
@@ -103,8 +120,15 @@ class Tracker:
     n_cast: int  # rays cast per tracked frame: 5 pool_pixels
     pixels: Callable  # (key) -> (n_cast,) int32 stencil pixel indices, pool-major: [centres, +u, -u, +v, -v]
     frame_from: Callable  # (pixel_index (n_cast,), rgb (n_cast, 3), depth (n_cast,)) -> Frame of pool_pixels (depth 0: left out)
-    track_fn: Callable  # (params, frame, init_pose, key) -> (pose, metrics)  [pure, not jitted]
+    track_fn: Callable  # (params, frame, init_pose, key, odometry=None) -> (pose, metrics)  [pure, not jitted]
     track: Callable  # the same, jitted
+    odometry: Odometry | None = None  # frontend=icp: the depth odometry (its grid pixels are cast with each tracked frame)
+    blank_frame: Callable | None = None  # () -> a Frame with no usable pixel (backend=none: the pool is not cast)
+
+    @property
+    def casts_pool(self) -> bool:
+        """Whether a tracked frame casts the map tracker's pixel pool (backend=map)."""
+        return self.cfg.backend == "map"
 
 
 def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, far: float) -> Tracker:
@@ -136,6 +160,10 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
             rgb=jnp.asarray(rgb, jnp.float32)[:pool],
             depth=jnp.where(ok, centre, 0.0),
         )
+
+    def blank_frame() -> Frame:
+        """The frame of a tracker that renders nothing (backend=none): no usable pixel, so no cast."""
+        return frame_from(jnp.zeros((len(STENCIL) * pool,), jnp.int32), jnp.zeros((len(STENCIL) * pool, 3), jnp.float32), jnp.zeros((len(STENCIL) * pool,), jnp.float32))
 
     def render_at(pose, params, key, dirs_cam, rgb, depth):
         origins, directions = geometry.rays_to_world(pose, dirs_cam)
@@ -175,9 +203,18 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
         longest = jnp.maximum(jnp.linalg.norm(delta[:3]), jnp.linalg.norm(delta[3:]))
         return r @ r, delta * jnp.minimum(1.0, cfg.gn_max_step / jnp.maximum(longest, 1e-12))
 
-    def track_fn(params, frame: Frame, init_pose, key):
+    odometry = make_odometry(cfg, camera) if cfg.frontend == "icp" else None
+
+    def track_fn(params, frame: Frame, init_pose, key, odometry_input=None):
+        """odometry_input (frontend=icp): (grid depth (h, w) of this frame, OdometryReference of the
+        previous one); the ICP pose from ``init_pose`` is where the map iterations (backend=map) start."""
         params = jax.lax.stop_gradient(params)
         init_pose = jnp.asarray(init_pose, jnp.float32)
+        odo_metrics = {}
+        if odometry is not None:
+            if odometry_input is None:
+                raise ValueError("track: tracking.frontend='icp' needs odometry_input=(grid depth, OdometryReference)")
+            init_pose, odo_metrics = odometry.track(init_pose, *odometry_input)
         usable = losses.valid_depth(frame.depth)
         uv = jnp.stack([frame.pixel_index % width, frame.pixel_index // width], axis=-1).astype(jnp.float32)
         dirs_all = geometry.pixel_directions(uv, camera.intrinsics)  # (pool, 3)
@@ -223,14 +260,22 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
 
         zero = jnp.zeros((6,), jnp.float32)
         carry = (zero, rot_tx.init(zero[:3]), trans_tx.init(zero[3:]), zero, jnp.float32(jnp.inf), jnp.float32(jnp.nan))
-        xi, _, _, best_xi, best_loss, first_loss = jax.lax.fori_loop(0, cfg.iters, body, carry)
+        xi, _, _, best_xi, best_loss, first_loss = jax.lax.fori_loop(0, cfg.iters if cfg.backend == "map" else 0, body, carry)
         chosen = best_xi if cfg.keep_best else xi
         tracked = n_usable >= cfg.min_pixels
+        if cfg.backend == "none":  # the front end's pose alone
+            best_loss, tracked = jnp.float32(0.0), jnp.bool_(False)
         pose = jnp.where(tracked, orthonormal(geometry.tangent_update(init_pose, chosen, pivot)), init_pose)
         metrics = {"loss_init": first_loss, "loss": best_loss, "usable": n_usable.astype(jnp.float32) / pool, "tracked": tracked}
+        if odometry is not None:
+            metrics["tracked"] = tracked | odo_metrics["odometry_ok"]
+            metrics.update(odo_metrics)
         return pose, metrics
 
-    return Tracker(cfg=cfg, field=field, far=far, n_cast=len(STENCIL) * pool, pixels=pixels, frame_from=frame_from, track_fn=track_fn, track=jax.jit(track_fn))
+    return Tracker(
+        cfg=cfg, field=field, far=far, n_cast=len(STENCIL) * pool, pixels=pixels, frame_from=frame_from, track_fn=track_fn, track=jax.jit(track_fn), odometry=odometry,
+        blank_frame=blank_frame,
+    )
 
 
 def tracking_loss(cfg: TrackingConfig, truncation, rendered, rgb, depth) -> jax.Array:

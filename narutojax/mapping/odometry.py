@@ -1,0 +1,208 @@
+"""Depth odometry: frame-to-frame projective point-to-plane ICP (ours; the tracker's ``icp`` front end).
+
+Each tracked frame casts a regular grid of depth pixels (every ``icp_stride``-th pixel of the mapper's
+camera, both ways). Its camera-frame points are aligned to the previous frame's grid (the reference,
+at the previous frame's estimated pose) as KinectFusion aligns a frame to its model (Newcombe et al.
+2011): projective association (a point is paired with the reference pixel it projects to), the
+point-to-plane residual n . (T p - v) (Chen and Medioni 1992) with the reference's normal n from
+central differences, pairs farther apart than ``icp_max_dist`` or on a depth edge dropped, a Huber
+weight (``icp_huber``), and ``icp_iters`` Gauss-Newton steps in the pose's tangent space
+(``geometry.tangent_update``). The step is degeneracy-aware (``tracking.well_constrained_solve``,
+``icp_degenerate``): a view of a wall and the floor fixes neither the slide along both, and there the
+step keeps the motion prior instead of fitting noise. Depth alone never walks off an exact prior, as
+the young neural map does (docs/RESULTS.md, session 11), so the map tracker can refine from here or
+be left out (``tracking.iters = 0``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from narutojax import geometry
+from narutojax.mapping.frame import CameraModel
+
+
+@struct.dataclass
+class OdometryReference:
+    """The previous frame as the odometry aligns to it: depth: (h, w) its grid depths (0 or negative:
+    no return), pose: (4, 4) its estimated camera-to-world pose."""
+
+    depth: jax.Array
+    pose: jax.Array
+
+
+def odometry_grid(camera: CameraModel, stride: int) -> tuple[np.ndarray, tuple[int, int]]:
+    """The grid of pixels an odometry frame casts: every ``stride``-th pixel both ways, starting at
+    stride // 2. -> (pixel indices (h * w,) int32 row-major, (h, w))."""
+    if stride < 1:
+        raise ValueError(f"config field tracking.icp_stride must be >= 1, got {stride}")
+    us = np.arange(stride // 2, camera.width, stride)
+    vs = np.arange(stride // 2, camera.height, stride)
+    if len(us) < 3 or len(vs) < 3:
+        raise ValueError(f"config field tracking.icp_stride={stride} leaves a grid of {len(us)} x {len(vs)} pixels of the {camera.width} x {camera.height} image (at least 3 x 3)")
+    return (vs[:, None] * camera.width + us[None, :]).reshape(-1).astype(np.int32), (len(vs), len(us))
+
+
+def smooth_points(points, depth, half_width: int, edge_jump: float):
+    """Edge-aware box filter of a vertex map: each valid pixel's point becomes the mean of the points in
+    its (2 half_width + 1)^2 window whose depth is within ``edge_jump`` of its own (a surface is not
+    averaged with the one behind it; the mean of points on a plane stays on it, so its normals do too).
+    points: (h, w, 3), depth: (h, w) (0: not valid) -> (h, w, 3)."""
+    if half_width <= 0:
+        return points
+    h, w = depth.shape
+    k = half_width
+    pad_d = jnp.pad(depth, k)
+    pad_p = jnp.pad(points, ((k, k), (k, k), (0, 0)))
+    total, count = jnp.zeros_like(points), jnp.zeros_like(depth)
+    for dv in range(-k, k + 1):
+        for du in range(-k, k + 1):
+            other = pad_d[k + dv : k + dv + h, k + du : k + du + w]
+            near = (other > 0) & (jnp.abs(other - depth) <= edge_jump)
+            total = total + jnp.where(near[..., None], pad_p[k + dv : k + dv + h, k + du : k + du + w], 0.0)
+            count = count + near
+    return jnp.where((depth > 0)[..., None], total / jnp.maximum(count, 1)[..., None], 0.0)
+
+
+def vertex_normal_map(depth, dirs, radius: int, edge_jump: float, smooth: int = 0, max_bend_deg: float = 180.0):
+    """Camera-frame points and normals of a depth grid.
+
+    depth: (h, w) z-depths (<= 0 or non-finite: no return), dirs: (h, w, 3) the pixels' directions
+    (z = 1); radius: the central differences' half width in grid pixels; edge_jump: metres; smooth:
+    the half width of the edge-aware box filter (``smooth_points``) applied first (0: none; a depth
+    noise of sigma turns the normals of a 2-pixel difference by about sigma / baseline); max_bend_deg:
+    a pixel whose four one-sided normals (each from two neighbours) differ from the central one by more
+    than this lies on a crease or corner and is not ok (180: no test).
+    -> points (h, w, 3) (of the unsmoothed depth), normals (h, w, 3) unit, facing the camera, ok (h, w)
+    bool: the pixel and its 4 neighbours ``radius`` away have a return, none differs from it by more than
+    ``edge_jump``, and it is not on a crease."""
+    h, w = depth.shape
+    max_bend_cos = float(np.cos(np.radians(max_bend_deg))) - 1e-6
+    valid = jnp.isfinite(depth) & (depth > 0)
+    d = jnp.where(valid, depth, 0.0)
+    raw_points = dirs * d[..., None]
+    points = smooth_points(raw_points, d, smooth, edge_jump)
+    r = radius
+    pad_p = jnp.pad(points, ((r, r), (r, r), (0, 0)))
+    pad_d = jnp.pad(d, r)
+
+    def shifted(du, dv):
+        return pad_p[r + dv : r + dv + h, r + du : r + du + w], pad_d[r + dv : r + dv + h, r + du : r + du + w]
+
+    (right, d_r), (left, d_l), (down, d_d), (up, d_u) = shifted(r, 0), shifted(-r, 0), shifted(0, r), shifted(0, -r)
+    def unit_facing(n):
+        length = jnp.linalg.norm(n, axis=-1, keepdims=True)
+        n = n / jnp.maximum(length, 1e-12)
+        return jnp.where(jnp.sum(n * points, axis=-1, keepdims=True) > 0, -n, n), length[..., 0] > 0
+
+    normal, nonzero = unit_facing(jnp.cross(right - left, down - up))
+    # a crease (wall meets floor) bends the one-sided normals apart; its blended central normal is no plane's
+    flat = nonzero
+    for a, b in ((right, down), (down, left), (left, up), (up, right)):
+        side, side_nonzero = unit_facing(jnp.cross(a - points, b - points))
+        flat = flat & side_nonzero & (jnp.sum(side * normal, axis=-1) >= max_bend_cos)
+    near = [jnp.abs(n - d) <= edge_jump for n in (d_r, d_l, d_d, d_u)]
+    ok = valid & (d_r > 0) & (d_l > 0) & (d_d > 0) & (d_u > 0) & near[0] & near[1] & near[2] & near[3] & flat
+    return raw_points, normal, ok
+
+
+def point_to_plane_system(rel, src_points, src_valid, ref_points, ref_normals, ref_ok, grid_intrinsics, max_dist: float, huber: float):
+    """One Gauss-Newton linearisation of the projective point-to-plane objective.
+
+    rel: (4, 4) the source camera in the reference camera's frame; src_points: (P, 3) source
+    camera-frame points, src_valid: (P,) bool; ref_*: the reference's ``vertex_normal_map``;
+    grid_intrinsics: (fx, fy, cx, cy) that project a camera-frame point to grid (column, row).
+    Residual r_i = n . (R p_i + t - v) of each source point paired with the reference pixel it projects
+    to, its Jacobian with respect to xi = (omega, v) of ``geometry.tangent_update`` (rel R Exp(omega),
+    t + v): (p x R^T n, n).
+    -> (hess (6, 6), grad (6,), cost (), n_matched () int32): hess = J^T W J, grad = J^T W r, with W the
+    Huber weights (1 within ``huber`` metres, huber / |r| beyond); cost = sum W r^2."""
+    h, w = ref_ok.shape
+    fx, fy, cx, cy = grid_intrinsics
+    rot, trans = rel[:3, :3], rel[:3, 3]
+    q = src_points @ rot.T + trans[None, :]
+    z = jnp.where(q[:, 2] > 1e-3, q[:, 2], 1.0)
+    col = jnp.round(fx * q[:, 0] / z + cx).astype(jnp.int32)
+    row = jnp.round(fy * q[:, 1] / z + cy).astype(jnp.int32)
+    inside = (q[:, 2] > 1e-3) & (col >= 0) & (col < w) & (row >= 0) & (row < h)
+    col, row = jnp.clip(col, 0, w - 1), jnp.clip(row, 0, h - 1)
+    v, n = ref_points[row, col], ref_normals[row, col]
+    matched = src_valid & inside & ref_ok[row, col] & (jnp.linalg.norm(q - v, axis=-1) <= max_dist)
+    r = jnp.where(matched, jnp.sum(n * (q - v), axis=-1), 0.0)
+    weight = jnp.where(matched, jnp.where(jnp.abs(r) <= huber, 1.0, huber / jnp.maximum(jnp.abs(r), 1e-12)), 0.0)
+    jac = jnp.concatenate([jnp.cross(src_points, n @ rot), n], axis=-1)  # (P, 6); n @ rot = R^T n row-wise
+    wj = jac * weight[:, None]
+    return wj.T @ jac, wj.T @ r, jnp.sum(weight * r * r), jnp.sum(matched).astype(jnp.int32)
+
+
+@dataclass(frozen=True)
+class Odometry:
+    """Pure depth-odometry functions of one camera and tracking config (see ``make_odometry``)."""
+
+    pixel_index: np.ndarray  # (h * w,) int32 the grid pixels a frame casts
+    shape: tuple[int, int]  # (h, w)
+    dirs: jax.Array  # (h, w, 3) the grid pixels' camera-frame directions (z = 1)
+    align: Callable  # (rel0 (4, 4), depth (h, w), reference depth (h, w)) -> (rel (4, 4), metrics)
+    track: Callable  # (prior (4, 4), depth (h, w), OdometryReference) -> (pose (4, 4), metrics)
+
+    def blank_reference(self) -> OdometryReference:
+        """A reference with no returns (the first frame's pose is known, so it is never aligned to)."""
+        return OdometryReference(depth=jnp.zeros(self.shape, jnp.float32), pose=jnp.eye(4, dtype=jnp.float32))
+
+
+def make_odometry(cfg, camera: CameraModel) -> Odometry:
+    """The ICP odometry of ``cfg`` (a ``TrackingConfig``: icp_stride, icp_iters, icp_max_dist, icp_huber,
+    icp_residual_std, icp_prior_translation, icp_prior_rotation_deg,
+    icp_normal_radius, icp_smooth, icp_max_bend_deg, edge_jump, icp_min_matches) on the mapper's ``camera``.
+
+    metrics: "matched" () share of the grid paired in the last iteration, "rms" () metres, the
+    weighted residual, "odometry_ok" () bool (at least ``icp_min_matches`` pairs: else the prior is kept)."""
+    from narutojax.mapping.tracking import orthonormal
+
+    pixel_index, shape = odometry_grid(camera, cfg.icp_stride)
+    h, w = shape
+    uv = np.stack([pixel_index % camera.width, pixel_index // camera.width], axis=-1)
+    dirs = geometry.pixel_directions(uv, camera.intrinsics).reshape(h, w, 3)
+    fx, fy, cx, cy = camera.intrinsics
+    s, off = float(cfg.icp_stride), float(cfg.icp_stride // 2)
+    grid_intrinsics = (fx / s, fy / s, (cx - off) / s, (cy - off) / s)
+
+    def align(rel0, depth, ref_depth):
+        src_valid = (jnp.isfinite(depth) & (depth > 0)).reshape(-1)
+        src_points = (dirs * jnp.where(src_valid.reshape(h, w), depth, 0.0)[..., None]).reshape(-1, 3)
+        ref_points, ref_normals, ref_ok = vertex_normal_map(ref_depth, dirs, cfg.icp_normal_radius, cfg.edge_jump, cfg.icp_smooth, cfg.icp_max_bend_deg)
+
+        def system(rel):
+            return point_to_plane_system(rel, src_points, src_valid, ref_points, ref_normals, ref_ok, grid_intrinsics, cfg.icp_max_dist, cfg.icp_huber)
+
+        # the motion prior as a Gaussian on the correction (a MAP step): a direction the view does not
+        # constrain (the slide along a wall) keeps the prior, the others follow the depth
+        prior_info = jnp.asarray([1.0 / np.radians(cfg.icp_prior_rotation_deg) ** 2] * 3 + [1.0 / cfg.icp_prior_translation**2] * 3, jnp.float32)
+        data_info = 1.0 / cfg.icp_residual_std**2
+
+        def body(_, carry):
+            rel, offset = carry
+            hess, grad, _, n_matched = system(rel)
+            delta = -jnp.linalg.solve(data_info * hess + jnp.diag(prior_info), data_info * grad + prior_info * offset)
+            ok = (n_matched >= cfg.icp_min_matches) & jnp.all(jnp.isfinite(delta))
+            delta = jnp.where(ok, delta, 0.0)
+            return geometry.tangent_update(rel, delta), offset + delta
+
+        rel, _ = jax.lax.fori_loop(0, cfg.icp_iters, body, (jnp.asarray(rel0, jnp.float32), jnp.zeros((6,), jnp.float32)))
+        rel = orthonormal(rel)
+        _, _, cost, n_matched = system(rel)
+        ok = n_matched >= cfg.icp_min_matches
+        metrics = {"matched": n_matched.astype(jnp.float32) / (h * w), "rms": jnp.sqrt(cost / jnp.maximum(n_matched, 1)), "odometry_ok": ok}
+        return jnp.where(ok, rel, rel0), metrics
+
+    def track(prior, depth, reference: OdometryReference):
+        rel, metrics = align(geometry.pose_inverse(reference.pose) @ prior, depth, reference.depth)
+        return orthonormal(reference.pose @ rel), metrics
+
+    return Odometry(pixel_index=pixel_index, shape=shape, dirs=dirs, align=align, track=track)
