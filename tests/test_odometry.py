@@ -86,7 +86,8 @@ def test_vertex_normal_map_matches_a_per_pixel_loop():
                 np.testing.assert_allclose(points[i, j], p(i, j), atol=1e-6)
 
 
-def test_point_to_plane_system_matches_a_brute_force_linearisation():
+@pytest.mark.parametrize("interpolate", [False, True])
+def test_point_to_plane_system_matches_a_brute_force_linearisation(interpolate):
     rng = np.random.default_rng(1)
     index, shape = odometry_grid(CAMERA, 2)
     odo = make_odometry(_cfg(icp_stride=2), CAMERA)
@@ -99,15 +100,26 @@ def test_point_to_plane_system_matches_a_brute_force_linearisation():
     fx, fy, cx, cy = CAMERA.intrinsics
     gi = (fx / 2, fy / 2, (cx - 1) / 2, (cy - 1) / 2)
     max_dist, huber = 0.08, 0.004
-    hess, grad, cost, n = point_to_plane_system(jnp.asarray(rel, jnp.float32), jnp.asarray(src, jnp.float32), jnp.asarray(valid), ref_points, ref_normals, ref_ok, gi, max_dist, huber)
+    hess, grad, cost, n = point_to_plane_system(jnp.asarray(rel, jnp.float32), jnp.asarray(src, jnp.float32), jnp.asarray(valid), ref_points, ref_normals, ref_ok, gi, max_dist, huber, interpolate)
     P, N, ok = (np.asarray(a, np.float64) for a in (ref_points, ref_normals, ref_ok))
     H_ref, g_ref, cost_ref, n_ref = np.zeros((6, 6)), np.zeros(6), 0.0, 0
     for p, is_valid in zip(src, valid):
         q = rel[:3, :3] @ p + rel[:3, 3]
-        col, row = int(np.round(gi[0] * q[0] / q[2] + gi[2])), int(np.round(gi[1] * q[1] / q[2] + gi[3]))
-        if not (is_valid and q[2] > 1e-3 and 0 <= col < shape[1] and 0 <= row < shape[0] and ok[row, col]):
-            continue
-        v, nrm = P[row, col], N[row, col]
+        x, y = gi[0] * q[0] / q[2] + gi[2], gi[1] * q[1] / q[2] + gi[3]
+        if interpolate:  # bilinear between the 4 pixels around the projection, all usable
+            col, row = int(np.floor(x)), int(np.floor(y))
+            if not (is_valid and q[2] > 1e-3 and 0 <= col < shape[1] - 1 and 0 <= row < shape[0] - 1 and ok[row : row + 2, col : col + 2].all()):
+                continue
+            fu, fv = x - col, y - row
+            weights = {(0, 0): (1 - fu) * (1 - fv), (0, 1): fu * (1 - fv), (1, 0): (1 - fu) * fv, (1, 1): fu * fv}
+            v = sum(wt * P[row + a, col + b] for (a, b), wt in weights.items())
+            nrm = sum(wt * N[row + a, col + b] for (a, b), wt in weights.items())
+            nrm = nrm / np.linalg.norm(nrm)
+        else:
+            col, row = int(np.round(x)), int(np.round(y))
+            if not (is_valid and q[2] > 1e-3 and 0 <= col < shape[1] and 0 <= row < shape[0] and ok[row, col]):
+                continue
+            v, nrm = P[row, col], N[row, col]
         if np.linalg.norm(q - v) > max_dist:
             continue
 
@@ -122,7 +134,7 @@ def test_point_to_plane_system_matches_a_brute_force_linearisation():
         g_ref += weight * jac * r
         cost_ref += weight * r * r
         n_ref += 1
-    assert int(n) == n_ref > 60
+    assert int(n) == n_ref > 40
     np.testing.assert_allclose(np.asarray(hess), H_ref, rtol=2e-3, atol=2e-3 * np.abs(H_ref).max())
     np.testing.assert_allclose(np.asarray(grad), g_ref, rtol=2e-3, atol=2e-3 * np.abs(g_ref).max())
     assert float(cost) == pytest.approx(cost_ref, rel=2e-3)

@@ -112,7 +112,7 @@ def vertex_normal_map(depth, dirs, radius: int, edge_jump: float, smooth: int = 
     return raw_points, normal, ok
 
 
-def point_to_plane_system(rel, src_points, src_valid, ref_points, ref_normals, ref_ok, grid_intrinsics, max_dist: float, huber: float):
+def point_to_plane_system(rel, src_points, src_valid, ref_points, ref_normals, ref_ok, grid_intrinsics, max_dist: float, huber: float, interpolate: bool = False):
     """One Gauss-Newton linearisation of the projective point-to-plane objective.
 
     rel: (4, 4) the source camera in the reference camera's frame; src_points: (P, 3) source
@@ -128,12 +128,24 @@ def point_to_plane_system(rel, src_points, src_valid, ref_points, ref_normals, r
     rot, trans = rel[:3, :3], rel[:3, 3]
     q = src_points @ rot.T + trans[None, :]
     z = jnp.where(q[:, 2] > 1e-3, q[:, 2], 1.0)
-    col = jnp.round(fx * q[:, 0] / z + cx).astype(jnp.int32)
-    row = jnp.round(fy * q[:, 1] / z + cy).astype(jnp.int32)
-    inside = (q[:, 2] > 1e-3) & (col >= 0) & (col < w) & (row >= 0) & (row < h)
-    col, row = jnp.clip(col, 0, w - 1), jnp.clip(row, 0, h - 1)
-    v, n = ref_points[row, col], ref_normals[row, col]
-    matched = src_valid & inside & ref_ok[row, col] & (jnp.linalg.norm(q - v, axis=-1) <= max_dist)
+    x, y = fx * q[:, 0] / z + cx, fy * q[:, 1] / z + cy
+    if interpolate:  # the reference point and normal at the projection itself: on a plane the pair then differs only by noise
+        col, row = jnp.floor(x).astype(jnp.int32), jnp.floor(y).astype(jnp.int32)
+        inside = (q[:, 2] > 1e-3) & (col >= 0) & (col < w - 1) & (row >= 0) & (row < h - 1)
+        col, row = jnp.clip(col, 0, w - 2), jnp.clip(row, 0, h - 2)
+        fu, fv = (x - col)[:, None], (y - row)[:, None]
+        corners = ((row, col, (1 - fu) * (1 - fv)), (row, col + 1, fu * (1 - fv)), (row + 1, col, (1 - fu) * fv), (row + 1, col + 1, fu * fv))
+        v = sum(wt * ref_points[i, j] for i, j, wt in corners)
+        n = sum(wt * ref_normals[i, j] for i, j, wt in corners)
+        n = n / jnp.maximum(jnp.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
+        usable = ref_ok[row, col] & ref_ok[row, col + 1] & ref_ok[row + 1, col] & ref_ok[row + 1, col + 1]
+    else:
+        col, row = jnp.round(x).astype(jnp.int32), jnp.round(y).astype(jnp.int32)
+        inside = (q[:, 2] > 1e-3) & (col >= 0) & (col < w) & (row >= 0) & (row < h)
+        col, row = jnp.clip(col, 0, w - 1), jnp.clip(row, 0, h - 1)
+        v, n = ref_points[row, col], ref_normals[row, col]
+        usable = ref_ok[row, col]
+    matched = src_valid & inside & usable & (jnp.linalg.norm(q - v, axis=-1) <= max_dist)
     r = jnp.where(matched, jnp.sum(n * (q - v), axis=-1), 0.0)
     weight = jnp.where(matched, jnp.where(jnp.abs(r) <= huber, 1.0, huber / jnp.maximum(jnp.abs(r), 1e-12)), 0.0)
     jac = jnp.concatenate([jnp.cross(src_points, n @ rot), n], axis=-1)  # (P, 6); n @ rot = R^T n row-wise
@@ -179,7 +191,7 @@ def make_odometry(cfg, camera: CameraModel) -> Odometry:
         ref_points, ref_normals, ref_ok = vertex_normal_map(ref_depth, dirs, cfg.icp_normal_radius, cfg.edge_jump, cfg.icp_smooth, cfg.icp_max_bend_deg)
 
         def system(rel):
-            return point_to_plane_system(rel, src_points, src_valid, ref_points, ref_normals, ref_ok, grid_intrinsics, cfg.icp_max_dist, cfg.icp_huber)
+            return point_to_plane_system(rel, src_points, src_valid, ref_points, ref_normals, ref_ok, grid_intrinsics, cfg.icp_max_dist, cfg.icp_huber, cfg.icp_interpolate)
 
         # the motion prior as a Gaussian on the correction (a MAP step): a direction the view does not
         # constrain (the slide along a wall) keeps the prior, the others follow the depth
