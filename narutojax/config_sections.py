@@ -239,7 +239,8 @@ class TrackingConfig:
     icp_prior_translation: float = 0.01  # frontend=icp: the motion prior's translation std per axis (metres); a direction the view does not constrain (the slide along a wall) keeps the prior
     icp_prior_rotation_deg: float = 1.0  # frontend=icp: the motion prior's rotation std per axis (degrees)
     icp_normal_radius: int = 1  # frontend=icp: the reference normals' central differences reach this many grid pixels
-    icp_smooth: int = 2  # frontend=icp: half width (grid pixels) of the edge-aware box filter on the reference points before their normals (0: none). Demo orbit, 150 frames, interpolated pairs: with moves noisy by 5 mm / 0.5 deg and 5 mm depth noise ATE 3.99 cm against 10.17 cm without; noise-free 0.51 cm against 0.14 cm (it bends the normals at creases)
+    icp_smooth: int = 2  # frontend=icp: half width (grid pixels) of the edge-aware box filter on the reference points whose normals replace the raw ones where depth noise bends those (0: raw normals only). Demo orbit, 150 frames, moves noisy by 5 mm / 0.5 deg and 5 mm depth noise: ATE 4.9 cm against 10.2 cm with raw normals only
+    icp_smooth_bend_deg: float = 10.0  # frontend=icp: a smoothed normal is used only where its one-sided normals bend less than this (smoothing rounds creases); noise-free demo orbit, 150 frames: ATE 0.31 cm at 10 deg, 0.46 cm at 20 deg, 0.14 cm with raw normals only
     icp_max_bend_deg: float = 20.0  # frontend=icp: a reference pixel whose one-sided normals bend more than this from its central normal (a crease, a corner) is not paired
     icp_interpolate: bool = True  # frontend=icp: pair a point with the reference point and normal interpolated (bilinear) at its projection, all 4 pixels usable; False: the nearest pixel's (KinectFusion)
     icp_min_matches: int = 200  # frontend=icp: with fewer pairs the prior is kept

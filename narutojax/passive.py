@@ -103,7 +103,7 @@ def map_frames(config: Config, sensor, poses: np.ndarray, key, progress=None, on
             gt[t], est[t], seconds, track_metrics, reference = _slam_pose(config, source, tracker, state.params, poses, gt, est, t, jax.random.fold_in(jax.random.fold_in(key, 7), t), miss, reference)
             if seconds is not None:
                 track_seconds.append(seconds)
-                track_usable.append(float(track_metrics["usable"]))
+                track_usable.append(float(track_metrics["usable"] if tracker.casts_pool else track_metrics["matched"]))  # backend=none: the ICP pairs' share
                 track_kept.append(not bool(track_metrics["tracked"]))
         if not (t == 0 or t % cfg.keyframe_every == 0 or t % cfg.map_every == 0):  # a frame nobody uses is not cast
             if on_frame is not None:

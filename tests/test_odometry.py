@@ -11,7 +11,7 @@ from scipy.spatial.transform import Rotation
 from narutojax import config as C
 from narutojax import geometry
 from narutojax.mapping.frame import CameraModel
-from narutojax.mapping.odometry import OdometryReference, make_odometry, odometry_grid, point_to_plane_system, vertex_normal_map
+from narutojax.mapping.odometry import OdometryReference, make_odometry, odometry_grid, point_to_plane_system, smooth_points, vertex_normal_map
 
 CAMERA = CameraModel(64, 48, (40.0, 40.0, 31.5, 23.5))
 ROOM = (np.array([0.0, 0.0, 0.0]), np.array([4.0, 3.0, 2.5]))
@@ -84,6 +84,23 @@ def test_vertex_normal_map_matches_a_per_pixel_loop():
                 n = -n if n @ p(i, j) > 0 else n
                 np.testing.assert_allclose(normals[i, j], n, atol=1e-5)
                 np.testing.assert_allclose(points[i, j], p(i, j), atol=1e-6)
+
+
+def test_smooth_points_matches_a_per_pixel_loop():
+    rng = np.random.default_rng(2)
+    h, w, k, jump = 7, 9, 2, 0.1
+    depth = 2.0 + 0.02 * rng.normal(size=(h, w))
+    depth[:, 5:] += 0.4  # another surface: never averaged with the first
+    depth[3, 3] = 0.0
+    points = rng.normal(size=(h, w, 3))
+    got = np.asarray(smooth_points(jnp.asarray(points, jnp.float32), jnp.asarray(depth, jnp.float32), k, jump))
+    for i in range(h):
+        for j in range(w):
+            if depth[i, j] <= 0:
+                assert np.all(got[i, j] == 0)
+                continue
+            window = [(a, b) for a in range(i - k, i + k + 1) for b in range(j - k, j + k + 1) if 0 <= a < h and 0 <= b < w and depth[a, b] > 0 and abs(depth[a, b] - depth[i, j]) <= jump]
+            np.testing.assert_allclose(got[i, j], np.mean([points[a, b] for a, b in window], axis=0), atol=1e-5)
 
 
 @pytest.mark.parametrize("interpolate", [False, True])

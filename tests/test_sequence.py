@@ -39,7 +39,11 @@ def _u8(rgb):
 
 @pytest.fixture(scope="module")
 def tum_dir(recording, tmp_path_factory):
-    root = tmp_path_factory.mktemp("tum")
+    return _write_tum(tmp_path_factory.mktemp("tum"), recording)
+
+
+def _write_tum(root, recording):
+    """A TUM RGB-D folder of ``recording``'s frames. -> (root, timestamps)."""
     (root / "rgb").mkdir()
     (root / "depth").mkdir()
     stamps = 1305031102.0 + np.arange(N_FRAMES) / 30.0
@@ -60,7 +64,11 @@ def tum_dir(recording, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def replica_dir(recording, tmp_path_factory):
-    root = tmp_path_factory.mktemp("replica")
+    return _write_replica(tmp_path_factory.mktemp("replica"), recording)
+
+
+def _write_replica(root, recording):
+    """A NICE-SLAM Replica frames folder of ``recording``'s frames. -> root."""
     (root / "results").mkdir()
     for t in range(N_FRAMES):
         Image.fromarray(_u8(recording["rgb"][t])).save(root / "results" / f"frame{t:06d}.jpg", quality=95)
@@ -203,24 +211,45 @@ def test_missing_files_and_fields_get_clear_errors(tum_dir, replica_dir, tmp_pat
         sequences.read_sequence(tmp_path, CameraConfig())
 
 
-def test_tracking_without_gt_starts_at_identity(recording, replica_dir, tmp_path):
+def _walk(recording):
+    """6 frames of the debug scene, 3 cm and 2 deg apart, from the bound's centre toward a floor corner
+    (a view with walls and floor: every direction of the pose is fixed by depth)."""
+    cfg = C.debug()
+    scene = scenes.load(cfg.scene.spec, cfg.scene)
+    sensor = Sensor(scene, cfg.camera)
+    bound = np.asarray(scene.bound)
+    start = np.asarray(geometry.look_at(bound.mean(axis=1), bound[:, 0] + 0.2), np.float64)
+    step = np.eye(4)
+    step[:3, :3] = Rotation.from_rotvec([0.0, np.radians(2.0), 0.0]).as_matrix()
+    step[:3, 3] = [0.02, 0.0, 0.02]
+    poses = [start]
+    for _ in range(N_FRAMES - 1):
+        poses.append(poses[-1] @ step)
+    frames = [sensor.render(pose) for pose in poses]
+    sensor.close()
+    return dict(recording, poses=np.stack(poses), rgb=[f[0] for f in frames], depth=[f[1] for f in frames])
+
+
+def test_tracking_without_gt_starts_at_identity_and_follows_the_walk(recording, tmp_path):
+    # the default tracker: ICP of each frame's depth grid to the previous one, from Co-SLAM's constant-velocity prior
     from narutojax import cli, trajectories
 
-    no_gt = tmp_path / "no_gt"
-    shutil.copytree(replica_dir, no_gt)
+    walk = _walk(recording)
+    no_gt = _write_replica(tmp_path / "no_gt", walk) if (tmp_path / "no_gt").mkdir() is None else None
     (no_gt / "traj.txt").unlink()
     out = tmp_path / "out"
     fx, fy, cx, cy = (recording["intrinsics"][k] for k in ("fx", "fy", "cx", "cy"))
-    sets = ["camera.width=120", "camera.height=68", f"camera.fx={fx}", f"camera.fy={fy}", f"camera.cx={cx}", f"camera.cy={cy}", "camera.downsample=1",
-            "tracking.frontend=none", "tracking.backend=map", "tracking.iters=3", "tracking.n_pixels=64", "tracking.pool_pixels=128"]
+    sets = ["camera.width=120", "camera.height=68", f"camera.fx={fx}", f"camera.fy={fy}", f"camera.cx={cx}", f"camera.cy={cy}", "camera.downsample=1"]
     args = ["map", "--sequence", str(no_gt), "--tracking", "--out", str(out), "--preset", "debug"]
     assert cli.main(args + [a for s in sets for a in ("--set", s)]) == 0
     est = trajectories.read_poses(out / "trajectory_est.txt")
     assert est.shape == (N_FRAMES, 4, 4) and np.all(np.isfinite(est))
     np.testing.assert_allclose(est[0], np.eye(4), atol=1e-6)
+    # the walk as seen from its first frame; the first velocity prior is 3 cm off, ICP takes it back
+    truth = np.linalg.inv(walk["poses"][0]) @ walk["poses"]
+    assert np.max(np.linalg.norm(est[:, :3, 3] - truth[:, :3, 3], axis=1)) < 0.003
     assert not (out / "trajectory_gt.txt").exists() and (out / "mesh.ply").is_file()
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["tracking"] is True and "ate_rmse_cm" not in metrics and metrics["pose_metrics"].startswith("absent")
-    assert 0 < metrics["tracking_usable_share"] <= 1 and 0 <= metrics["tracking_untracked_frames"] <= N_FRAMES - 1
+    assert metrics["tracking_untracked_frames"] == 0
     assert metrics["sequence"]["bound_source"] == "back-projected depth at the first pose"
-    assert json.loads((out / "config.json").read_text())["tracking"]["motion_prior"] == "velocity"  # no commands in a recording

@@ -70,46 +70,57 @@ def smooth_points(points, depth, half_width: int, edge_jump: float):
     return jnp.where((depth > 0)[..., None], total / jnp.maximum(count, 1)[..., None], 0.0)
 
 
-def vertex_normal_map(depth, dirs, radius: int, edge_jump: float, smooth: int = 0, max_bend_deg: float = 180.0):
+def vertex_normal_map(depth, dirs, radius: int, edge_jump: float, smooth: int = 0, max_bend_deg: float = 180.0, smooth_bend_deg: float = 10.0):
     """Camera-frame points and normals of a depth grid.
 
     depth: (h, w) z-depths (<= 0 or non-finite: no return), dirs: (h, w, 3) the pixels' directions
-    (z = 1); radius: the central differences' half width in grid pixels; edge_jump: metres; smooth:
-    the half width of the edge-aware box filter (``smooth_points``) applied first (0: none; a depth
-    noise of sigma turns the normals of a 2-pixel difference by about sigma / baseline); max_bend_deg:
-    a pixel whose four one-sided normals (each from two neighbours) differ from the central one by more
-    than this lies on a crease or corner and is not ok (180: no test).
-    -> points (h, w, 3) (of the unsmoothed depth), normals (h, w, 3) unit, facing the camera, ok (h, w)
-    bool: the pixel and its 4 neighbours ``radius`` away have a return, none differs from it by more than
-    ``edge_jump``, and it is not on a crease."""
+    (z = 1); radius: the central differences' half width in grid pixels; edge_jump: metres.
+    A pixel's normal is its raw central-difference normal where that is flat (its four one-sided
+    normals within ``max_bend_deg`` of it; a crease or corner bends them apart, 180: no test). With
+    ``smooth`` > 0, where the raw normal is not flat (depth noise of sigma turns a 2-pixel difference by
+    about sigma / baseline) the normal of the edge-aware smoothed points (``smooth_points``, that half
+    width) is taken instead if it is flat within the stricter ``smooth_bend_deg`` (smoothing rounds a
+    crease, so its blended normals must not pass).
+    -> points (h, w, 3) of the unsmoothed depth, normals (h, w, 3) unit, facing the camera, ok (h, w)
+    bool: the pixel and its 4 neighbours ``radius`` away have a return, none differs from it by more
+    than ``edge_jump``, and its normal is flat."""
     h, w = depth.shape
     max_bend_cos = float(np.cos(np.radians(max_bend_deg))) - 1e-6
     valid = jnp.isfinite(depth) & (depth > 0)
     d = jnp.where(valid, depth, 0.0)
     raw_points = dirs * d[..., None]
-    points = smooth_points(raw_points, d, smooth, edge_jump)
     r = radius
-    pad_p = jnp.pad(points, ((r, r), (r, r), (0, 0)))
     pad_d = jnp.pad(d, r)
+    d_r, d_l, d_d, d_u = (pad_d[r + dv : r + dv + h, r + du : r + du + w] for du, dv in ((r, 0), (-r, 0), (0, r), (0, -r)))
+    near = [jnp.abs(n - d) <= edge_jump for n in (d_r, d_l, d_d, d_u)]
+    ok = valid & (d_r > 0) & (d_l > 0) & (d_d > 0) & (d_u > 0) & near[0] & near[1] & near[2] & near[3]
+    normal, flat = _flat_normals(raw_points, r, max_bend_cos)
+    if smooth > 0:  # where noise bends the raw normals, those of the smoothed points (if they are flat)
+        smooth_normal, smooth_flat = _flat_normals(smooth_points(raw_points, d, smooth, edge_jump), r, float(np.cos(np.radians(smooth_bend_deg))) - 1e-6)
+        normal = jnp.where(flat[..., None], normal, smooth_normal)
+        flat = flat | smooth_flat
+    return raw_points, normal, ok & flat
 
-    def shifted(du, dv):
-        return pad_p[r + dv : r + dv + h, r + du : r + du + w], pad_d[r + dv : r + dv + h, r + du : r + du + w]
 
-    (right, d_r), (left, d_l), (down, d_d), (up, d_u) = shifted(r, 0), shifted(-r, 0), shifted(0, r), shifted(0, -r)
+def _flat_normals(points, r: int, max_bend_cos: float):
+    """Central-difference normals of a vertex map (h, w, 3), facing the camera, and whether each pixel
+    is flat: its four one-sided normals (each from two neighbours ``r`` away) within the bend of the
+    central one (a crease, wall meeting floor, bends them apart: its blended normal is no plane's).
+    -> normals (h, w, 3), flat (h, w) bool."""
+    h, w = points.shape[:2]
+    pad_p = jnp.pad(points, ((r, r), (r, r), (0, 0)))
+    right, left, down, up = (pad_p[r + dv : r + dv + h, r + du : r + du + w] for du, dv in ((r, 0), (-r, 0), (0, r), (0, -r)))
+
     def unit_facing(n):
         length = jnp.linalg.norm(n, axis=-1, keepdims=True)
         n = n / jnp.maximum(length, 1e-12)
         return jnp.where(jnp.sum(n * points, axis=-1, keepdims=True) > 0, -n, n), length[..., 0] > 0
 
-    normal, nonzero = unit_facing(jnp.cross(right - left, down - up))
-    # a crease (wall meets floor) bends the one-sided normals apart; its blended central normal is no plane's
-    flat = nonzero
+    normal, flat = unit_facing(jnp.cross(right - left, down - up))
     for a, b in ((right, down), (down, left), (left, up), (up, right)):
         side, side_nonzero = unit_facing(jnp.cross(a - points, b - points))
         flat = flat & side_nonzero & (jnp.sum(side * normal, axis=-1) >= max_bend_cos)
-    near = [jnp.abs(n - d) <= edge_jump for n in (d_r, d_l, d_d, d_u)]
-    ok = valid & (d_r > 0) & (d_l > 0) & (d_d > 0) & (d_u > 0) & near[0] & near[1] & near[2] & near[3] & flat
-    return raw_points, normal, ok
+    return normal, flat
 
 
 def point_to_plane_system(rel, src_points, src_valid, ref_points, ref_normals, ref_ok, grid_intrinsics, max_dist: float, huber: float, interpolate: bool = False):
@@ -171,7 +182,7 @@ class Odometry:
 def make_odometry(cfg, camera: CameraModel) -> Odometry:
     """The ICP odometry of ``cfg`` (a ``TrackingConfig``: icp_stride, icp_iters, icp_max_dist, icp_huber,
     icp_residual_std, icp_prior_translation, icp_prior_rotation_deg,
-    icp_normal_radius, icp_smooth, icp_max_bend_deg, edge_jump, icp_min_matches) on the mapper's ``camera``.
+    icp_normal_radius, icp_smooth, icp_max_bend_deg, icp_smooth_bend_deg, edge_jump, icp_min_matches) on the mapper's ``camera``.
 
     metrics: "matched" () share of the grid paired in the last iteration, "rms" () metres, the
     weighted residual, "odometry_ok" () bool (at least ``icp_min_matches`` pairs: else the prior is kept)."""
@@ -188,7 +199,7 @@ def make_odometry(cfg, camera: CameraModel) -> Odometry:
     def align(rel0, depth, ref_depth):
         src_valid = (jnp.isfinite(depth) & (depth > 0)).reshape(-1)
         src_points = (dirs * jnp.where(src_valid.reshape(h, w), depth, 0.0)[..., None]).reshape(-1, 3)
-        ref_points, ref_normals, ref_ok = vertex_normal_map(ref_depth, dirs, cfg.icp_normal_radius, cfg.edge_jump, cfg.icp_smooth, cfg.icp_max_bend_deg)
+        ref_points, ref_normals, ref_ok = vertex_normal_map(ref_depth, dirs, cfg.icp_normal_radius, cfg.edge_jump, cfg.icp_smooth, cfg.icp_max_bend_deg, cfg.icp_smooth_bend_deg)
 
         def system(rel):
             return point_to_plane_system(rel, src_points, src_valid, ref_points, ref_normals, ref_ok, grid_intrinsics, cfg.icp_max_dist, cfg.icp_huber, cfg.icp_interpolate)
