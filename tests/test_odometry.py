@@ -11,7 +11,14 @@ from scipy.spatial.transform import Rotation
 from narutojax import config as C
 from narutojax import geometry
 from narutojax.mapping.frame import CameraModel
-from narutojax.mapping.odometry import OdometryReference, make_odometry, odometry_grid, point_to_plane_system, smooth_points, vertex_normal_map
+from narutojax.mapping.odometry import (
+    OdometryReference,
+    make_odometry,
+    odometry_grid,
+    point_to_plane_system,
+    smooth_points,
+    vertex_normal_map,
+)
 
 CAMERA = CameraModel(64, 48, (40.0, 40.0, 31.5, 23.5))
 ROOM = (np.array([0.0, 0.0, 0.0]), np.array([4.0, 3.0, 2.5]))
