@@ -175,3 +175,32 @@ def test_tracking_from_truth_reports_each_trackers_error(tmp_path):
     assert "| stays | 0.00 |" in (tmp_path / "tracking_from_truth.md").read_text()
     with pytest.raises(ValueError, match="--tracker"):
         tracking_from_truth.parse_tracker(":iters=3")
+
+
+def test_odometry_drift_tracks_a_walk_and_beats_dead_reckoning(tmp_path):
+    import odometry_drift
+    from scipy.spatial.transform import Rotation
+
+    from narutojax import config as C
+    from narutojax import geometry, scenes, trajectories
+
+    # 8 poses 3 cm and 2 deg apart from the debug room's centre toward a floor corner (walls and floor in view)
+    cfg = C.debug()
+    bound = np.asarray(scenes.load(cfg.scene.spec, cfg.scene).bound)
+    poses = [np.asarray(geometry.look_at(bound.mean(axis=1), bound[:, 0] + 0.2), np.float64)]
+    step = np.eye(4)
+    step[:3, :3] = Rotation.from_rotvec([0.0, np.radians(2.0), 0.0]).as_matrix()
+    step[:3, 3] = [0.02, 0.0, 0.02]
+    for _ in range(7):
+        poses.append(poses[-1] @ step)
+    walk = tmp_path / "walk.txt"
+    trajectories.write_tum(walk, np.stack(poses))
+    odometry_drift.main(["--scene", "procedural:room:1", "--preset", "debug", "--trajectory", str(walk), "--steps", "8", "--out", str(tmp_path),
+                         "--noise", "0,0,0", "--noise", "0.005,0.5,0"])
+    rows = json.loads((tmp_path / "odometry_drift.json").read_text())
+    exact, noisy = rows["noise 0.0 m / 0.0 deg / depth 0.0 m"], rows["noise 0.005 m / 0.5 deg / depth 0.0 m"]
+    assert exact["dead_reckoning_ate_cm"] == pytest.approx(0.0, abs=1e-4) and exact["ate_cm"] < 0.1
+    assert noisy["dead_reckoning_ate_cm"] > 0.5 and noisy["ate_cm"] < 0.25 * noisy["dead_reckoning_ate_cm"], noisy
+    assert "| noise 0.005 m / 0.5 deg / depth 0.0 m |" in (tmp_path / "odometry_drift.md").read_text()
+    with pytest.raises(ValueError, match="--noise"):
+        odometry_drift.parse_noise("0.1,0.2")
