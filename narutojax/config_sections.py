@@ -238,6 +238,7 @@ class TrackingConfig:
     icp_residual_std: float = 0.02  # frontend=icp: the point-to-plane residual's std (metres) in the MAP step against the motion prior: larger than the depth noise, as the residuals are not independent (imperfect normals, grid association); 0.005 lets a plane's noise move the slides it does not fix
     icp_prior_translation: float = 0.01  # frontend=icp: the motion prior's translation std per axis (metres); a direction the view does not constrain (the slide along a wall) keeps the prior
     icp_prior_rotation_deg: float = 1.0  # frontend=icp: the motion prior's rotation std per axis (degrees)
+    icp_max_correction: float = 3.0  # frontend=icp: a correction of the prior longer than this many prior stds (rotation or translation) is refused and the prior kept (a wrong minimum; 3: 3 deg / 3 cm)
     icp_normal_radius: int = 1  # frontend=icp: the reference normals' central differences reach this many grid pixels
     icp_smooth: int = 2  # frontend=icp: half width (grid pixels) of the edge-aware box filter on the reference points whose normals replace the raw ones where depth noise bends those (0: raw normals only). Demo orbit, 150 frames, moves noisy by 5 mm / 0.5 deg and 5 mm depth noise: ATE 4.9 cm against 10.2 cm with raw normals only
     icp_smooth_bend_deg: float = 10.0  # frontend=icp: a smoothed normal is used only where its one-sided normals bend less than this (smoothing rounds creases); noise-free demo orbit, 150 frames: ATE 0.31 cm at 10 deg, 0.46 cm at 20 deg, 0.14 cm with raw normals only

@@ -201,6 +201,17 @@ def test_a_view_of_one_wall_keeps_the_prior_along_the_wall():
     np.testing.assert_allclose(pose[:3, 3] - true_pose[:3, 3], slide, atol=5e-4)
 
 
+def test_a_correction_far_beyond_the_prior_is_refused():
+    # the prior 6 cm off (6 prior stds): ICP would find the motion, but a correction that long is taken for a wrong minimum
+    ref_pose = _looking([0.9, 0.7, 1.5], [3.5, 2.6, 0.3])
+    true_pose = ref_pose @ _pose([0.0, 0.0, 0.0], [0.06, 0.0, 0.0])
+    pose, metrics = _aligned(make_odometry(_cfg(), CAMERA), ref_pose, true_pose, ref_pose)
+    np.testing.assert_allclose(pose, ref_pose, atol=1e-5)
+    assert not bool(metrics["odometry_ok"])
+    pose, metrics = _aligned(make_odometry(_cfg(icp_max_correction=10.0), CAMERA), ref_pose, true_pose, ref_pose)
+    assert _errors(pose, true_pose)[0] < 3.0 and bool(metrics["odometry_ok"])
+
+
 def test_without_enough_pairs_the_prior_is_kept():
     odo = make_odometry(_cfg(icp_min_matches=10**6), CAMERA)
     ref_pose = _looking([0.9, 0.7, 1.5], [3.5, 2.6, 0.3])

@@ -181,11 +181,12 @@ class Odometry:
 
 def make_odometry(cfg, camera: CameraModel) -> Odometry:
     """The ICP odometry of ``cfg`` (a ``TrackingConfig``: icp_stride, icp_iters, icp_max_dist, icp_huber,
-    icp_residual_std, icp_prior_translation, icp_prior_rotation_deg,
+    icp_residual_std, icp_prior_translation, icp_prior_rotation_deg, icp_max_correction,
     icp_normal_radius, icp_smooth, icp_max_bend_deg, icp_smooth_bend_deg, edge_jump, icp_min_matches) on the mapper's ``camera``.
 
     metrics: "matched" () share of the grid paired in the last iteration, "rms" () metres, the
-    weighted residual, "odometry_ok" () bool (at least ``icp_min_matches`` pairs: else the prior is kept)."""
+    weighted residual, "odometry_ok" () bool (at least ``icp_min_matches`` pairs and a correction within ``icp_max_correction``
+    prior standard deviations: else the prior is kept)."""
     from narutojax.mapping.tracking import orthonormal
 
     pixel_index, shape = odometry_grid(camera, cfg.icp_stride)
@@ -217,10 +218,14 @@ def make_odometry(cfg, camera: CameraModel) -> Odometry:
             delta = jnp.where(ok, delta, 0.0)
             return geometry.tangent_update(rel, delta), offset + delta
 
-        rel, _ = jax.lax.fori_loop(0, cfg.icp_iters, body, (jnp.asarray(rel0, jnp.float32), jnp.zeros((6,), jnp.float32)))
+        rel, offset = jax.lax.fori_loop(0, cfg.icp_iters, body, (jnp.asarray(rel0, jnp.float32), jnp.zeros((6,), jnp.float32)))
         rel = orthonormal(rel)
         _, _, cost, n_matched = system(rel)
-        ok = n_matched >= cfg.icp_min_matches
+        # a correction far outside the prior's spread is a wrong minimum (a view that fixes little, noise), not a move
+        plausible = (jnp.linalg.norm(offset[:3]) <= cfg.icp_max_correction * np.radians(cfg.icp_prior_rotation_deg)) & (
+            jnp.linalg.norm(offset[3:]) <= cfg.icp_max_correction * cfg.icp_prior_translation
+        )
+        ok = (n_matched >= cfg.icp_min_matches) & plausible
         metrics = {"matched": n_matched.astype(jnp.float32) / (h * w), "rms": jnp.sqrt(cost / jnp.maximum(n_matched, 1)), "odometry_ok": ok}
         return jnp.where(ok, rel, rel0), metrics
 

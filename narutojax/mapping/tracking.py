@@ -82,7 +82,7 @@ def check_tracking(cfg: TrackingConfig, camera_cfg: CameraConfig) -> int:
         if getattr(cfg, name) < 1:
             raise ValueError(f"config field tracking.{name} must be >= 1, got {getattr(cfg, name)}")
     if cfg.frontend == "icp":
-        for name in ("icp_max_dist", "icp_huber", "icp_residual_std", "icp_prior_translation", "icp_prior_rotation_deg"):
+        for name in ("icp_max_dist", "icp_huber", "icp_residual_std", "icp_prior_translation", "icp_prior_rotation_deg", "icp_max_correction"):
             value = getattr(cfg, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"config field tracking.{name} must be a finite number > 0, got {value!r}")
