@@ -197,6 +197,11 @@ def pose_inverse(pose):
     return pose_from(rot.T, -rot.T @ pose[:3, 3])
 
 
+def orthonormal_pose(pose):
+    """The pose with its rotation re-orthonormalised (through its quaternion). (4, 4) -> (4, 4)."""
+    return pose_from(quat_to_rotmat(rotmat_to_quat(pose[:3, :3])), pose[:3, 3])
+
+
 def tangent_update(pose, xi, pivot=None):
     """A pose moved in its tangent space: rotation R Exp(omega) (camera-frame axis-angle) about the
     world point ``pivot`` (None: the camera centre), then translation + v (world).

@@ -187,8 +187,6 @@ def make_odometry(cfg, camera: CameraModel) -> Odometry:
     metrics: "matched" () share of the grid paired in the last iteration, "rms" () metres, the
     weighted residual, "odometry_ok" () bool (at least ``icp_min_matches`` pairs and a correction within ``icp_max_correction``
     prior standard deviations: else the prior is kept)."""
-    from narutojax.mapping.tracking import orthonormal
-
     pixel_index, shape = odometry_grid(camera, cfg.icp_stride)
     h, w = shape
     uv = np.stack([pixel_index % camera.width, pixel_index // camera.width], axis=-1)
@@ -219,7 +217,7 @@ def make_odometry(cfg, camera: CameraModel) -> Odometry:
             return geometry.tangent_update(rel, delta), offset + delta
 
         rel, offset = jax.lax.fori_loop(0, cfg.icp_iters, body, (jnp.asarray(rel0, jnp.float32), jnp.zeros((6,), jnp.float32)))
-        rel = orthonormal(rel)
+        rel = geometry.orthonormal_pose(rel)
         _, _, cost, n_matched = system(rel)
         # a correction far outside the prior's spread is a wrong minimum (a view that fixes little, noise), not a move
         plausible = (jnp.linalg.norm(offset[:3]) <= cfg.icp_max_correction * np.radians(cfg.icp_prior_rotation_deg)) & (
@@ -231,6 +229,6 @@ def make_odometry(cfg, camera: CameraModel) -> Odometry:
 
     def track(prior, depth, reference: OdometryReference):
         rel, metrics = align(geometry.pose_inverse(reference.pose) @ prior, depth, reference.depth)
-        return orthonormal(reference.pose @ rel), metrics
+        return geometry.orthonormal_pose(reference.pose @ rel), metrics
 
     return Odometry(pixel_index=pixel_index, shape=shape, dirs=dirs, align=align, track=track)

@@ -340,9 +340,7 @@ def surface_residuals(field: Field, params, pose, cam_points, valid, huber: floa
     return jnp.where(valid, sdf * weight, 0.0) / jnp.sqrt(n_valid)
 
 
-def orthonormal(pose) -> jax.Array:
-    """The pose with its rotation re-orthonormalised (through its quaternion). (4, 4) -> (4, 4)."""
-    return geometry.pose_from(geometry.quat_to_rotmat(geometry.rotmat_to_quat(pose[:3, :3])), pose[:3, 3])
+orthonormal = geometry.orthonormal_pose  # the name tracking callers use
 
 
 def motion_prior(kind: str, estimate, previous, commanded_from, commanded_to) -> jax.Array:
