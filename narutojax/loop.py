@@ -10,8 +10,10 @@ told (it replans). The state is one pytree, so a chunk of steps is one compiled 
 
 Neural SLAM (``tracking.enabled``) and actuation noise (``noise``): the world's pose (``gt_pose``)
 lives on the simulator's side of the state; the agent's pose (``pose``) is what it commanded, or what
-it tracked. With tracking on, each step first casts a tracking frame at the true pose and tracks it
-against the frozen map (``mapping.tracking``) from the motion prior; keyframes, map updates and the
+it tracked. With tracking on, each step first casts its tracking pixels at the true pose and tracks
+from the motion prior: by default ICP of a depth grid against the previous step's
+(``mapping.odometry``, whose reference rides in ``LoopState.odometry``), and with
+``tracking.backend=map`` against the frozen map (``mapping.tracking``); keyframes, map updates and the
 planner then use the tracked pose. The commanded move is executed from the true pose with the
 noise of ``actuation.executed_move`` (drawn from the step's key) and refused by the simulator if it
 would enter GT geometry. With tracking off and no actuation noise the true pose is the agent's pose

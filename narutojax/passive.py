@@ -7,8 +7,9 @@ of ``map_iters`` iterations every ``map_every`` steps.
 
 Neural SLAM (``tracking.enabled``, ``narutojax map --tracking``): the trajectory is what the camera is
 commanded to do; the world executes each move with the actuation noise of ``noise`` (refused when it
-would enter GT geometry), every frame is tracked against the frozen map from the motion prior, and
-frames are mapped at the tracked poses (Co-SLAM's tracking rows of the paper's Table 2). Without
+would enter GT geometry), every frame is tracked from the motion prior (by default ICP of its depth
+grid against the previous frame's, ``mapping.odometry``; with ``tracking.backend=map`` also against the
+frozen map, Co-SLAM's tracking rows of the paper's Table 2), and frames are mapped at the tracked poses. Without
 tracking and actuation noise the poses are the trajectory's, as before.
 
 Recorded RGB-D sequences (``narutojax map --sequence DIR``, ``run_sequence``): the same schedule on
