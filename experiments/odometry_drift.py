@@ -27,7 +27,7 @@ from narutojax import actuation, scenes
 from narutojax import config as C
 from narutojax.eval.trajectory_error import trajectory_metrics
 from narutojax.mapping.frame import make_camera
-from narutojax.mapping.odometry import OdometryReference, make_odometry
+from narutojax.mapping.odometry import make_odometry
 from narutojax.passive import passive_poses
 from narutojax.sim import Sensor
 
@@ -56,7 +56,8 @@ def drift(cfg: C.Config, trajectory: str, steps: int, seed: int = 0) -> dict:
         return jnp.asarray(sensor.render_pixels(pose, odometry.pixel_index, noise_seed=[seed, t, 2])[1].reshape(odometry.shape))
 
     gt, est, dead = [commanded[0]], [commanded[0]], [commanded[0]]
-    reference = OdometryReference(depth=grid(commanded[0], 0), pose=jnp.asarray(commanded[0], jnp.float32))
+    reference = odometry.next_reference(odometry.blank_reference(), grid(commanded[0], 0), jnp.asarray(commanded[0], jnp.float32), True)
+    step_reference = jax.jit(odometry.next_reference)
     frame_errors, matched, seconds = [], [], []
     for t in range(1, steps):
         move = np.linalg.inv(commanded[t - 1]) @ commanded[t]
@@ -74,7 +75,7 @@ def drift(cfg: C.Config, trajectory: str, steps: int, seed: int = 0) -> dict:
         matched.append(float(metrics["matched"]))
         estimated, true = np.linalg.inv(est[-2]) @ est[-1], np.linalg.inv(gt[-2]) @ gt[-1]
         frame_errors.append(1e3 * float(np.linalg.norm(estimated[:3, 3] - true[:3, 3])))
-        reference = OdometryReference(depth=depth, pose=jnp.asarray(pose, jnp.float32))
+        reference = step_reference(reference, depth, jnp.asarray(pose, jnp.float32), metrics["odometry_ok"])
     sensor.close()
     ours = trajectory_metrics(np.stack(est).astype(np.float32), np.stack(gt).astype(np.float32))
     reckoned = trajectory_metrics(np.stack(dead).astype(np.float32), np.stack(gt).astype(np.float32))

@@ -221,7 +221,7 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
         tracked, metrics = tracker.track_fn(state.mapper.params, frame, state.pose, k_track, odometry_input)
         first = state.step == 1  # the start pose is known
         pose = jnp.where(first, state.pose, tracked)
-        reference = state.odometry if odometry is None else OdometryReference(depth=odometry_input[0], pose=pose)
+        reference = state.odometry if odometry is None else odometry.next_reference(state.odometry, odometry_input[0], pose, first | metrics["odometry_ok"])
         return pose, jnp.where(first, 0.0, metrics["loss"]), reference
 
     def step(state: LoopState):

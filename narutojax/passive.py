@@ -33,7 +33,6 @@ from narutojax import config as config_module
 from narutojax.config import Config
 from narutojax.mapping.frame import MISS_DEPTH, Frame
 from narutojax.mapping.mapper import check_finite, make_mapper
-from narutojax.mapping.odometry import OdometryReference
 from narutojax.mapping.tracking import make_tracker, motion_prior
 from narutojax.observation import stratified_pixels
 from narutojax.provenance import code_fingerprint
@@ -99,7 +98,7 @@ def map_frames(config: Config, sensor, poses: np.ndarray, key, progress=None, on
     reference = None  # frontend=icp: the last frame's depth grid at its estimated pose
     for t in range(steps):
         if t == 0 and odometry is not None:
-            reference = OdometryReference(depth=jnp.asarray(_odometry_grid(config, source, odometry, 0, gt[0], miss)), pose=jnp.asarray(est[0]))
+            reference = odometry.next_reference(odometry.blank_reference(), jnp.asarray(_odometry_grid(config, source, odometry, 0, gt[0], miss)), jnp.asarray(est[0]), True)
         if t > 0 and (tracker is not None or config.noise.moves):
             gt[t], est[t], seconds, track_metrics, reference = _slam_pose(config, source, tracker, state.params, poses, gt, est, t, jax.random.fold_in(jax.random.fold_in(key, 7), t), miss, reference)
             if seconds is not None:
@@ -174,7 +173,7 @@ def _slam_pose(config: Config, source, tracker, params, commanded, gt, est, t: i
     pose = np.asarray(pose)
     seconds = time.perf_counter() - start
     if odometry_input is not None:
-        reference = OdometryReference(depth=odometry_input[0], pose=jnp.asarray(pose))
+        reference = tracker.odometry.next_reference(reference, odometry_input[0], jnp.asarray(pose), metrics["odometry_ok"])
     return true_pose, pose, seconds, metrics, reference
 
 

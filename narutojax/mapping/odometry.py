@@ -26,15 +26,18 @@ from flax import struct
 
 from narutojax import geometry
 from narutojax.mapping.frame import CameraModel
+from narutojax.mapping.odometry_keyframes import KeyframeBank, empty_bank, overlap, store, world_system
 
 
 @struct.dataclass
 class OdometryReference:
-    """The previous frame as the odometry aligns to it: depth: (h, w) its grid depths (0 or negative:
-    no return), pose: (4, 4) its estimated camera-to-world pose."""
+    """What the odometry aligns a frame to: depth: (h, w) the previous frame's grid depths (0 or
+    negative: no return), pose: (4, 4) its estimated camera-to-world pose, keyframes: the stored
+    keyframes (``odometry_keyframes.KeyframeBank``; None: tracking.icp_keyframes = 0)."""
 
     depth: jax.Array
     pose: jax.Array
+    keyframes: KeyframeBank | None = None
 
 
 def odometry_grid(camera: CameraModel, stride: int) -> tuple[np.ndarray, tuple[int, int]]:
@@ -173,10 +176,14 @@ class Odometry:
     dirs: jax.Array  # (h, w, 3) the grid pixels' camera-frame directions (z = 1)
     align: Callable  # (rel0 (4, 4), depth (h, w), reference depth (h, w)) -> (rel (4, 4), metrics)
     track: Callable  # (prior (4, 4), depth (h, w), OdometryReference) -> (pose (4, 4), metrics)
+    next_reference: Callable  # (OdometryReference, depth (h, w), pose (4, 4), ok () bool) -> the next frame's OdometryReference
+    keyframe_capacity: int = 0  # tracking.icp_keyframes
 
     def blank_reference(self) -> OdometryReference:
-        """A reference with no returns (the first frame's pose is known, so it is never aligned to)."""
-        return OdometryReference(depth=jnp.zeros(self.shape, jnp.float32), pose=jnp.eye(4, dtype=jnp.float32))
+        """A reference with no returns and an empty keyframe bank (the first frame's pose is known, so
+        it is never aligned to: its grid becomes the reference, ``next_reference`` with ok=True)."""
+        bank = empty_bank(self.keyframe_capacity, self.shape) if self.keyframe_capacity > 0 else None
+        return OdometryReference(depth=jnp.zeros(self.shape, jnp.float32), pose=jnp.eye(4, dtype=jnp.float32), keyframes=bank)
 
 
 def make_odometry(cfg, camera: CameraModel) -> Odometry:
@@ -195,18 +202,32 @@ def make_odometry(cfg, camera: CameraModel) -> Odometry:
     s, off = float(cfg.icp_stride), float(cfg.icp_stride // 2)
     grid_intrinsics = (fx / s, fy / s, (cx - off) / s, (cy - off) / s)
 
-    def align(rel0, depth, ref_depth):
-        src_valid = (jnp.isfinite(depth) & (depth > 0)).reshape(-1)
-        src_points = (dirs * jnp.where(src_valid.reshape(h, w), depth, 0.0)[..., None]).reshape(-1, 3)
-        ref_points, ref_normals, ref_ok = vertex_normal_map(ref_depth, dirs, cfg.icp_normal_radius, cfg.edge_jump, cfg.icp_smooth, cfg.icp_max_bend_deg, cfg.icp_smooth_bend_deg)
+    # the motion prior as a Gaussian on the correction (a MAP step): a direction the view does not
+    # constrain (the slide along a wall) keeps the prior, the others follow the depth
+    prior_info = jnp.asarray([1.0 / np.radians(cfg.icp_prior_rotation_deg) ** 2] * 3 + [1.0 / cfg.icp_prior_translation**2] * 3, jnp.float32)
+    data_info = 1.0 / cfg.icp_residual_std**2
+
+    def source(depth):
+        src_valid = jnp.isfinite(depth) & (depth > 0)
+        return dirs * jnp.where(src_valid, depth, 0.0)[..., None], src_valid
+
+    def reference_maps(ref_depth):
+        return vertex_normal_map(ref_depth, dirs, cfg.icp_normal_radius, cfg.edge_jump, cfg.icp_smooth, cfg.icp_max_bend_deg, cfg.icp_smooth_bend_deg)
+
+    def plausible(offset):
+        # a correction far outside the prior's spread is a wrong minimum (a view that fixes little, noise), not a move
+        return (jnp.linalg.norm(offset[:3]) <= cfg.icp_max_correction * np.radians(cfg.icp_prior_rotation_deg)) & (
+            jnp.linalg.norm(offset[3:]) <= cfg.icp_max_correction * cfg.icp_prior_translation
+        )
+
+    def align_with_offset(rel0, depth, ref_depth):
+        """-> (rel, metrics, the accepted correction of rel0 (6,) in rel0's tangent space; 0 if refused)."""
+        src_points, src_valid = source(depth)
+        src_points, src_valid = src_points.reshape(-1, 3), src_valid.reshape(-1)
+        ref_points, ref_normals, ref_ok = reference_maps(ref_depth)
 
         def system(rel):
             return point_to_plane_system(rel, src_points, src_valid, ref_points, ref_normals, ref_ok, grid_intrinsics, cfg.icp_max_dist, cfg.icp_huber, cfg.icp_interpolate)
-
-        # the motion prior as a Gaussian on the correction (a MAP step): a direction the view does not
-        # constrain (the slide along a wall) keeps the prior, the others follow the depth
-        prior_info = jnp.asarray([1.0 / np.radians(cfg.icp_prior_rotation_deg) ** 2] * 3 + [1.0 / cfg.icp_prior_translation**2] * 3, jnp.float32)
-        data_info = 1.0 / cfg.icp_residual_std**2
 
         def body(_, carry):
             rel, offset = carry
@@ -219,16 +240,76 @@ def make_odometry(cfg, camera: CameraModel) -> Odometry:
         rel, offset = jax.lax.fori_loop(0, cfg.icp_iters, body, (jnp.asarray(rel0, jnp.float32), jnp.zeros((6,), jnp.float32)))
         rel = geometry.orthonormal_pose(rel)
         _, _, cost, n_matched = system(rel)
-        # a correction far outside the prior's spread is a wrong minimum (a view that fixes little, noise), not a move
-        plausible = (jnp.linalg.norm(offset[:3]) <= cfg.icp_max_correction * np.radians(cfg.icp_prior_rotation_deg)) & (
-            jnp.linalg.norm(offset[3:]) <= cfg.icp_max_correction * cfg.icp_prior_translation
-        )
-        ok = (n_matched >= cfg.icp_min_matches) & plausible
+        ok = (n_matched >= cfg.icp_min_matches) & plausible(offset)
         metrics = {"matched": n_matched.astype(jnp.float32) / (h * w), "rms": jnp.sqrt(cost / jnp.maximum(n_matched, 1)), "odometry_ok": ok}
-        return jnp.where(ok, rel, rel0), metrics
+        return jnp.where(ok, rel, rel0), metrics, jnp.where(ok, offset, 0.0)
+
+    def align(rel0, depth, ref_depth):
+        rel, metrics, _ = align_with_offset(rel0, depth, ref_depth)
+        return rel, metrics
+
+    def refine(pose0, offset0, depth, reference: OdometryReference):
+        """Frame-to-keyframe refinement (``odometry_keyframes``): the ``icp_keyframe_refs`` oldest stored
+        keyframes that overlap the frame by at least ``icp_keyframe_min_overlap`` (none: the previous
+        frame), one joint Gauss-Newton system in the world parameterisation, from pose0 (the
+        frame-to-frame estimate, ``offset0`` (6,) from the prior in world terms).
+        -> (pose (4, 4), whether it was accepted () bool, keyframes aligned to () int32)."""
+        bank = reference.keyframes
+        src_grid, src_valid_grid = source(depth)
+        shares = overlap(bank, pose0, src_grid, src_valid_grid, grid_intrinsics, cfg.icp_max_dist)
+        capacity = bank.used.shape[0]
+        # the oldest keyframes that overlap enough: slots fill in order, and the older a keyframe the less drift it holds
+        priority = jnp.where(shares >= cfg.icp_keyframe_min_overlap, capacity - jnp.arange(capacity), -1)
+        top, index = jax.lax.top_k(priority, min(cfg.icp_keyframe_refs, capacity))
+        aligned = (top > 0).astype(jnp.float32)
+        # the previous frame only where no keyframe overlaps (its estimate holds the drift; pose0 already follows it)
+        weights = jnp.concatenate([jnp.where(jnp.any(top > 0), 0.0, 1.0)[None], aligned])
+        ref_depths = jnp.concatenate([reference.depth[None], bank.depth[index]])
+        ref_poses = jnp.concatenate([reference.pose[None], bank.pose[index]])
+        ref_points, ref_normals, ref_ok = jax.vmap(reference_maps)(ref_depths)
+        src_points, src_valid = src_grid.reshape(-1, 3), src_valid_grid.reshape(-1)
+
+        def joint(pose):
+            def one(points, normals, ok, ref_pose):
+                def system(rel):
+                    return point_to_plane_system(rel, src_points, src_valid, points, normals, ok, grid_intrinsics, cfg.icp_max_dist, cfg.icp_huber, cfg.icp_interpolate)
+
+                return world_system(system, pose, ref_pose)
+
+            hess, grad, cost, n = jax.vmap(one)(ref_points, ref_normals, ref_ok, ref_poses)
+            return jnp.einsum("k,kij->ij", weights, hess), weights @ grad, weights @ cost, jnp.sum(weights * n)
+
+        def body(_, carry):
+            pose, offset = carry
+            hess, grad, _, n_matched = joint(pose)
+            delta = -jnp.linalg.solve(data_info * hess + jnp.diag(prior_info), data_info * grad + prior_info * offset)
+            ok = (n_matched >= cfg.icp_min_matches) & jnp.all(jnp.isfinite(delta))
+            delta = jnp.where(ok, delta, 0.0)
+            return geometry.tangent_update(pose, delta), offset + delta
+
+        pose, offset = jax.lax.fori_loop(0, cfg.icp_keyframe_iters, body, (pose0, offset0))
+        pose = geometry.orthonormal_pose(pose)
+        n_matched = joint(pose)[3]
+        ok = (n_matched >= cfg.icp_min_matches) & plausible(offset)
+        return jnp.where(ok, pose, pose0), ok, jnp.sum(weights[1:]).astype(jnp.int32)
 
     def track(prior, depth, reference: OdometryReference):
-        rel, metrics = align(geometry.pose_inverse(reference.pose) @ prior, depth, reference.depth)
-        return geometry.orthonormal_pose(reference.pose @ rel), metrics
+        rel0 = geometry.pose_inverse(reference.pose) @ prior
+        rel, metrics, offset = align_with_offset(rel0, depth, reference.depth)
+        pose = geometry.orthonormal_pose(reference.pose @ rel)
+        if reference.keyframes is not None:
+            # the frame-to-frame correction in world terms: the same rotation, the translation turned out of the reference's frame
+            world_offset = jnp.concatenate([offset[:3], reference.pose[:3, :3] @ offset[3:]])
+            pose, refined, n_keyframes = refine(pose, world_offset, depth, reference)
+            metrics = {**metrics, "odometry_ok": metrics["odometry_ok"] | refined, "keyframes_aligned": n_keyframes}
+        return pose, metrics
 
-    return Odometry(pixel_index=pixel_index, shape=shape, dirs=dirs, align=align, track=track)
+    def next_reference(reference: OdometryReference, depth, pose, ok) -> OdometryReference:
+        """The reference the next frame aligns to: this frame's grid at its estimated pose, and the
+        keyframe bank with this frame stored if ``ok`` and novel (``odometry_keyframes.store``)."""
+        bank = reference.keyframes
+        if bank is not None:
+            bank = store(bank, depth, pose, ok, cfg.icp_keyframe_translation, cfg.icp_keyframe_rotation_deg)
+        return OdometryReference(depth=jnp.asarray(depth, jnp.float32), pose=jnp.asarray(pose, jnp.float32), keyframes=bank)
+
+    return Odometry(pixel_index=pixel_index, shape=shape, dirs=dirs, align=align, track=track, next_reference=next_reference, keyframe_capacity=cfg.icp_keyframes)

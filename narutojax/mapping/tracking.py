@@ -86,6 +86,16 @@ def check_tracking(cfg: TrackingConfig, camera_cfg: CameraConfig) -> int:
             value = getattr(cfg, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"config field tracking.{name} must be a finite number > 0, got {value!r}")
+        if cfg.icp_keyframes < 0:
+            raise ValueError(f"config field tracking.icp_keyframes must be >= 0 (0: frame-to-frame only), got {cfg.icp_keyframes}")
+        if cfg.icp_keyframes > 0:
+            for name in ("icp_keyframe_refs", "icp_keyframe_iters"):
+                if getattr(cfg, name) < 1:
+                    raise ValueError(f"config field tracking.{name} must be >= 1 with tracking.icp_keyframes > 0, got {getattr(cfg, name)}")
+            for name in ("icp_keyframe_min_overlap", "icp_keyframe_translation", "icp_keyframe_rotation_deg"):
+                value = getattr(cfg, name)
+                if not (math.isfinite(value) and value >= 0):
+                    raise ValueError(f"config field tracking.{name} must be a finite number >= 0, got {value!r}")
         for name in ("icp_normal_radius", "icp_smooth"):
             if getattr(cfg, name) < (1 if name == "icp_normal_radius" else 0):
                 raise ValueError(f"config field tracking.{name} must be >= {1 if name == 'icp_normal_radius' else 0}, got {getattr(cfg, name)}")
