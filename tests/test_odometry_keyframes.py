@@ -109,27 +109,30 @@ def test_world_system_is_the_reference_system_in_world_terms():
     assert float(cost) == 2.0 and int(n) == 7
 
 
-def test_a_keyframe_from_before_the_drift_pulls_the_estimate_back():
-    # the previous frame's estimate drifted by 12 mm / 0.6 deg; a keyframe stored at its true pose sees the same corner
+def test_keyframes_from_before_the_drift_pull_the_estimate_back():
+    # the previous frame's estimate drifted by 12 mm / 0.6 deg; three keyframes stored at their true poses see the same corner
     previous_truth = CORNER
     truth = previous_truth @ pose([0.02, 0.04, -0.01], [0.04, 0.02, 0.05])
     drift = pose([0.004, -0.008, 0.005], [0.008, -0.006, 0.006])
     previous_estimate = previous_truth @ drift
-    move = np.linalg.inv(previous_truth) @ truth
-    prior = previous_estimate @ move
+    prior = previous_estimate @ np.linalg.inv(previous_truth) @ truth
+    keyframe_poses = [previous_truth @ pose([0.0, 0.0, 0.0], offset) for offset in ([0.0, 0.0, 0.0], [0.03, 0.0, 0.0], [0.0, 0.03, 0.0])]
     errors = {}
     for slots in (0, 4):
-        odo = make_odometry(_cfg(icp_keyframes=slots), CAMERA)
-        reference = odo.next_reference(odo.blank_reference(), _grid(odo, previous_truth), jnp.asarray(previous_truth, jnp.float32), True)  # the keyframe
+        odo = make_odometry(_cfg(icp_keyframes=slots, icp_keyframe_translation=0.02), CAMERA)
+        reference = odo.blank_reference()
+        for key_pose in keyframe_poses:
+            reference = odo.next_reference(reference, _grid(odo, key_pose), jnp.asarray(key_pose, jnp.float32), True)
         reference = odo.next_reference(reference, _grid(odo, previous_truth), jnp.asarray(previous_estimate, jnp.float32), False)  # the drifted previous frame
-        assert reference.keyframes is None or reference.keyframes.used.tolist() == [True, False, False, False]
+        assert reference.keyframes is None or reference.keyframes.used.tolist() == [True, True, True, False]
         estimate, metrics = jax.jit(odo.track)(jnp.asarray(prior, jnp.float32), _grid(odo, truth), reference)
         errors[slots] = _errors(np.asarray(estimate, np.float64), truth)
         assert bool(metrics["odometry_ok"])
         if slots:
-            assert int(metrics["keyframes_aligned"]) == 1
+            assert int(metrics["keyframes_aligned"]) == 3
     drift_mm, drift_deg = _errors(previous_estimate, previous_truth)
     assert errors[0][0] > 0.7 * drift_mm and errors[0][1] > 0.7 * drift_deg  # frame to frame: the drift stays
+    # the previous frame and three keyframes weigh alike: about a quarter of the drift is left
     assert errors[4][0] < 0.4 * drift_mm and errors[4][1] < 0.4 * drift_deg, (errors, drift_mm, drift_deg)
 
 

@@ -249,10 +249,10 @@ def make_odometry(cfg, camera: CameraModel) -> Odometry:
         return rel, metrics
 
     def refine(pose0, offset0, depth, reference: OdometryReference):
-        """Frame-to-keyframe refinement (``odometry_keyframes``): the ``icp_keyframe_refs`` oldest stored
-        keyframes that overlap the frame by at least ``icp_keyframe_min_overlap`` (none: the previous
-        frame), one joint Gauss-Newton system in the world parameterisation, from pose0 (the
-        frame-to-frame estimate, ``offset0`` (6,) from the prior in world terms).
+        """Frame-to-keyframe refinement (``odometry_keyframes``): the previous frame and the
+        ``icp_keyframe_refs`` oldest stored keyframes that overlap the frame by at least
+        ``icp_keyframe_min_overlap``, one joint Gauss-Newton system in the world parameterisation, from
+        pose0 (the frame-to-frame estimate, ``offset0`` (6,) from the prior in world terms).
         -> (pose (4, 4), whether it was accepted () bool, keyframes aligned to () int32)."""
         bank = reference.keyframes
         src_grid, src_valid_grid = source(depth)
@@ -261,9 +261,8 @@ def make_odometry(cfg, camera: CameraModel) -> Odometry:
         # the oldest keyframes that overlap enough: slots fill in order, and the older a keyframe the less drift it holds
         priority = jnp.where(shares >= cfg.icp_keyframe_min_overlap, capacity - jnp.arange(capacity), -1)
         top, index = jax.lax.top_k(priority, min(cfg.icp_keyframe_refs, capacity))
-        aligned = (top > 0).astype(jnp.float32)
-        # the previous frame only where no keyframe overlaps (its estimate holds the drift; pose0 already follows it)
-        weights = jnp.concatenate([jnp.where(jnp.any(top > 0), 0.0, 1.0)[None], aligned])
+        # the previous frame with them (its pairs keep the estimate smooth; measured better than the keyframes alone)
+        weights = jnp.concatenate([jnp.ones((1,), jnp.float32), (top > 0).astype(jnp.float32)])
         ref_depths = jnp.concatenate([reference.depth[None], bank.depth[index]])
         ref_poses = jnp.concatenate([reference.pose[None], bank.pose[index]])
         ref_points, ref_normals, ref_ok = jax.vmap(reference_maps)(ref_depths)
@@ -291,7 +290,7 @@ def make_odometry(cfg, camera: CameraModel) -> Odometry:
         pose = geometry.orthonormal_pose(pose)
         n_matched = joint(pose)[3]
         ok = (n_matched >= cfg.icp_min_matches) & plausible(offset)
-        return jnp.where(ok, pose, pose0), ok, jnp.sum(weights[1:]).astype(jnp.int32)
+        return jnp.where(ok, pose, pose0), ok, jnp.sum(top > 0).astype(jnp.int32)
 
     def track(prior, depth, reference: OdometryReference):
         rel0 = geometry.pose_inverse(reference.pose) @ prior

@@ -5,9 +5,8 @@ Frame-to-frame ICP integrates every frame's error for good. A view of one wall a
 estimate after the view turns to a corner again. KinectFusion (Newcombe et al. 2011) aligns each
 frame to its fused model instead; keyframe-based dense odometry (Kerl, Sturm and Cremers 2013, DVO
 SLAM) to stored keyframes. Here each frame, after its frame-to-frame alignment, is refined against the
-``icp_keyframe_refs`` oldest stored keyframes that overlap it enough (the older, the less drift they
-hold; the previous frame where none does), in one joint Gauss-Newton system with the same motion
-prior: a keyframe stored before the drift pulls the estimate back once the view constrains the drifted
+previous frame and the ``icp_keyframe_refs`` oldest stored keyframes that overlap it enough (the
+older, the less drift they hold), in one joint Gauss-Newton system with the same motion prior: a keyframe stored before the drift pulls the estimate back once the view constrains the drifted
 directions again. A keyframe's own error lies mostly in the
 directions its view did not fix, which are the directions its depth cannot pull.
 
