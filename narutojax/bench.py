@@ -1,7 +1,7 @@
 """``narutojax bench``: named speed figures, medians after compile, for the README and notes.
 
 ``median_ms`` lives in ``narutojax.timing`` (importable from here too); the groups' figures come from
-``bench_render`` here, ``narutojax.mapping.bench`` and ``narutojax.planning.bench``."""
+``bench_render`` here, ``narutojax.mapping.bench`` (mapping and the odometry) and ``narutojax.planning.bench``."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 
 from narutojax.timing import median_ms
 
-GROUPS = ("render", "map", "plan")
+GROUPS = ("render", "map", "plan", "track")
 
 
 def bench_render(preset: str = "office") -> dict:
@@ -55,4 +55,8 @@ def run(groups) -> dict:
 
         figures.update(plan_bench.bench_goal_search())
         figures.update(plan_bench.bench_rrt())
+    if "track" in groups:
+        from narutojax.mapping.bench import bench_odometry
+
+        figures.update(bench_odometry())
     return figures

@@ -3,7 +3,8 @@
 ``bench_map`` gives ``map_iter_ms`` (default ``encoding_backend``), ``map_iter_xla_ms`` (forced XLA;
 ``map_iter_xla_cpu_ms`` its CPU time),
 ``encode_ms`` / ``encode_xla_ms`` (forward + table gradient of the encoding alone) and the figures
-of ``bench_map_iter``.
+of ``bench_map_iter``; ``bench_odometry`` the ICP depth odometry's ``odometry_track_ms`` (with the
+keyframe bank) and ``odometry_frame_to_frame_ms``.
 
 The iteration is the real one (``Mapper.iterate``): active ray sampling, B = n_rays +
 min_current_rays rays of n_stratified + n_importance samples, the smoothness lattice, one
@@ -134,3 +135,34 @@ if __name__ == "__main__":
     import json
 
     print(json.dumps(bench_map()))
+
+
+def bench_odometry(repeats: int = 7) -> dict:
+    """The ICP depth odometry's ``track`` on the demo camera in procedural:room (frames along the orbit,
+    the reference bank filled from the first six), with the keyframe bank (the default) and frame to
+    frame only (``tracking.icp_keyframes=0``).
+    -> {"odometry_track_ms", "odometry_frame_to_frame_ms", "odometry_grid_pixels"}."""
+    from narutojax import config as C
+    from narutojax import scenes
+    from narutojax.mapping.frame import make_camera
+    from narutojax.mapping.odometry import make_odometry
+    from narutojax.passive import passive_poses
+    from narutojax.sim import Sensor
+    from narutojax.timing import median_ms
+
+    base = C.assemble("procedural:room", "demo", ["tracking.enabled=true"])
+    sensor = Sensor(scenes.load(base.scene.spec, base.scene), base.camera)
+    poses = passive_poses(sensor, "orbit", 60)[:7]
+    out = {}
+    for name, slots in (("odometry_track_ms", base.tracking.icp_keyframes), ("odometry_frame_to_frame_ms", 0)):
+        odometry = make_odometry(dataclasses.replace(base.tracking, icp_keyframes=slots), make_camera(base.camera))
+        track, next_reference = jax.jit(odometry.track), jax.jit(odometry.next_reference)
+        grids = [jnp.asarray(sensor.render_pixels(p, odometry.pixel_index)[1].reshape(odometry.shape)) for p in poses]
+        reference = odometry.blank_reference()
+        for grid, pose in zip(grids[:-1], poses[:-1]):
+            reference = next_reference(reference, grid, jnp.asarray(pose, jnp.float32), True)
+        prior = jnp.asarray(poses[-1], jnp.float32)
+        out[name] = round(median_ms(lambda: jax.block_until_ready(track(prior, grids[-1], reference)), repeats=repeats), 1)
+        out["odometry_grid_pixels"] = int(np.prod(odometry.shape))
+    sensor.close()
+    return out
