@@ -162,7 +162,8 @@ def bench_odometry(repeats: int = 7) -> dict:
         for grid, pose in zip(grids[:-1], poses[:-1]):
             reference = next_reference(reference, grid, jnp.asarray(pose, jnp.float32), True)
         prior = jnp.asarray(poses[-1], jnp.float32)
-        out[name] = round(median_ms(lambda: jax.block_until_ready(track(prior, grids[-1], reference)), repeats=repeats), 1)
+        args = (prior, grids[-1], reference)
+        out[name] = round(median_ms(lambda track=track, args=args: jax.block_until_ready(track(*args)), repeats=repeats), 1)
         out["odometry_grid_pixels"] = int(np.prod(odometry.shape))
     sensor.close()
     return out
