@@ -207,8 +207,8 @@ def test_gauss_newton_residuals_square_to_the_tracking_loss():
 def slam_debug(steps: int = 10) -> C.Config:
     cfg = C.debug()
     cfg = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, steps=steps, chunk=5, checkpoint_every=5, eval_points=3000))
-    sets = ["tracking.enabled=true", "tracking.backend=map", "tracking.n_pixels=128", "tracking.pool_pixels=256", "tracking.iters=5",
-            "noise.translation_std=0.005", "noise.rotation_std_deg=0.5", "noise.depth_std=0.005"]
+    # the default tracker (ICP odometry with its keyframe bank, which rides in the checkpoints)
+    sets = ["tracking.enabled=true", "noise.translation_std=0.005", "noise.rotation_std_deg=0.5", "noise.depth_std=0.005"]
     return C.override(cfg, sets)
 
 
