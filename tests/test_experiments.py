@@ -177,6 +177,43 @@ def test_tracking_from_truth_reports_each_trackers_error(tmp_path):
         tracking_from_truth.parse_tracker(":iters=3")
 
 
+def test_odometry_replay_follows_a_recorded_noisy_walk(tmp_path):
+    import odometry_replay
+    from scipy.spatial.transform import Rotation
+
+    from narutojax import config as C
+    from narutojax import geometry, scenes
+
+    # a run folder: the agent commanded 3 cm / 2 deg moves toward a floor corner, each executed 5 mm / 0.5 deg off
+    cfg = C.override(C.assemble("procedural:room:1", "debug"), ["tracking.enabled=true"])
+    bound = np.asarray(scenes.load(cfg.scene.spec, cfg.scene).bound)
+    rng = np.random.default_rng(0)
+    step = np.eye(4)
+    step[:3, :3] = Rotation.from_rotvec([0.0, np.radians(2.0), 0.0]).as_matrix()
+    step[:3, 3] = [0.02, 0.0, 0.02]
+    truth = [np.asarray(geometry.look_at(bound.mean(axis=1), bound[:, 0] + 0.2), np.float64)]
+    for _ in range(7):
+        noise = np.eye(4)
+        noise[:3, :3] = Rotation.from_rotvec(rng.normal(0.0, np.radians(0.5), 3)).as_matrix()
+        noise[:3, 3] = rng.normal(0.0, 0.005, 3)
+        truth.append(truth[-1] @ step @ noise)
+    truth = np.stack(truth)
+    believed = np.stack([truth[0] @ np.linalg.matrix_power(step, t) for t in range(8)])  # dead reckoning: what the agent thought
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    C.save(cfg, run_dir / "config.json")
+    np.savez(run_dir / "records.npz", tracked_pose=believed, pose=np.concatenate([believed[1:], believed[-1:]]), gt_pose=np.concatenate([truth[1:], truth[-1:]]))
+    odometry_replay.main([str(run_dir), "--variant", "", "--variant", "tracking.icp_keyframes=0", "--out", str(tmp_path / "out")])
+    rows = json.loads((tmp_path / "out" / "odometry_replay.json").read_text())
+    dead = np.sqrt(np.mean(np.sum((believed[:, :3, 3] - truth[:, :3, 3]) ** 2, axis=1))) * 100
+    assert dead > 0.5
+    for row in rows.values():  # the odometry recovers the executed moves that the commands missed
+        assert row["ate_cm"] < 0.25 * dead, (rows, dead)
+    assert "| tracking.icp_keyframes=0 |" in (tmp_path / "out" / "odometry_replay.md").read_text()
+    with pytest.raises(SystemExit, match="records.npz"):
+        odometry_replay.run_motion(tmp_path)
+
+
 def test_odometry_drift_tracks_a_walk_and_beats_dead_reckoning(tmp_path):
     import odometry_drift
     from scipy.spatial.transform import Rotation
