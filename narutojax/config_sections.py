@@ -245,8 +245,8 @@ class TrackingConfig:
     icp_max_bend_deg: float = 20.0  # frontend=icp: a reference pixel whose one-sided normals bend more than this from its central normal (a crease, a corner) is not paired
     icp_interpolate: bool = True  # frontend=icp: pair a point with the reference point and normal interpolated (bilinear) at its projection, all 4 pixels usable; False: the nearest pixel's (KinectFusion)
     icp_min_matches: int = 200  # frontend=icp: with fewer pairs the prior is kept
-    icp_keyframes: int = 128  # frontend=icp: slots of the keyframe bank (mapping.odometry_keyframes: after the frame-to-frame alignment each frame is refined against the oldest stored keyframes that overlap it, which bounds frame-to-frame drift; noisy active room, 300 steps: ATE 0.61 cm against 11.32 cm frame to frame); 0: frame-to-frame only
-    icp_keyframe_refs: int = 3  # icp_keyframes > 0: stored keyframes a frame is aligned to (those of most overlap)
+    icp_keyframes: int = 128  # frontend=icp: slots of the keyframe bank (mapping.odometry_keyframes: after the frame-to-frame alignment each frame is refined against the previous frame and the oldest stored keyframes that overlap it, which bounds frame-to-frame drift; noisy active room, 300 steps: seeds 0-2, ATE 0.61 / 2.75 / 1.36 cm against 11.32 cm frame to frame on seed 0); 0: frame-to-frame only
+    icp_keyframe_refs: int = 3  # icp_keyframes > 0: stored keyframes a frame is aligned to with the previous frame (the oldest that overlap it by icp_keyframe_min_overlap)
     icp_keyframe_min_overlap: float = 0.3  # icp_keyframes > 0: a keyframe is aligned to only if this share of the frame's points project onto its returns
     icp_keyframe_translation: float = 0.3  # icp_keyframes > 0: a frame is stored unless a keyframe lies within this many metres and icp_keyframe_rotation_deg of it
     icp_keyframe_rotation_deg: float = 20.0  # icp_keyframes > 0: see icp_keyframe_translation
