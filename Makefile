@@ -13,7 +13,7 @@ OUT ?= runs
 
 .PHONY: install test test-integration test-browser lint bench clean demo replica mp3d
 
-$(STAMP): pyproject.toml setup.py narutojax/mapping/hashgrid_cpu.cc
+$(STAMP): pyproject.toml setup.py narutojax/mapping/hashgrid_cpu.cc narutojax/host_call.cc
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[dev]'
@@ -58,4 +58,4 @@ mp3d: $(STAMP)
 	$(VENV)/bin/narutojax run mp3d:$(SCENE) --preset mp3d --trials $(TRIALS) $(if $(STEPS),--steps $(STEPS)) --out $(OUT)/mp3d_$(SCENE)
 
 clean:
-	rm -rf $(VENV) build dist *.egg-info .pytest_cache .ruff_cache narutojax/mapping/_hashgrid_cpu*.so
+	rm -rf $(VENV) build dist *.egg-info .pytest_cache .ruff_cache narutojax/mapping/_hashgrid_cpu*.so narutojax/_host_call*.so

@@ -1,10 +1,12 @@
-"""Build of the optional native CPU hash-grid kernel (narutojax/mapping/native_encoding.py).
+"""Build of the two optional native CPU extensions: the hash-grid kernel
+(narutojax/mapping/native_encoding.py) and the host-call target (narutojax/host_call.py).
 
-Everything else about the package is in pyproject.toml. The extension is a plain C++17 shared
+Everything else about the package is in pyproject.toml. Each extension is a plain C++17 shared
 library compiled against the XLA FFI headers that jaxlib ships (``jaxlib/include``; jaxlib is in
 ``build-system.requires``, so PEP 517 build isolation provides them). If there is no compiler or no
-headers, the build prints one warning line and the package installs without it; the mapping then
-uses the pure-JAX encoding (``mapping.encoding_backend = "auto"``).
+headers, the build prints one warning line and the package installs without it: the mapping then
+uses the pure-JAX encoding (``mapping.encoding_backend = "auto"``), and the loop reaches the
+simulator through ``io_callback`` (the same values; its compiled chunk is then not cached).
 """
 
 import importlib.util
@@ -14,7 +16,8 @@ import sys
 from setuptools import Extension, setup
 from setuptools.command.build_ext import build_ext
 
-SOURCE = "narutojax/mapping/hashgrid_cpu.cc"
+SOURCES = {"narutojax.mapping._hashgrid_cpu": "narutojax/mapping/hashgrid_cpu.cc", "narutojax._host_call": "narutojax/host_call.cc"}
+FALLBACKS = {"narutojax.mapping._hashgrid_cpu": "the mapping uses the pure-JAX encoding", "narutojax._host_call": "the loop's host calls use io_callback (not cached)"}
 
 
 def ffi_include_dir() -> str | None:
@@ -34,20 +37,20 @@ class OptionalBuildExt(build_ext):
     def build_extension(self, ext):
         include = ffi_include_dir()
         if include is None:
-            return self._skip("jaxlib's XLA FFI headers (jaxlib/include/xla/ffi/api/ffi.h) were not found")
+            return self._skip(ext, "jaxlib's XLA FFI headers (jaxlib/include/xla/ffi/api/ffi.h) were not found")
         # -isystem: no warnings from the headers; -ffp-contract=off: see hashgrid_cpu.cc
         ext.extra_compile_args = ["-std=c++17", "-O3", "-ffp-contract=off", "-isystem", include]
         ext.extra_link_args = ["-pthread"]
         try:
             super().build_extension(ext)
         except Exception as err:  # compiler missing or failing: install without the kernel
-            self._skip(f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}")
+            self._skip(ext, f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}")
 
-    def _skip(self, why: str) -> None:
-        print(f"WARNING: narutojax native hash-grid kernel not built ({why}); the mapping uses the pure-JAX encoding", file=sys.stderr)
+    def _skip(self, ext, why: str) -> None:
+        print(f"WARNING: narutojax native extension {ext.name} not built ({why}); {FALLBACKS[ext.name]}", file=sys.stderr)
 
 
 setup(
-    ext_modules=[Extension("narutojax.mapping._hashgrid_cpu", sources=[SOURCE], language="c++", optional=True)],
+    ext_modules=[Extension(name, sources=[source], language="c++", optional=True) for name, source in SOURCES.items()],
     cmdclass={"build_ext": OptionalBuildExt},
 )

@@ -37,6 +37,7 @@ from flax import struct
 
 from narutojax import actuation
 from narutojax.config import Config, depth_noise, traced_values
+from narutojax.host_call import BoundToChannel, HostChannel
 from narutojax.mapping.frame import Frame
 from narutojax.mapping.mapper import METRIC_KEYS, Mapper, MapperState, make_mapper
 from narutojax.mapping.odometry import OdometryReference
@@ -95,8 +96,8 @@ class ActiveLoop:
     refresh_volumes: Callable  # (field params, mapping knobs) -> Volumes  [jitted]
     init: Callable  # (key, start_pose, knobs=None) -> (LoopState, first-frame metrics); knobs None: ``loop_knobs(config)``
     state_template: Callable  # (key, start_pose) -> LoopState of ShapeDtypeStructs
-    step: Callable  # (LoopState) -> (LoopState, StepRecord)
-    run_chunk: Callable  # (LoopState, n_steps static) -> (LoopState, StepRecord stacked)  [jitted]
+    step: Callable  # (LoopState, handle=None) -> (LoopState, StepRecord); host calls through io_callback unless given the channel's traced handle
+    run_chunk: Callable  # (LoopState, n_steps static) -> (LoopState, StepRecord stacked)  [jitted, the loop's host channel bound; persistently cached]
     compiled_chunks: dict = dataclasses.field(default_factory=dict)  # n_steps -> run_chunk compiled ahead (runner.compiled_chunk)
 
 
@@ -159,9 +160,11 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
 
     refresh_jit = jax.jit(refresh_volumes)
 
-    def frame_at(key, pose):
+    channel = HostChannel()  # the compiled chunk reaches the simulator through it (host_call: cacheable)
+
+    def frame_at(key, pose, handle):
         k_pix, k_noise = jax.random.split(key)
-        return observe_frame(host, pose, stratified_pixels(k_pix, n_total, mapper.n_pixels), k_noise)
+        return observe_frame(host, pose, stratified_pixels(k_pix, n_total, mapper.n_pixels), k_noise, channel=channel, handle=handle)
 
     def first_pixels(key):
         return stratified_pixels(jax.random.split(key, 4)[1], n_total, mapper.n_pixels)
@@ -201,7 +204,7 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
         frame = Frame(c2w=start_pose, pixel_index=jnp.zeros((n,), jnp.int32), rgb=jnp.zeros((n, 3)), depth=jnp.zeros((n,)))
         return jax.eval_shape(init_from_frame, key, start_pose, frame, loop_knobs(config))[0]
 
-    def track_step(state: LoopState, k_pix):
+    def track_step(state: LoopState, k_pix, handle):
         """The agent's pose for this step's frames: the prior, tracked (ICP from the last frame's depth
         grid with frontend=icp, then against the frozen map); first step: known. -> (pose (4, 4),
         tracking loss (), the OdometryReference for the next step)."""
@@ -210,13 +213,13 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
         k_tpix, k_tobs, k_track = jax.random.split(jax.random.fold_in(k_pix, 1), 3)
         if tracker.casts_pool:
             stencil = tracker.pixels(k_tpix)
-            cast = observe_frame(host, state.gt_pose, stencil, k_tobs, timer="track_sim")
+            cast = observe_frame(host, state.gt_pose, stencil, k_tobs, timer="track_sim", channel=channel, handle=handle)
             frame = tracker.frame_from(stencil, cast.rgb, cast.depth)
         else:
             frame = tracker.blank_frame()
         odometry_input = None
         if odometry is not None:
-            grid = observe_frame(host, state.gt_pose, jnp.asarray(odometry.pixel_index), jax.random.fold_in(k_tobs, 3), timer="odometry_sim").depth
+            grid = observe_frame(host, state.gt_pose, jnp.asarray(odometry.pixel_index), jax.random.fold_in(k_tobs, 3), timer="odometry_sim", channel=channel, handle=handle).depth
             odometry_input = (grid.reshape(odometry.shape), state.odometry)
         tracked, metrics = tracker.track_fn(state.mapper.params, frame, state.pose, k_track, odometry_input)
         first = state.step == 1  # the start pose is known
@@ -224,18 +227,19 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
         reference = state.odometry if odometry is None else odometry.next_reference(state.odometry, odometry_input[0], pose, first | metrics["odometry_ok"])
         return pose, jnp.where(first, 0.0, metrics["loss"]), reference
 
-    def step(state: LoopState):
+    def step(state: LoopState, handle=None):
+        """One step. handle: the traced ``channel`` handle (run_chunk); None: host calls through io_callback."""
         key, k_pix, k_map, k_plan = jax.random.split(state.key, 4)
         t = state.step
-        pose, track_loss, reference = track_step(state, k_pix)
+        pose, track_loss, reference = track_step(state, k_pix, handle)
         # only keyframe and map-update steps use a frame: the others cast nothing (same keys either way)
         used = (t % cfg.keyframe_every == 0) | (t % cfg.map_every == 0)
         n_pix = mapper.n_pixels
         blank = Frame(c2w=pose, pixel_index=jnp.zeros((n_pix,), jnp.int32), rgb=jnp.zeros((n_pix, 3), jnp.float32), depth=jnp.zeros((n_pix,), jnp.float32))
         if sim_side:  # observed at the true pose, mapped at the agent's
-            frame = jax.lax.cond(used, lambda: frame_at(k_pix, state.gt_pose).replace(c2w=pose), lambda: blank)
+            frame = jax.lax.cond(used, lambda: frame_at(k_pix, state.gt_pose, handle).replace(c2w=pose), lambda: blank)
         else:
-            frame = jax.lax.cond(used, lambda: frame_at(k_pix, state.pose), lambda: blank)
+            frame = jax.lax.cond(used, lambda: frame_at(k_pix, state.pose, handle), lambda: blank)
         mapper_state = jax.lax.cond(t % cfg.keyframe_every == 0, lambda s: mapper.add_keyframe(s, frame), lambda s: s, state.mapper)
         do_map = t % cfg.map_every == 0
 
@@ -250,17 +254,17 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
         if sensed_pixels is None:
             planner_state, next_pose, action = planner.step(state.planner, k_plan, volumes, pose)
         else:  # cast at the true pose, read at the agent's (like the frames)
-            view = observe_frame(host, state.gt_pose if sim_side else state.pose, jnp.asarray(sensed_pixels), jax.random.fold_in(k_plan, 2), timer="view_sim")
+            view = observe_frame(host, state.gt_pose if sim_side else state.pose, jnp.asarray(sensed_pixels), jax.random.fold_in(k_plan, 2), timer="view_sim", channel=channel, handle=handle)
             planner_state, next_pose, action = planner.step(state.planner, k_plan, volumes, pose, sensed=view.depth)
         if sim_side:
             executed = actuation.executed_move(jax.random.fold_in(k_plan, 1), state.gt_pose, pose, next_pose, config.noise)
-            free = gt_move_free(host, state.gt_pose[:3, 3], executed[:3, 3])
+            free = gt_move_free(host, state.gt_pose[:3, 3], executed[:3, 3], channel, handle)
             gt_next = jnp.where(free, executed, state.gt_pose)
             believed = jnp.where(free, next_pose, pose)
             prior = config.tracking.motion_prior if tracking_on else "command"
             next_pose = believed if prior == "command" else motion_prior(prior, pose, state.prev_pose, pose, believed)
         else:
-            free = gt_move_free(host, state.pose[:3, 3], next_pose[:3, 3])
+            free = gt_move_free(host, state.pose[:3, 3], next_pose[:3, 3], channel, handle)
             next_pose = jnp.where(free, next_pose, state.pose)
             gt_next = next_pose
         planner_state = jax.lax.cond(free, lambda p: p, refused, planner_state)
@@ -291,8 +295,8 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
         )
         return new_state, record
 
-    def run_chunk(state: LoopState, n_steps: int):
-        return jax.lax.scan(lambda s, _: step(s), state, None, length=n_steps)
+    def run_chunk(state: LoopState, handle, n_steps: int):
+        return jax.lax.scan(lambda s, _: step(s, handle), state, None, length=n_steps)
 
     return ActiveLoop(
         config=config,
@@ -304,7 +308,7 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
         init=init,
         state_template=state_template,
         step=step,
-        run_chunk=jax.jit(run_chunk, static_argnums=1),
+        run_chunk=BoundToChannel(jax.jit(run_chunk, static_argnums=2), channel),
     )
 
 

@@ -12,9 +12,11 @@ A simulator (``Simulator``) is what the active loop observes the world through:
   ground-truth geometry and without leaving the scene (egress guard); the loop refuses it otherwise.
 
 ``HostSimulator`` implements it on a MuJoCo ``Sensor``. The jitted loop crosses to the host only
-through ``observe_frame`` and ``gt_move_free`` (``jax.experimental.io_callback``, unordered: they
-keep their place in the program and are never dropped or repeated; under ``vmap`` they run
-sequentially). Their wall-clock time is recorded on the host object (``seconds``) for timing.json.
+through ``observe_frame`` and ``gt_move_free`` (``narutojax.host_call``: one XLA FFI call on the
+loop's ``HostChannel``, which the persistent compilation cache can keep, or ``io_callback`` without
+a channel; unordered either way: they keep their place in the program and are never dropped or
+repeated; under ``vmap`` they run sequentially). Their wall-clock time is recorded on the host
+object (``seconds``) for timing.json.
 """
 
 from __future__ import annotations
@@ -25,8 +27,8 @@ from typing import Protocol, runtime_checkable
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.experimental import io_callback
 
+from narutojax.host_call import HostChannel, host_call
 from narutojax.mapping.frame import MISS_DEPTH, Frame
 from narutojax.sim.free_space import egress_ok
 
@@ -109,11 +111,12 @@ class HostSimulator:
         return np.asarray(free, np.bool_)
 
 
-def observe_frame(sim: Simulator, c2w, pixel_index, key, timer: str | None = None) -> Frame:
+def observe_frame(sim: Simulator, c2w, pixel_index, key, timer: str | None = None, channel: HostChannel | None = None, handle=None) -> Frame:
     """Observe the given pixels of pose c2w (4, 4) through the host. pixel_index: (P,), key: PRNG key -> Frame.
 
     timer: the name under which the simulator's ``seconds`` record this call (None: its own "sim"),
-    e.g. "track_sim" for the tracking frames."""
+    e.g. "track_sim" for the tracking frames; channel / handle: the loop's ``HostChannel`` and its
+    traced handle (``host_call``; None: ``io_callback``)."""
     n = pixel_index.shape[0]
     shapes = (jax.ShapeDtypeStruct((n, 3), jnp.float32), jax.ShapeDtypeStruct((n,), jnp.float32))
     data = jax.random.key_data(key) if jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key) else key
@@ -125,10 +128,12 @@ def observe_frame(sim: Simulator, c2w, pixel_index, key, timer: str | None = Non
             seconds.setdefault(timer, []).append(seconds["sim"].pop())
         return out
 
-    rgb, depth = io_callback(observe, shapes, c2w, pixel_index, data, ordered=False)
+    rgb, depth = host_call(channel, handle, f"observe:{timer}", observe, shapes, c2w, pixel_index, data)
     return Frame(c2w=c2w, pixel_index=pixel_index, rgb=rgb, depth=depth)
 
 
-def gt_move_free(sim: Simulator, p0, p1) -> jax.Array:
-    """Whether the agent moves p0 -> p1 (3,) without entering GT geometry (the simulator's check). -> () bool."""
-    return io_callback(lambda a, b: np.asarray(sim.move_free(a, b), np.bool_), jax.ShapeDtypeStruct((), jnp.bool_), p0, p1, ordered=False)
+def gt_move_free(sim: Simulator, p0, p1, channel: HostChannel | None = None, handle=None) -> jax.Array:
+    """Whether the agent moves p0 -> p1 (3,) without entering GT geometry (the simulator's check);
+    channel / handle as in ``observe_frame``. -> () bool."""
+    free = lambda a, b: (np.asarray(sim.move_free(a, b), np.bool_),)
+    return host_call(channel, handle, "move_free", free, (jax.ShapeDtypeStruct((), jnp.bool_),), p0, p1)[0]
