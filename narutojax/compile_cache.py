@@ -2,9 +2,10 @@
 
 The mapper, the first frame and the planner compile for seconds to tens of seconds on a CPU. With
 the cache on, a second run of the same configuration (a rerun, another trial in a new process, a
-sweep worker, a notebook kernel) loads them from disk instead. The loop's chunk program is the
-exception: it calls the simulator through host callbacks, and JAX never persists a program with host
-callbacks, so each process compiles it once (``timing.json`` ``loop_compile_s``). The cache key covers
+sweep worker, a notebook kernel) loads them from disk instead, the loop's chunk program too: it
+calls the simulator through ``narutojax.host_call`` (an FFI target), since JAX never persists a
+program with io_callback host callbacks (the fallback without the native library, when each process
+compiles the chunk once; ``timing.json`` ``loop_compile_s``). The cache key covers
 the program, the JAX/XLA versions and the flags, so a stale entry is never used.
 
 The CLI (except ``narutojax bench``, which measures compile times), the sweep workers and the

@@ -4,8 +4,8 @@ notebook kernels and the CLI subprocesses, which inherit the environment, and by
 fresh clones on the same machine) holding every program, the small eager ones too (threshold 0), so
 that the mapper update, the planner and the eager helpers compile once per machine and JAX version,
 not once per process. The cache key covers the program, the JAX/XLA versions and the flags, so an
-entry is never stale. The loop's chunk (``run_chunk``) is never cached: JAX does not persist programs with host
-callbacks (the simulator), so each new loop in a process compiles it (about 10 s for debug)."""
+entry is never stale. The loop's chunk (``run_chunk``) is cached too: it reaches the simulator through
+``narutojax.host_call``'s FFI target, not through io_callback (whose programs JAX never persists)."""
 
 import os
 from pathlib import Path

@@ -14,6 +14,8 @@ from narutojax import config as C
 from narutojax import geometry
 from narutojax.mapping import tracking
 
+pytestmark = pytest.mark.xdist_group("oracle")  # one worker builds the converged map (about 40 s of map iterations), not both
+
 COSLAM = dataclasses.replace(C.TrackingConfig(), frontend="none", backend="map")  # the map tracker alone, as Co-SLAM's
 
 # ----------------------------------------------------------------------------- oracle: a converged map
