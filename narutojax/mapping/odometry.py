@@ -220,73 +220,71 @@ def make_odometry(cfg, camera: CameraModel) -> Odometry:
             jnp.linalg.norm(offset[3:]) <= cfg.icp_max_correction * cfg.icp_prior_translation
         )
 
-    def align_with_offset(rel0, depth, ref_depth):
-        """-> (rel, metrics, the accepted correction of rel0 (6,) in rel0's tangent space; 0 if refused)."""
-        src_points, src_valid = source(depth)
-        src_points, src_valid = src_points.reshape(-1, 3), src_valid.reshape(-1)
-        ref_points, ref_normals, ref_ok = reference_maps(ref_depth)
+    def pair_system(src, ref_maps):
+        """(rel (4, 4)) -> point_to_plane_system of the source points src = (points (P, 3), valid (P,))
+        against the reference maps (points, normals, ok)."""
+        return lambda rel: point_to_plane_system(rel, *src, *ref_maps, grid_intrinsics, cfg.icp_max_dist, cfg.icp_huber, cfg.icp_interpolate)
 
-        def system(rel):
-            return point_to_plane_system(rel, src_points, src_valid, ref_points, ref_normals, ref_ok, grid_intrinsics, cfg.icp_max_dist, cfg.icp_huber, cfg.icp_interpolate)
+    def map_steps(system, x0, offset0, iters: int):
+        """``iters`` MAP Gauss-Newton steps of ``system(x) -> (hess, grad, cost, n)`` from x0, ``offset0``
+        (6,) the correction of the prior so far. -> (x, offset)."""
 
         def body(_, carry):
-            rel, offset = carry
-            hess, grad, _, n_matched = system(rel)
+            x, offset = carry
+            hess, grad, _, n_matched = system(x)
             delta = -jnp.linalg.solve(data_info * hess + jnp.diag(prior_info), data_info * grad + prior_info * offset)
             ok = (n_matched >= cfg.icp_min_matches) & jnp.all(jnp.isfinite(delta))
             delta = jnp.where(ok, delta, 0.0)
-            return geometry.tangent_update(rel, delta), offset + delta
+            return geometry.tangent_update(x, delta), offset + delta
 
-        rel, offset = jax.lax.fori_loop(0, cfg.icp_iters, body, (jnp.asarray(rel0, jnp.float32), jnp.zeros((6,), jnp.float32)))
+        return jax.lax.fori_loop(0, iters, body, (x0, offset0))
+
+    def align_with_offset(rel0, src, ref_maps):
+        """-> (rel, metrics, the accepted correction of rel0 (6,) in rel0's tangent space; 0 if refused)."""
+        system = pair_system(src, ref_maps)
+        rel, offset = map_steps(system, jnp.asarray(rel0, jnp.float32), jnp.zeros((6,), jnp.float32), cfg.icp_iters)
         rel = geometry.orthonormal_pose(rel)
         _, _, cost, n_matched = system(rel)
         ok = (n_matched >= cfg.icp_min_matches) & plausible(offset)
         metrics = {"matched": n_matched.astype(jnp.float32) / (h * w), "rms": jnp.sqrt(cost / jnp.maximum(n_matched, 1)), "odometry_ok": ok}
         return jnp.where(ok, rel, rel0), metrics, jnp.where(ok, offset, 0.0)
 
+    def flat(grid_src):
+        points, valid = grid_src
+        return points.reshape(-1, 3), valid.reshape(-1)
+
     def align(rel0, depth, ref_depth):
-        rel, metrics, _ = align_with_offset(rel0, depth, ref_depth)
+        rel, metrics, _ = align_with_offset(rel0, flat(source(depth)), reference_maps(ref_depth))
         return rel, metrics
 
-    def refine(pose0, offset0, depth, reference: OdometryReference):
-        """Frame-to-keyframe refinement (``odometry_keyframes``): the previous frame and the
-        ``icp_keyframe_refs`` oldest stored keyframes that overlap the frame by at least
-        ``icp_keyframe_min_overlap``, one joint Gauss-Newton system in the world parameterisation, from
-        pose0 (the frame-to-frame estimate, ``offset0`` (6,) from the prior in world terms).
+    def refine(pose0, offset0, grid_src, previous_maps, reference: OdometryReference):
+        """Frame-to-keyframe refinement (``odometry_keyframes``): the previous frame (its maps
+        ``previous_maps``) and the ``icp_keyframe_refs`` oldest stored keyframes that overlap the frame
+        by at least ``icp_keyframe_min_overlap``, one joint Gauss-Newton system in the world
+        parameterisation, from pose0 (the frame-to-frame estimate, ``offset0`` (6,) from the prior in
+        world terms); grid_src: the frame's (points (h, w, 3), valid (h, w)).
         -> (pose (4, 4), whether it was accepted () bool, keyframes aligned to () int32)."""
         bank = reference.keyframes
-        src_grid, src_valid_grid = source(depth)
-        shares = overlap(bank, pose0, src_grid, src_valid_grid, grid_intrinsics, cfg.icp_max_dist)
+        shares = overlap(bank, pose0, *grid_src, grid_intrinsics, cfg.icp_max_dist)
         capacity = bank.used.shape[0]
         # the oldest keyframes that overlap enough: slots fill in order, and the older a keyframe the less drift it holds
         priority = jnp.where(shares >= cfg.icp_keyframe_min_overlap, capacity - jnp.arange(capacity), -1)
         top, index = jax.lax.top_k(priority, min(cfg.icp_keyframe_refs, capacity))
         # the previous frame with them (its pairs keep the estimate smooth; measured better than the keyframes alone)
         weights = jnp.concatenate([jnp.ones((1,), jnp.float32), (top > 0).astype(jnp.float32)])
-        ref_depths = jnp.concatenate([reference.depth[None], bank.depth[index]])
+        keyframe_maps = jax.vmap(reference_maps)(bank.depth[index])
+        ref_maps = tuple(jnp.concatenate([prev[None], keys]) for prev, keys in zip(previous_maps, keyframe_maps))
         ref_poses = jnp.concatenate([reference.pose[None], bank.pose[index]])
-        ref_points, ref_normals, ref_ok = jax.vmap(reference_maps)(ref_depths)
-        src_points, src_valid = src_grid.reshape(-1, 3), src_valid_grid.reshape(-1)
+        src = flat(grid_src)
 
         def joint(pose):
             def one(points, normals, ok, ref_pose):
-                def system(rel):
-                    return point_to_plane_system(rel, src_points, src_valid, points, normals, ok, grid_intrinsics, cfg.icp_max_dist, cfg.icp_huber, cfg.icp_interpolate)
+                return world_system(pair_system(src, (points, normals, ok)), pose, ref_pose)
 
-                return world_system(system, pose, ref_pose)
-
-            hess, grad, cost, n = jax.vmap(one)(ref_points, ref_normals, ref_ok, ref_poses)
+            hess, grad, cost, n = jax.vmap(one)(*ref_maps, ref_poses)
             return jnp.einsum("k,kij->ij", weights, hess), weights @ grad, weights @ cost, jnp.sum(weights * n)
 
-        def body(_, carry):
-            pose, offset = carry
-            hess, grad, _, n_matched = joint(pose)
-            delta = -jnp.linalg.solve(data_info * hess + jnp.diag(prior_info), data_info * grad + prior_info * offset)
-            ok = (n_matched >= cfg.icp_min_matches) & jnp.all(jnp.isfinite(delta))
-            delta = jnp.where(ok, delta, 0.0)
-            return geometry.tangent_update(pose, delta), offset + delta
-
-        pose, offset = jax.lax.fori_loop(0, cfg.icp_keyframe_iters, body, (pose0, offset0))
+        pose, offset = map_steps(joint, pose0, offset0, cfg.icp_keyframe_iters)
         pose = geometry.orthonormal_pose(pose)
         n_matched = joint(pose)[3]
         ok = (n_matched >= cfg.icp_min_matches) & plausible(offset)
@@ -294,12 +292,13 @@ def make_odometry(cfg, camera: CameraModel) -> Odometry:
 
     def track(prior, depth, reference: OdometryReference):
         rel0 = geometry.pose_inverse(reference.pose) @ prior
-        rel, metrics, offset = align_with_offset(rel0, depth, reference.depth)
+        grid_src, previous_maps = source(depth), reference_maps(reference.depth)
+        rel, metrics, offset = align_with_offset(rel0, flat(grid_src), previous_maps)
         pose = geometry.orthonormal_pose(reference.pose @ rel)
         if reference.keyframes is not None:
             # the frame-to-frame correction in world terms: the same rotation, the translation turned out of the reference's frame
             world_offset = jnp.concatenate([offset[:3], reference.pose[:3, :3] @ offset[3:]])
-            pose, refined, n_keyframes = refine(pose, world_offset, depth, reference)
+            pose, refined, n_keyframes = refine(pose, world_offset, grid_src, previous_maps, reference)
             metrics = {**metrics, "odometry_ok": metrics["odometry_ok"] | refined, "keyframes_aligned": n_keyframes}
         return pose, metrics
 
