@@ -16,7 +16,7 @@ PAPER_MS = {
     "mapping_update_ms": 300.0,
     "planning_step_ms": 2.1,
     "goal_search_ms": 6.8,
-    "rrt_plan_ms": 5.77,
+    "rrt_ms": 5.77,  # the paper's E-RRT time a plan; timing.json's rrt_ms is the path planner alone on the final map
 }
 
 
