@@ -56,8 +56,14 @@ def test_the_ffi_call_gives_what_io_callback_gives():
 
 def test_vmap_calls_the_host_once_per_element_and_channels_stay_apart():
     first, second = host_call.HostChannel(), host_call.HostChannel()
+    calls = {1.0: [], 3.0: []}
+
     def make(tag):
-        return lambda x: (np.asarray(x * tag, np.float32), np.asarray(tag > 1))
+        def fn(x):
+            calls[tag].append(x.copy())
+            return np.asarray(x * tag, np.float32), np.asarray(tag > 1)
+
+        return fn
 
     def call(channel, tag):
         return lambda x, h: host_call.host_call(channel, h, "scale", make(tag), SPEC, x)
@@ -68,6 +74,8 @@ def test_vmap_calls_the_host_once_per_element_and_channels_stay_apart():
     np.testing.assert_array_equal(np.asarray(out1[0]), np.asarray(xs))
     np.testing.assert_array_equal(np.asarray(out2[0]), 3 * np.asarray(xs))
     assert list(np.asarray(out2[1])) == [True, True] and list(np.asarray(out1[1])) == [False, False]
+    for tag in (1.0, 3.0):  # one call per batch element, each with its own row
+        np.testing.assert_array_equal(np.stack(calls[tag]), np.asarray(xs))
 
 
 def test_an_exception_on_the_host_reaches_the_caller_with_its_message():
