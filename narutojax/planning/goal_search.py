@@ -28,9 +28,8 @@ import numpy as np
 from flax import struct
 
 from narutojax.config import PlanningConfig
-from narutojax.geometry import look_at
 
-from .motion import in_view
+from .views import cover_views, turn_factors
 from .volumes import Volumes, _concrete_bound, nearest, surface_mask, trilinear
 
 
@@ -216,29 +215,17 @@ def _check_config(cfg: PlanningConfig):
 
 
 def view_cover(goal, targets, counted, value, cfg: PlanningConfig, n_views: int):
-    """The targets that at most ``n_views`` views from ``goal`` see, chosen greedily by the counted
-    value they add (set cover; the efficient planner's look-at selection, ours): a view faces one
-    counted target and sees the points ``motion.in_view`` accepts. A later view counts only if it
-    adds at least ``lookat_view_gain`` of the first view's value.
-    goal: (3,), targets: (K, 3), counted: (K,) bool, value: (K,) -> (K,) bool covered and counted."""
-    sees = jax.vmap(lambda c: in_view(look_at(goal, c), targets, cfg))(targets) & counted[:, None] & counted[None, :]  # (centre, target)
-    value = jnp.where(counted, value, 0.0)
-    covered = jnp.zeros_like(counted)
-    first = jnp.float32(0.0)
-    for v in range(n_views):
-        gains = jnp.sum(jnp.where(sees & ~covered[None, :], value[None, :], 0.0), axis=1)
-        best = jnp.argmax(gains)
-        take = (gains[best] > 0.0) & ((v == 0) | (gains[best] >= cfg.lookat_view_gain * first))
-        first = jnp.where(v == 0, gains[best], first)
-        covered = covered | (take & sees[best])
-    return covered
+    """The targets that at most ``n_views`` views from ``goal`` see (``views.cover_views``; the
+    efficient planner's look-at selection, ours). goal: (3,), targets: (K, 3), counted: (K,) bool,
+    value: (K,) -> (K,) bool covered and counted."""
+    return cover_views(goal, targets, counted, value, cfg, n_views)[0]
 
 
-@functools.partial(jax.jit, static_argnames=("cfg", "travel_scale", "region_size", "lookat_views", "min_travel", "target_cell"))
+@functools.partial(jax.jit, static_argnames=("cfg", "travel_scale", "region_size", "lookat_views", "min_travel", "target_cell", "turn_goals"))
 def goal_search(
     vol: Volumes, goals, reachable, goal_allowed, cfg: PlanningConfig, agent=None, values=None,
     travel_scale: float = 0.0, region_size: float = 0.0, lookat_views: int = 0, min_travel: float = 0.0, travel=None,
-    goal_weight=None, target_cell: float = 0.0, spread_mask=None,
+    goal_weight=None, target_cell: float = 0.0, spread_mask=None, heading=None, turn_goals: int = 0,
 ) -> GoalSearchResult:
     """One goal search (fixed shapes, jitted).
 
@@ -255,6 +242,10 @@ def goal_search(
     targets; > 0: they are chosen among the targets that this many views from the goal see (``view_cover``).
     target_cell: metres, the targets' spread, spread_mask: (X, Y, Z) bool the voxels it caps or None
     (all) (``select_targets``; target_cell 0: the paper's plain top-k).
+    heading: (3, 3) the agent's rotation, turn_goals: with both (and lookat_views > 0, travel_scale
+    > 0), the best turn_goals goals are re-weighted by ``views.turn_factors`` (the steps of turning
+    to their look-at views, the share of their value those views cover) and the goal is the best
+    of them after that.
     -> GoalSearchResult.
     """
     _check_config(cfg)
@@ -312,11 +303,19 @@ def goal_search(
         scores = scores * goal_weight
     scores = jnp.where(goal_allowed, scores, -1.0)
 
-    best = jnp.argmax(scores).astype(jnp.int32)
+    pool = scores
     if min_travel > 0 and agent is not None:
         away = jnp.linalg.norm(goals - jnp.asarray(agent, jnp.float32)[None, :], axis=-1) >= min_travel
         far_scores = jnp.where(away, scores, -1.0)
-        best = jnp.where(jnp.max(far_scores) > 0.0, jnp.argmax(far_scores), best).astype(jnp.int32)
+        pool = jnp.where(jnp.max(far_scores) > 0.0, far_scores, scores)
+    best = jnp.argmax(pool).astype(jnp.int32)
+    if turn_goals > 0 and heading is not None and lookat_views > 0 and travel_scale > 0 and agent is not None:
+        top, index = jax.lax.top_k(pool, min(turn_goals, n_goals))
+        pair = lambda g, ok: jax.vmap(lambda t, v: pair_counts(vol, g, ok, t, v, cfg))(targets, target_valid)
+        counted_top = jax.vmap(pair)(goals[index], goal_ok[index])
+        to_top = travel[index] if travel is not None else jnp.linalg.norm(goals[index] - jnp.asarray(agent, jnp.float32)[None, :], axis=-1)
+        factors = turn_factors(jnp.asarray(heading, jnp.float32), goals[index], counted_top, targets, target_unc, jnp.where(jnp.isfinite(to_top), to_top, 0.0), cfg, lookat_views, travel_scale)
+        best = index[jnp.argmax(jnp.where(top > 0.0, top * factors, top))].astype(jnp.int32)
     goal = goals[best]
     counted = jax.vmap(lambda t, v: pair_counts(vol, goal, goal_ok[best], t, v, cfg))(targets, target_valid)
     if lookat_views > 0:

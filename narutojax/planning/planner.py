@@ -164,7 +164,7 @@ def make_planner(cfg: PlanningConfig, bound, camera=None) -> Planner:
             return lattice_plan(vol, dist, position, goal, cfg)
         return plan_with_retry(key, vol, position, goal, cfg)
 
-    def search(vol: Volumes, state: PlannerState, reachable, dist, position, allowed):
+    def search(vol: Volumes, state: PlannerState, reachable, dist, position, allowed, heading=None):
         goals = jnp.asarray(goals_np)
         if efficient:
             pending = (state.n_steps - state.last_seen < cfg.pending_steps) if cfg.pending_steps > 0 else None
@@ -175,16 +175,17 @@ def make_planner(cfg: PlanningConfig, bound, camera=None) -> Planner:
             weight = jnp.where(state.near_planned, cfg.revisit_factor, 1.0) if cfg.revisit_factor < 1.0 else None
             return goal_search(
                 search_vol, goals, reachable, allowed, cfg, position, values, cfg.travel_scale, cfg.region_size, cfg.lookat_views, cfg.min_goal_travel,
-                travel, weight, cfg.target_cell, front if cfg.spread_targets == "frontier" else None,
+                travel, weight, cfg.target_cell, front if cfg.spread_targets == "frontier" else None, heading, cfg.turn_goals,
             )
         return goal_search(vol, goals, reachable, allowed, cfg, position if cfg.target_ties == "nearest" else None)
 
-    def plan_now(state: PlannerState, key, vol: Volumes, position) -> PlannerState:
+    def plan_now(state: PlannerState, key, vol: Volumes, pose) -> PlannerState:
+        position = pose[:3, 3]
         k_reach, k_rrt = jax.random.split(key)
         exclude = open_to_outside(state.seen_count, vol, cfg.egress_open_dirs) if efficient else None
         reachable, dist = distances(k_reach, vol, position, exclude)
         allowed = allowed_goals(state)
-        found = search(vol, state, reachable, dist, position, allowed & goal_reachable(reachable))
+        found = search(vol, state, reachable, dist, position, allowed & goal_reachable(reachable), pose[:3, :3])
         res = jax.lax.cond(
             found.found, lambda: path_to(k_rrt, vol, dist, position, found.goal), lambda: failed_plan(position, cfg.max_path_len)
         )
@@ -242,9 +243,9 @@ def make_planner(cfg: PlanningConfig, bound, camera=None) -> Planner:
     def plan_or_escape(state: PlannerState, key, vol: Volumes, pose) -> PlannerState:
         position = pose[:3, 3]
         if not cfg.escape:
-            return plan_now(state, key, vol, position)
+            return plan_now(state, key, vol, pose)
         start_free = point_free(vol, position, clearance(cfg))
-        return jax.lax.cond(start_free, lambda s: plan_now(s, key, vol, position), lambda s: escape_now(s, vol, pose), state)
+        return jax.lax.cond(start_free, lambda s: plan_now(s, key, vol, pose), lambda s: escape_now(s, vol, pose), state)
 
     def do_move(state: PlannerState, vol: Volumes, pose):
         position = pose[:3, 3]
