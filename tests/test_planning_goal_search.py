@@ -293,3 +293,21 @@ def test_the_efficient_planner_takes_its_own_goal_layers():
     assert sorted(set(np.round(goal_space(bound, efficient)[:, 2], 3))) == [0.9, 1.4, 1.9]
     same = dataclasses.replace(efficient, efficient_goal_z_offsets=())  # (): the shared layers
     assert sorted(set(np.round(goal_space(bound, same)[:, 2], 3))) == [0.9, 1.9, 2.9]
+
+
+def test_the_efficient_goal_range_replaces_max_goal_dist_for_the_efficient_planner_only(small_volume):
+    from narutojax.planning.goal_search import search_config
+
+    sdf, unc, reachable, bound = small_volume
+    paper = dataclasses.replace(BASE, efficient_max_goal_dist=3.0)
+    assert search_config(paper) is paper
+    efficient = search_config(dataclasses.replace(paper, variant="efficient"))
+    assert efficient.max_goal_dist == 3.0
+    vol = volumes_from_arrays(sdf, unc, bound, 0.1)
+    goals = goal_space(bound, efficient)
+    allowed = np.ones(len(goals), bool)
+    res = goal_search(vol, jnp.asarray(goals), jnp.asarray(reachable), jnp.asarray(allowed), efficient)
+    scores, best, _, _ = _reference(sdf, unc, reachable, bound, goals, allowed, efficient)
+    np.testing.assert_allclose(res.scores, scores, rtol=1e-4, atol=1e-4)
+    near = goal_search(vol, jnp.asarray(goals), jnp.asarray(reachable), jnp.asarray(allowed), paper)
+    assert np.all(np.asarray(res.scores) >= np.asarray(near.scores) - 1e-4) and np.sum(np.asarray(res.scores)) > np.sum(np.asarray(near.scores)) + 1.0

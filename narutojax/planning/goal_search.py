@@ -19,6 +19,7 @@ goals; its look-at points are its n_lookat most uncertain counted targets.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 
@@ -39,6 +40,14 @@ def goal_layers(cfg: PlanningConfig) -> tuple:
     if cfg.variant == "efficient" and len(cfg.efficient_goal_z_offsets) > 0:
         return tuple(cfg.efficient_goal_z_offsets)
     return tuple(cfg.goal_z_offsets)
+
+
+def search_config(cfg: PlanningConfig) -> PlanningConfig:
+    """The config a goal search of ``cfg``'s variant runs with: the efficient planner's goal-target
+    range ends at ``efficient_max_goal_dist`` where set (ours), the paper's at ``max_goal_dist``."""
+    if cfg.variant == "efficient" and cfg.efficient_max_goal_dist > 0:
+        return dataclasses.replace(cfg, max_goal_dist=cfg.efficient_max_goal_dist)
+    return cfg
 
 
 def goal_space(bound, cfg: PlanningConfig) -> np.ndarray:

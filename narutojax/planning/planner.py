@@ -30,7 +30,7 @@ from narutojax.config import PlanningConfig
 from .escape import escape_path, nearest_free_point
 from .exploration import observe_counts, observe_counts_sensed, open_to_outside, target_values, view_directions, view_pixels
 from .geodesic import lattice_plan
-from .goal_search import goal_search, goal_space, line_of_sight
+from .goal_search import goal_search, goal_space, line_of_sight, search_config
 from .motion import ObserveQueue, in_view, look_while_moving, move_step, observe_queue, observe_step
 from .planner_state import GOAL_LOG, REVISIT_RADIUS, Planner, PlannerState
 from .protocol import MOVE, OBSERVE, STAY
@@ -174,7 +174,7 @@ def make_planner(cfg: PlanningConfig, bound, camera=None) -> Planner:
             travel = goal_travel(dist) if geodesic_travel else None
             weight = jnp.where(state.near_planned, cfg.revisit_factor, 1.0) if cfg.revisit_factor < 1.0 else None
             return goal_search(
-                search_vol, goals, reachable, allowed, cfg, position, values, cfg.travel_scale, cfg.region_size, cfg.lookat_views, cfg.min_goal_travel,
+                search_vol, goals, reachable, allowed, search_config(cfg), position, values, cfg.travel_scale, cfg.region_size, cfg.lookat_views, cfg.min_goal_travel,
                 travel, weight, cfg.target_cell, front if cfg.spread_targets == "frontier" else None, heading, cfg.turn_goals,
             )
         return goal_search(vol, goals, reachable, allowed, cfg, position if cfg.target_ties == "nearest" else None)
