@@ -241,3 +241,44 @@ def test_odometry_drift_tracks_a_walk_and_beats_dead_reckoning(tmp_path):
     assert "| noise 0.005 m / 0.5 deg / depth 0.0 m |" in (tmp_path / "odometry_drift.md").read_text()
     with pytest.raises(ValueError, match="--noise"):
         odometry_drift.parse_noise("0.1,0.2")
+
+
+def test_missed_surface_splits_never_seen_culled_and_mapping_by_region(tmp_path):
+    import missed_surface
+    import trimesh
+
+    from narutojax import config as C
+    from narutojax import trajectories
+    from narutojax.geometry import look_at
+    from narutojax.planning.box_scenes import box, box_room, merge
+
+    vertices, faces, _ = box_room(size=(4.0, 4.0, 3.0))
+    gt_path = tmp_path / "room.ply"
+    trimesh.Trimesh(vertices, faces, process=False).export(gt_path)
+    run = tmp_path / "run"
+    run.mkdir()
+    cfg = C.override(C.Config(), ["scene.spec=" + str(gt_path), "camera.downsample=8"])
+    C.save(cfg, run / "config.json")
+    pose = np.asarray(look_at(np.array([1.0, 2.0, 1.5]), np.array([4.0, 2.0, 1.5])), np.float64)
+    trajectories.write_tum(run / "trajectory_gt.txt", pose[None])
+    # the reconstruction: the room without its y = 4 wall, and a 1 m slab 1.5 m in front of the camera
+    keep = ~np.all(np.isclose(vertices[faces][:, :, 1], 4.0), axis=1)
+    slab_v, slab_f = box(np.array([2.5, 1.5, 1.0], np.float32), np.array([2.52, 2.5, 2.0], np.float32))
+    recon_v, recon_f = merge([(vertices, faces[keep]), (slab_v, slab_f)])
+    recon_v, recon_f = trimesh.remesh.subdivide_to_size(recon_v, recon_f, max_edge=0.05)
+    trimesh.Trimesh(recon_v, recon_f, process=False).export(run / "mesh.ply")
+
+    summary, a = missed_surface.split_missed(run, 20_000)
+    p = a["points"]
+    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+    behind = np.isclose(x, 0.0, atol=1e-4)  # the wall behind the camera
+    assert np.all(a["never_seen"][behind])
+    shadow = np.isclose(x, 4.0, atol=1e-4) & (np.abs(y - 2.0) < 0.8) & (np.abs(z - 1.5) < 0.8)  # the slab's shadow on the far wall
+    assert shadow.sum() > 100 and np.mean(a["culled"][shadow]) > 0.95
+    far_wall = np.isclose(x, 4.0, atol=1e-4) & ((np.abs(y - 2.0) > 1.2) | (np.abs(z - 1.5) > 1.2)) & (y > 0.1) & (y < 3.9) & (z > 0.1) & (z < 2.9)
+    assert not np.any(a["never_seen"][far_wall] | a["culled"][far_wall] | a["mapping"][far_wall])
+    lost_wall = np.isclose(y, 4.0, atol=1e-4) & (x > 3.3) & (x < 3.9) & (z > 0.3) & (z < 2.7)  # seen, not reconstructed
+    assert lost_wall.sum() > 20 and np.all(a["mapping"][lost_wall])
+    total = summary["never_seen"] + summary["culled"] + summary["mapping"]
+    assert abs(summary["completion_ratio"] + total - 100.0) < 0.05
+    assert summary["seen_by_run_cameras"] < 50.0

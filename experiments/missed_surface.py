@@ -1,0 +1,106 @@
+"""Where a run's completion goes: the GT surface the reconstruction misses, split by cause.
+
+    python experiments/missed_surface.py RUN [RUN ...] [--points 100000]
+
+For each finished run folder: GT surface samples farther than the threshold (5 cm) from the culled
+reconstruction (the protocol of ``narutojax eval``: culled by every 2nd run camera against the
+reconstruction's own depth, eps 3 cm) are split into
+- never seen: no run camera saw the sample (GT ray cast from every pose, within ``camera.far``):
+  exploration;
+- seen, culled: a camera saw it and the uncropped reconstruction lies within the threshold, but
+  the culling removed that part (the reconstruction occludes itself there, e.g. a table top a few
+  cm too wide hides the chair under it): the evaluation's occlusion test;
+- seen, missed: seen, and the reconstruction is off by more than the threshold: mapping.
+Each is broken down by surface orientation and by height. Writes missed_surface.json and
+missed_surface.png (top and side views: never seen red, seen-missed blue, culled green) into the
+run folder and prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from narutojax import config as C
+from narutojax import scenes, trajectories
+from narutojax.eval.cull import cull_mesh, observe_vertices, sensor_caster
+from narutojax.eval.metrics import nearest_distances, sample_surface
+
+
+def split_missed(run_dir: Path, n_points: int, threshold: float = 0.05, seed: int = 0) -> tuple[dict, dict]:
+    """-> (summary dict of shares in % of the GT surface, arrays: points (N, 3), normals (N, 3) and
+    the never_seen / culled / mapping (N,) bool masks)."""
+    cfg = C.load(run_dir / "config.json")
+    scene = scenes.load(cfg.scene.spec, cfg.scene)
+    poses = trajectories.read_poses(run_dir / "trajectory_gt.txt" if (run_dir / "trajectory_gt.txt").is_file() else run_dir / "trajectory.txt")
+    recon = trimesh.load(run_dir / "mesh.ply", force="mesh", process=False)
+    gt = trimesh.Trimesh(np.asarray(scene.vertices), np.asarray(scene.faces), process=False)
+    points, face = trimesh.sample.sample_surface(gt, n_points, seed=seed)
+    normals = gt.face_normals[face]
+    culled = cull_mesh(recon, poses, cfg.camera, every=2)
+    d_culled = nearest_distances(points, sample_surface(culled, 2 * n_points, seed))
+    d_whole = nearest_distances(points, sample_surface(recon, 2 * n_points, seed))
+    caster, close = sensor_caster(np.asarray(scene.vertices), np.asarray(scene.faces), cfg.camera)
+    try:
+        _, seen = observe_vertices(points, poses, cfg.camera, caster, eps=0.03, far=cfg.camera.far)
+    finally:
+        close()
+    missed = d_culled > threshold
+    masks = {"never_seen": missed & ~seen, "culled": missed & seen & (d_whole <= threshold), "mapping": missed & seen & (d_whole > threshold)}
+    share = lambda m: round(100.0 * float(np.mean(m)), 2)
+    up = normals[:, 2]
+    groups = {"up-facing": up > 0.7, "down-facing": up < -0.7, "vertical": np.abs(up) <= 0.7}
+    z = points[:, 2] - points[:, 2].min()
+    for lo in np.arange(0.0, z.max() + 1e-9, 0.5):
+        groups[f"height {lo:.1f}-{lo + 0.5:.1f} m"] = (z >= lo) & (z < lo + 0.5)
+    summary = {
+        "run": str(run_dir), "points": int(n_points), "threshold_cm": 100 * threshold,
+        "completion_ratio": share(~missed), "seen_by_run_cameras": share(seen), "uncropped_recon_completion": share(d_whole <= threshold),
+        **{k: share(m) for k, m in masks.items()},
+        "by_group": {g: {"share_of_gt": share(gm), **{k: share(m & gm) for k, m in masks.items()}} for g, gm in groups.items()},
+    }
+    return summary, {"points": points, "normals": normals, **masks}
+
+
+def plot(path: Path, arrays: dict) -> None:
+    """Top (x, y) and side (x, z) views of the GT samples with the three kinds of missed surface."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(13, 5))
+    points = arrays["points"]
+    for ax, (i, j) in zip(fig.subplots(1, 2), ((0, 1), (0, 2))):
+        ax.scatter(points[::5, i], points[::5, j], s=0.2, c="lightgray")
+        for key, colour in (("never_seen", "red"), ("mapping", "blue"), ("culled", "green")):
+            m = arrays[key]
+            ax.scatter(points[m, i], points[m, j], s=1, c=colour, label=key.replace("_", " "))
+        ax.set_aspect("equal")
+        ax.set_xlabel("xyz"[i] + " (m)")
+        ax.set_ylabel("xyz"[j] + " (m)")
+    ax.legend(loc="upper right", markerscale=6)
+    fig.savefig(path, dpi=90, bbox_inches="tight")
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("runs", nargs="+", help="finished run folders")
+    p.add_argument("--points", type=int, default=100_000, help="GT surface samples")
+    args = p.parse_args()
+    print("| run | Comp ratio (%) | never seen (%) | seen, culled (%) | seen, missed (%) | uncropped recon (%) |")
+    print("|---|---|---|---|---|---|")
+    for run in args.runs:
+        run_dir = Path(run)
+        if not (run_dir / "mesh.ply").is_file():
+            raise SystemExit(f"{run_dir}: no mesh.ply; expected a finished run folder")
+        summary, arrays = split_missed(run_dir, args.points)
+        (run_dir / "missed_surface.json").write_text(json.dumps(summary, indent=1))
+        plot(run_dir / "missed_surface.png", arrays)
+        s = summary
+        print(f"| {run} | {s['completion_ratio']} | {s['never_seen']} | {s['culled']} | {s['mapping']} | {s['uncropped_recon_completion']} |")
+
+
+if __name__ == "__main__":
+    main()
