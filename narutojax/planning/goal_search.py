@@ -14,7 +14,9 @@ The visibility test, the expensive part, runs only on the pairs that pass the ch
 compacted per batch of goals into ``pair_capacity`` of the batch's pairs (a batch with more falls
 back to the dense computation; same result either way).
 score(g) = sum of the uncertainties of the counted targets; the goal is the argmax over allowed
-goals; its look-at points are its n_lookat most uncertain counted targets.
+goals; its look-at points are its n_lookat most uncertain counted targets. The efficient planner
+(ours) adds to this its target values, diminishing returns, travel cost, revisit discount, look-at
+views and, optionally, a turning cost for the best few goals (``views.turn_factors``).
 """
 
 from __future__ import annotations
