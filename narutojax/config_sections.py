@@ -132,7 +132,7 @@ class PlanningConfig:
     spread_targets: str = "all"  # efficient, with target_cell > 0: which targets the cap per cube applies to, all or frontier (unexplored space spreads; surface targets keep the plain top_k ranking)
     min_goal_dist: float = 0.5  # a goal-target pair counts beyond this distance
     max_goal_dist: float = 2.0  # and below this distance
-    efficient_max_goal_dist: float = 0.0  # efficient: the goal-target range's upper end in place of max_goal_dist (metres; 0: max_goal_dist)
+    efficient_max_goal_dist: float = 3.5  # efficient: the goal-target range's upper end in place of max_goal_dist (metres; ours: a goal counts the targets it sees up to 3.5 m, so it is chosen for whole walls and rooms, not for the patch within 2 m; 0: max_goal_dist, the paper's 2 m)
     goal_free_sdf: float = 0.08  # a goal is free when SDF >= this at it and its 6 neighbours
     visibility_samples: int = 30  # SDF samples along a goal-target segment
     n_lookat: int = 10  # look-at points per goal
