@@ -3,9 +3,10 @@
     python experiments/missed_surface.py RUN [RUN ...] [--points 100000]
 
 For each finished run folder: GT surface samples farther than the threshold (5 cm) from the culled
-reconstruction (the protocol of ``narutojax eval``: culled by every 2nd run camera against the
-reconstruction's own depth, eps 3 cm) are split into
-- never seen: no run camera saw the sample (GT ray cast from every pose, within ``camera.far``):
+reconstruction (the protocol of ``narutojax eval``: culled by every 2nd pose of trajectory.txt
+against the reconstruction's own depth, eps 3 cm) are split into
+- never seen: no run camera saw the sample (GT ray cast from every true pose, trajectory_gt.txt
+  where the run has one, within ``camera.far``):
   exploration;
 - seen, culled: a camera saw it and the uncropped reconstruction lies within the threshold, but
   the culling removed that part (the reconstruction occludes itself there, e.g. a table top a few
@@ -36,7 +37,8 @@ def split_missed(run_dir: Path, n_points: int, threshold: float = 0.05, seed: in
     the never_seen / culled / mapping (N,) bool masks)."""
     cfg = C.load(run_dir / "config.json")
     scene = scenes.load(cfg.scene.spec, cfg.scene)
-    poses = trajectories.read_poses(run_dir / "trajectory_gt.txt" if (run_dir / "trajectory_gt.txt").is_file() else run_dir / "trajectory.txt")
+    poses = trajectories.read_poses(run_dir / "trajectory.txt")  # what narutojax eval culls with (estimated where tracked)
+    true_poses = trajectories.read_poses(run_dir / "trajectory_gt.txt") if (run_dir / "trajectory_gt.txt").is_file() else poses
     recon = trimesh.load(run_dir / "mesh.ply", force="mesh", process=False)
     gt = trimesh.Trimesh(np.asarray(scene.vertices), np.asarray(scene.faces), process=False)
     points, face = trimesh.sample.sample_surface(gt, n_points, seed=seed)
@@ -46,7 +48,7 @@ def split_missed(run_dir: Path, n_points: int, threshold: float = 0.05, seed: in
     d_whole = nearest_distances(points, sample_surface(recon, 2 * n_points, seed))
     caster, close = sensor_caster(np.asarray(scene.vertices), np.asarray(scene.faces), cfg.camera)
     try:
-        _, seen = observe_vertices(points, poses, cfg.camera, caster, eps=0.03, far=cfg.camera.far)
+        _, seen = observe_vertices(points, true_poses, cfg.camera, caster, eps=0.03, far=cfg.camera.far)  # what the camera really saw
     finally:
         close()
     missed = d_culled > threshold

@@ -260,7 +260,7 @@ def test_missed_surface_splits_never_seen_culled_and_mapping_by_region(tmp_path)
     cfg = C.override(C.Config(), ["scene.spec=" + str(gt_path), "camera.downsample=8"])
     C.save(cfg, run / "config.json")
     pose = np.asarray(look_at(np.array([1.0, 2.0, 1.5]), np.array([4.0, 2.0, 1.5])), np.float64)
-    trajectories.write_tum(run / "trajectory_gt.txt", pose[None])
+    trajectories.write_tum(run / "trajectory.txt", pose[None])
     # the reconstruction: the room without its y = 4 wall, and a 1 m slab 1.5 m in front of the camera
     keep = ~np.all(np.isclose(vertices[faces][:, :, 1], 4.0), axis=1)
     slab_v, slab_f = box(np.array([2.5, 1.5, 1.0], np.float32), np.array([2.52, 2.5, 2.0], np.float32))
