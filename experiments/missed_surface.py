@@ -1,6 +1,6 @@
 """Where a run's completion goes: the GT surface the reconstruction misses, split by cause.
 
-    python experiments/missed_surface.py RUN [RUN ...] [--points 100000]
+    python experiments/missed_surface.py RUN [RUN ...] [--points 100000] [--step N]
 
 For each finished run folder: GT surface samples farther than the threshold (5 cm) from the culled
 reconstruction (the protocol of ``narutojax eval``: culled by every 2nd pose of trajectory.txt
@@ -15,6 +15,11 @@ against the reconstruction's own depth, eps 3 cm) are split into
 Each is broken down by surface orientation and by height. Writes missed_surface.json and
 missed_surface.png (top and side views: never seen red, seen-missed blue, culled green) into the
 run folder and prints a table.
+
+With ``--step N`` it splits the run's completion snapshot at step N instead (snapshots/mesh_N.ply,
+the 5 cm mesh that the completion curve scores uncropped, so nothing is culled) against the poses of
+steps 0-N; the files are then missed_surface_N.json / .png. That tells exploration from mapping lag at
+a point of the curve.
 """
 
 from __future__ import annotations
@@ -32,18 +37,25 @@ from narutojax.eval.cull import cull_mesh, observe_vertices, sensor_caster
 from narutojax.eval.metrics import nearest_distances, sample_surface
 
 
-def split_missed(run_dir: Path, n_points: int, threshold: float = 0.05, seed: int = 0) -> tuple[dict, dict]:
-    """-> (summary dict of shares in % of the GT surface, arrays: points (N, 3), normals (N, 3) and
+def split_missed(run_dir: Path, n_points: int, threshold: float = 0.05, seed: int = 0, step: int | None = None) -> tuple[dict, dict]:
+    """step: None for the final mesh (culled as eval does), or a snapshot's step (its uncropped
+    mesh, the poses of steps 0..step).
+    -> (summary dict of shares in % of the GT surface, arrays: points (N, 3), normals (N, 3) and
     the never_seen / culled / mapping (N,) bool masks)."""
     cfg = C.load(run_dir / "config.json")
     scene = scenes.load(cfg.scene.spec, cfg.scene)
     poses = trajectories.read_poses(run_dir / "trajectory.txt")  # what narutojax eval culls with (estimated where tracked)
     true_poses = trajectories.read_poses(run_dir / "trajectory_gt.txt") if (run_dir / "trajectory_gt.txt").is_file() else poses
-    recon = trimesh.load(run_dir / "mesh.ply", force="mesh", process=False)
+    mesh_path = run_dir / "mesh.ply" if step is None else run_dir / "snapshots" / f"mesh_{step:05d}.ply"
+    if not mesh_path.is_file():
+        raise SystemExit(f"{mesh_path}: not found (snapshots are written with --set loop.snapshot_every=K)")
+    if step is not None:
+        true_poses = true_poses[: step + 1]
+    recon = trimesh.load(mesh_path, force="mesh", process=False)
     gt = trimesh.Trimesh(np.asarray(scene.vertices), np.asarray(scene.faces), process=False)
     points, face = trimesh.sample.sample_surface(gt, n_points, seed=seed)
     normals = gt.face_normals[face]
-    culled = cull_mesh(recon, poses, cfg.camera, every=2)
+    culled = cull_mesh(recon, poses, cfg.camera, every=2) if step is None else recon  # the curve scores snapshots uncropped
     d_culled = nearest_distances(points, sample_surface(culled, 2 * n_points, seed))
     d_whole = nearest_distances(points, sample_surface(recon, 2 * n_points, seed))
     caster, close = sensor_caster(np.asarray(scene.vertices), np.asarray(scene.faces), cfg.camera)
@@ -60,7 +72,7 @@ def split_missed(run_dir: Path, n_points: int, threshold: float = 0.05, seed: in
     for lo in np.arange(0.0, z.max() + 1e-9, 0.5):
         groups[f"height {lo:.1f}-{lo + 0.5:.1f} m"] = (z >= lo) & (z < lo + 0.5)
     summary = {
-        "run": str(run_dir), "points": int(n_points), "threshold_cm": 100 * threshold,
+        "run": str(run_dir), "step": step, "points": int(n_points), "threshold_cm": 100 * threshold,
         "completion_ratio": share(~missed), "seen_by_run_cameras": share(seen), "uncropped_recon_completion": share(d_whole <= threshold),
         **{k: share(m) for k, m in masks.items()},
         "by_group": {g: {"share_of_gt": share(gm), **{k: share(m & gm) for k, m in masks.items()}} for g, gm in groups.items()},
@@ -90,16 +102,18 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("runs", nargs="+", help="finished run folders")
     p.add_argument("--points", type=int, default=100_000, help="GT surface samples")
+    p.add_argument("--step", type=int, default=None, help="split the completion snapshot of this step (uncropped) instead of the final mesh")
     args = p.parse_args()
     print("| run | Comp ratio (%) | never seen (%) | seen, culled (%) | seen, missed (%) | uncropped recon (%) |")
     print("|---|---|---|---|---|---|")
     for run in args.runs:
         run_dir = Path(run)
-        if not (run_dir / "mesh.ply").is_file():
+        if args.step is None and not (run_dir / "mesh.ply").is_file():
             raise SystemExit(f"{run_dir}: no mesh.ply; expected a finished run folder")
-        summary, arrays = split_missed(run_dir, args.points)
-        (run_dir / "missed_surface.json").write_text(json.dumps(summary, indent=1))
-        plot(run_dir / "missed_surface.png", arrays)
+        summary, arrays = split_missed(run_dir, args.points, step=args.step)
+        stem = "missed_surface" if args.step is None else f"missed_surface_{args.step}"
+        (run_dir / f"{stem}.json").write_text(json.dumps(summary, indent=1))
+        plot(run_dir / f"{stem}.png", arrays)
         s = summary
         print(f"| {run} | {s['completion_ratio']} | {s['never_seen']} | {s['culled']} | {s['mapping']} | {s['uncropped_recon_completion']} |")
 

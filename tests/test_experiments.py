@@ -243,8 +243,10 @@ def test_odometry_drift_tracks_a_walk_and_beats_dead_reckoning(tmp_path):
         odometry_drift.parse_noise("0.1,0.2")
 
 
-def test_missed_surface_splits_never_seen_culled_and_mapping_by_region(tmp_path):
-    import missed_surface
+def _planted_missed_run(tmp_path, targets):
+    """A 4 x 4 x 3 m box room; a camera at (1, 2, 1.5) looking at each of ``targets`` in turn
+    (trajectory.txt); the reconstruction (mesh.ply and snapshots/mesh_00000.ply): the room without
+    its y = 4 wall, and a 1 m slab 1.5 m in front of the first view."""
     import trimesh
 
     from narutojax import config as C
@@ -256,18 +258,24 @@ def test_missed_surface_splits_never_seen_culled_and_mapping_by_region(tmp_path)
     gt_path = tmp_path / "room.ply"
     trimesh.Trimesh(vertices, faces, process=False).export(gt_path)
     run = tmp_path / "run"
-    run.mkdir()
+    (run / "snapshots").mkdir(parents=True)
     cfg = C.override(C.Config(), ["scene.spec=" + str(gt_path), "camera.downsample=8"])
     C.save(cfg, run / "config.json")
-    pose = np.asarray(look_at(np.array([1.0, 2.0, 1.5]), np.array([4.0, 2.0, 1.5])), np.float64)
-    trajectories.write_tum(run / "trajectory.txt", pose[None])
-    # the reconstruction: the room without its y = 4 wall, and a 1 m slab 1.5 m in front of the camera
+    poses = [np.asarray(look_at(np.array([1.0, 2.0, 1.5]), np.array(t)), np.float64) for t in targets]
+    trajectories.write_tum(run / "trajectory.txt", np.stack(poses))
     keep = ~np.all(np.isclose(vertices[faces][:, :, 1], 4.0), axis=1)
     slab_v, slab_f = box(np.array([2.5, 1.5, 1.0], np.float32), np.array([2.52, 2.5, 2.0], np.float32))
     recon_v, recon_f = merge([(vertices, faces[keep]), (slab_v, slab_f)])
     recon_v, recon_f = trimesh.remesh.subdivide_to_size(recon_v, recon_f, max_edge=0.05)
     trimesh.Trimesh(recon_v, recon_f, process=False).export(run / "mesh.ply")
+    trimesh.Trimesh(recon_v, recon_f, process=False).export(run / "snapshots" / "mesh_00000.ply")
+    return run
 
+
+def test_missed_surface_splits_never_seen_culled_and_mapping_by_region(tmp_path):
+    import missed_surface
+
+    run = _planted_missed_run(tmp_path, [(4.0, 2.0, 1.5)])
     summary, a = missed_surface.split_missed(run, 20_000)
     p = a["points"]
     x, y, z = p[:, 0], p[:, 1], p[:, 2]
@@ -282,3 +290,23 @@ def test_missed_surface_splits_never_seen_culled_and_mapping_by_region(tmp_path)
     total = summary["never_seen"] + summary["culled"] + summary["mapping"]
     assert abs(summary["completion_ratio"] + total - 100.0) < 0.05
     assert summary["seen_by_run_cameras"] < 50.0
+
+
+def test_missed_surface_at_a_snapshot_uses_the_poses_up_to_its_step_and_no_culling(tmp_path):
+    import missed_surface
+
+    run = _planted_missed_run(tmp_path, [(4.0, 2.0, 1.5), (1.0, 4.0, 1.5)])  # step 1 turns to the lost y = 4 wall
+    final, f = missed_surface.split_missed(run, 20_000)
+    at0, a = missed_surface.split_missed(run, 20_000, step=0)
+    p = a["points"]
+    lost = np.isclose(p[:, 1], 4.0, atol=1e-4) & (np.abs(p[:, 0] - 1.0) < 0.6) & (np.abs(p[:, 2] - 1.5) < 0.6)
+    assert lost.sum() > 50
+    assert np.all(a["never_seen"][lost]) and np.all(f["mapping"][lost])  # seen at step 1 only
+    shadow = np.isclose(p[:, 0], 4.0, atol=1e-4) & (np.abs(p[:, 1] - 2.0) < 0.8) & (np.abs(p[:, 2] - 1.5) < 0.8)
+    # the snapshot is scored uncropped: the slab's shadow counts as reconstructed (but for the gaps of
+    # 40,000 random samples on 70 m^2 of reconstruction, about 4 cm apart)
+    assert not np.any(a["culled"]) and np.mean(a["mapping"][shadow] | a["never_seen"][shadow]) < 0.03
+    assert np.mean(f["culled"][shadow]) > 0.95
+    assert at0["step"] == 0 and final["step"] is None and at0["seen_by_run_cameras"] < final["seen_by_run_cameras"]
+    with pytest.raises(SystemExit, match="mesh_00007.ply"):
+        missed_surface.split_missed(run, 1000, step=7)
