@@ -49,8 +49,8 @@ def split_missed(run_dir: Path, n_points: int, threshold: float = 0.05, seed: in
     mesh_path = run_dir / "mesh.ply" if step is None else run_dir / "snapshots" / f"mesh_{step:05d}.ply"
     if not mesh_path.is_file():
         raise SystemExit(f"{mesh_path}: not found (snapshots are written with --set loop.snapshot_every=K)")
-    if step is not None:
-        true_poses = true_poses[: step + 1]
+    if step is not None:  # an active run observes its start pose before step 1; a passive map's step k is its k-th frame
+        true_poses = true_poses[: step + 1 if (run_dir / "records.npz").is_file() else step]
     recon = trimesh.load(mesh_path, force="mesh", process=False)
     gt = trimesh.Trimesh(np.asarray(scene.vertices), np.asarray(scene.faces), process=False)
     points, face = trimesh.sample.sample_surface(gt, n_points, seed=seed)

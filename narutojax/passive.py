@@ -219,7 +219,9 @@ def run_passive(config: Config, trajectory: str, steps: int, out_dir, active_ray
         if every and (t + 1) % every == 0:
             from narutojax.eval.snapshots import snapshot
 
-            _, ratio, seconds = snapshot(mapper.field, state.params, mapper.bound, config.mapping, scene, config.loop.eval_points, config.loop.seed)
+            mesh, ratio, seconds = snapshot(mapper.field, state.params, mapper.bound, config.mapping, scene, config.loop.eval_points, config.loop.seed)
+            (out / "snapshots").mkdir(exist_ok=True)
+            mesh.export(out / "snapshots" / f"mesh_{t + 1:05d}.ply")
             snapshots["steps"].append(t + 1)
             snapshots["ratio"].append(ratio)
             snapshots["seconds"].append(seconds)

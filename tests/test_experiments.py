@@ -73,6 +73,17 @@ def test_passive_scan_takes_completion_snapshots(tmp_path):
     assert curve["steps"] == [5, 10] and len(curve["ratio"]) == 2
     assert all(0.0 <= r <= 100.0 for r in curve["ratio"]) and curve["ratio"][1] >= curve["ratio"][0] - 5.0
     assert np.isfinite(metrics["completion_ratio"])
+    # the snapshot meshes are kept, as active runs keep theirs, and score what the curve says
+    import trimesh
+
+    from narutojax import scenes
+    from narutojax.eval.evaluate import scene_mesh
+    from narutojax.eval.metrics import evaluate_meshes
+
+    assert sorted(f.name for f in (tmp_path / "snapshots").iterdir()) == ["mesh_00005.ply", "mesh_00010.ply"]
+    last = trimesh.load(tmp_path / "snapshots" / "mesh_00010.ply", force="mesh", process=False)
+    again = evaluate_meshes(last, scene_mesh(scenes.load(cfg.scene.spec, cfg.scene)), n_points=5000, seed=cfg.loop.seed)
+    assert abs(again["completion_ratio"] - curve["ratio"][1]) < 0.5
 
 
 def test_ray_flag_runs_the_job_list_on_ray(monkeypatch):
