@@ -176,7 +176,6 @@ class PlanningConfig:
     revisit_factor: float = 0.25  # efficient: the score of a goal within 0.5 m of a goal planned before is multiplied by this (a viewpoint used once has given most of what it sees; 1: none)
     pending_steps: int = 10  # efficient: a surface target observed within this many steps is no target yet (the map has not trained on those frames: two map updates); 0: none
     retire_ratio: float = 0.8  # efficient: "not dropping" = sigma^2 still >= this share of its value at the first observation
-    seen_target_weight: float = 1.0  # efficient: surface targets already observed (count > 0) are weighted by this against never-seen ones (frontiers, unobserved surface); 1: sigma^2 alone
     region_size: float = 1.0  # efficient: diminishing returns, a goal's score sums sqrt(region sum) over target regions of this size (metres)
     travel_scale: float = 3.0  # efficient: goal scores are divided by 1 + distance / this (metres)
     travel_metric: str = "geodesic"  # efficient: the distance in the travel cost: geodesic (shortest free lattice path from the agent; a goal the flood fill never reaches scores 0) or euclidean

@@ -101,24 +101,6 @@ def test_a_never_resolvable_target_retires():
     assert float(jnp.max(jnp.where(seen_planted, values, 0.0))) == 0.0  # retired: no target any more
 
 
-def test_seen_target_weight_scales_observed_surface_only():
-    """Surface voxels with a count > 0 are weighted by seen_weight; never-observed surface and
-    frontier voxels keep sigma^2 (checked voxel by voxel against the plain values)."""
-    vol, _ = small_world()
-    rng = np.random.default_rng(3)
-    vol = vol.replace(uncertainty=jnp.asarray(rng.uniform(0.5, 3.0, vol.shape).astype(np.float32)))
-    counts = jnp.asarray((rng.uniform(size=vol.shape) < 0.5).astype(np.int32) * 2)
-    first = jnp.where(counts > 0, 10.0, 0.0)  # never "not dropping": nothing retires
-    plain, front = ex.target_values(counts, first, vol, 0.05, 0.08, 30, 0.8)
-    weighted, front2 = ex.target_values(counts, first, vol, 0.05, 0.08, 30, 0.8, seen_weight=0.25)
-    plain, weighted, front, c = map(np.asarray, (plain, weighted, front, counts))
-    assert np.array_equal(front, np.asarray(front2)) and front.sum() > 0
-    seen_surface = (plain > 0) & (c > 0) & ~front
-    assert seen_surface.sum() > 10 and ((plain > 0) & (c == 0)).sum() > 10
-    np.testing.assert_allclose(weighted[seen_surface], 0.25 * plain[seen_surface], rtol=1e-6)
-    assert np.array_equal(weighted[~seen_surface], plain[~seen_surface])
-
-
 def test_a_frontier_behind_a_door_becomes_the_goal():
     """Two rooms joined by a door; the agent has seen only the first (its counts planted), where
     every surface is resolved: the only targets are the frontier voxels in the door, and the goal

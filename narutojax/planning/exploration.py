@@ -133,18 +133,15 @@ def frontier(counts, vol: Volumes, clearance: float):
     return (counts == 0) & six_neighbours(known_free)
 
 
-def target_values(counts, first_sigma2, vol: Volumes, band: float, clearance: float, retire_after: int, retire_ratio: float, pending=None, seen_weight: float = 1.0):
+def target_values(counts, first_sigma2, vol: Volumes, band: float, clearance: float, retire_after: int, retire_ratio: float, pending=None):
     """The efficient planner's target values: sigma^2 on surface-band voxels that have not retired and
     are not ``pending`` ((X, Y, Z) bool or None: observed so recently that the map has not learnt
-    from those frames yet), and on frontier voxels, 0 elsewhere; surface voxels already observed
-    (count > 0) are weighted by ``seen_weight`` (1: sigma^2 alone; < 1: never-seen space first).
-    -> (values (X, Y, Z), frontier (X, Y, Z) bool)."""
+    from those frames yet), and on frontier voxels, 0 elsewhere. -> (values (X, Y, Z), frontier (X, Y, Z) bool)."""
     surface = (vol.sdf >= 0.0) & (vol.sdf < band) & ~retired(counts, first_sigma2, vol, retire_after, retire_ratio)
     if pending is not None:
         surface = surface & ~pending
     front = frontier(counts, vol, clearance)
-    weight = jnp.where(front | (counts == 0), 1.0, seen_weight)
-    return jnp.where(surface | front, weight * vol.uncertainty, 0.0), front
+    return jnp.where(surface | front, vol.uncertainty, 0.0), front
 
 
 def open_to_outside(counts, vol: Volumes, open_dirs: int):
