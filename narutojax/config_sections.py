@@ -166,10 +166,10 @@ class PlanningConfig:
     view_vfov_deg: float = 59.0  # efficient: vertical field of view of the planner's camera model
     view_range: float = 5.0  # efficient: observation range on the map (the mapper's far)
     lookat_view_share: float = 0.7  # efficient: a look-at point counts as seen once it lies within this share of the half fields of view (within view_range, with a line of sight on the map): the agent turns until it is in view, not until it faces it
-    lookat_views: int = 2  # efficient: look-at points are taken among the targets that this many views from the goal see (greedy cover by value; 0: the goal's n_lookat most uncertain targets, the paper)
+    lookat_views: int = 1  # efficient: look-at points are taken among the targets that this many views from the goal see (greedy cover by value; the agent turns to the first on the way; 0: the goal's n_lookat most uncertain targets, the paper)
     lookat_view_gain: float = 0.25  # efficient: a second (third ...) view counts only if it adds at least this share of the first view's value
     turn_goals: int = 0  # efficient: the best this many goals of a search are re-weighted by the steps their visit takes, max(travel, turning to their look-at views) at the motion limits, and by the share of their value those views cover (information per step of turning too; 0: travel only)
-    min_goal_travel: float = 0.5  # efficient: a goal at least this far from the agent is preferred whenever one scores (look on the way, not turn in place again; 0: none)
+    min_goal_travel: float = 1.0  # efficient: a goal at least this far from the agent is preferred whenever one scores (look on the way, not turn in place again: 10 steps of travel give 100 deg of turning; 0: none)
     view_rays: tuple = (24, 14)  # efficient: rays (across, down) cast through the map each step for the observation counts
     counts_from: str = "map"  # efficient: the observation counts' rays end at the map's first surface (map) or at the depth the simulator measures for the same pixels, cast every step (sensor; the counts' grid is then the camera's own)
     retire_after: int = 30  # efficient: a target observed this many steps without its sigma^2 dropping is retired

@@ -119,12 +119,13 @@ def test_a_frontier_behind_a_door_becomes_the_goal():
     state = planner.init(pose).replace(seen_count=jnp.asarray(counts), first_sigma2=jnp.full(vol.shape, 3.06))
     state, _, action = jax.jit(planner.step)(state, jax.random.PRNGKey(0), vol, pose)
     assert int(action) == MOVE and int(state.n_no_goal) == 0
-    lookat = np.asarray(state.lookat.points)[np.asarray(state.lookat.valid)]
+    valid = np.asarray(state.lookat.valid)
+    lookat, value = np.asarray(state.lookat.points)[valid], np.asarray(state.lookat_sigma2)[valid]
     front = lookat[:, 0] >= 2.0 - 1e-4  # frontier voxels in / beyond the door
-    assert front.sum() >= 2 and np.all((lookat[:, 1] > 0.95) & (lookat[:, 1] < 1.95))
-    # the targets spread (target_cell): the door's cubes give a few frontier voxels each, and the
-    # rest of the goal's view is the resolved door frame (sigma^2 0.02), never the room behind the agent
-    assert np.all(lookat[:, 0] >= 1.85)
+    assert front.sum() >= 2 and np.all((lookat[front, 1] > 0.95) & (lookat[front, 1] < 1.95))  # in the door
+    # the targets spread (target_cell): the door's cubes give a few frontier voxels each, most
+    # uncertain first; the rest of the goal's view is resolved surface (sigma^2 0.02)
+    assert front[0] and np.array_equal(front, value > 1.0) and np.allclose(value[~front], 0.02)
     paper = make_planner(dataclasses.replace(CFG, variant="paper"), bound)
     paper_state, _, _ = jax.jit(paper.step)(paper.init(pose), jax.random.PRNGKey(0), vol, pose)
     paper_lookat = np.asarray(paper_state.lookat.points)[np.asarray(paper_state.lookat.valid)]
