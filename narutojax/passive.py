@@ -220,11 +220,12 @@ def run_passive(config: Config, trajectory: str, steps: int, out_dir, active_ray
             from narutojax.eval.snapshots import snapshot
 
             mesh, ratio, seconds = snapshot(mapper.field, state.params, mapper.bound, config.mapping, scene, config.loop.eval_points, config.loop.seed)
+            written = time.perf_counter()
             (out / "snapshots").mkdir(exist_ok=True)
             mesh.export(out / "snapshots" / f"mesh_{t + 1:05d}.ply")
             snapshots["steps"].append(t + 1)
             snapshots["ratio"].append(ratio)
-            snapshots["seconds"].append(seconds)
+            snapshots["seconds"].append(seconds + time.perf_counter() - written)  # not mapping time
 
     slam: dict = {}
     mapper, state, losses = map_frames(config, sensor, poses, jax.random.PRNGKey(config.loop.seed), on_frame=on_frame, trajectory=slam)
