@@ -35,6 +35,7 @@ from narutojax import config as C
 from narutojax import scenes, trajectories
 from narutojax.eval.cull import cull_mesh, observe_vertices, sensor_caster
 from narutojax.eval.metrics import nearest_distances, sample_surface
+from narutojax.eval.snapshots import snapshot_mesh_path
 
 
 def split_missed(run_dir: Path, n_points: int, threshold: float = 0.05, seed: int = 0, step: int | None = None) -> tuple[dict, dict]:
@@ -46,18 +47,20 @@ def split_missed(run_dir: Path, n_points: int, threshold: float = 0.05, seed: in
     scene = scenes.load(cfg.scene.spec, cfg.scene)
     poses = trajectories.read_poses(run_dir / "trajectory.txt")  # what narutojax eval culls with (estimated where tracked)
     true_poses = trajectories.read_poses(run_dir / "trajectory_gt.txt") if (run_dir / "trajectory_gt.txt").is_file() else poses
-    mesh_path = run_dir / "mesh.ply" if step is None else run_dir / "snapshots" / f"mesh_{step:05d}.ply"
+    mesh_path = run_dir / "mesh.ply" if step is None else snapshot_mesh_path(run_dir, step)
     if not mesh_path.is_file():
-        raise SystemExit(f"{mesh_path}: not found (snapshots are written with --set loop.snapshot_every=K)")
+        raise SystemExit(f"{run_dir}: no mesh.ply; expected a finished run folder" if step is None else f"{mesh_path}: not found (snapshots are written with --set loop.snapshot_every=K)")
     if step is not None:  # an active run observes its start pose before step 1; a passive map's step k is its k-th frame
         true_poses = true_poses[: step + 1 if (run_dir / "records.npz").is_file() else step]
     recon = trimesh.load(mesh_path, force="mesh", process=False)
     gt = trimesh.Trimesh(np.asarray(scene.vertices), np.asarray(scene.faces), process=False)
     points, face = trimesh.sample.sample_surface(gt, n_points, seed=seed)
     normals = gt.face_normals[face]
-    culled = cull_mesh(recon, poses, cfg.camera, every=2) if step is None else recon  # the curve scores snapshots uncropped
-    d_culled = nearest_distances(points, sample_surface(culled, 2 * n_points, seed))
     d_whole = nearest_distances(points, sample_surface(recon, 2 * n_points, seed))
+    if step is None:
+        d_culled = nearest_distances(points, sample_surface(cull_mesh(recon, poses, cfg.camera, every=2), 2 * n_points, seed))
+    else:
+        d_culled = d_whole  # the curve scores snapshots uncropped
     caster, close = sensor_caster(np.asarray(scene.vertices), np.asarray(scene.faces), cfg.camera)
     try:
         _, seen = observe_vertices(points, true_poses, cfg.camera, caster, eps=0.03, far=cfg.camera.far)  # what the camera really saw
@@ -108,8 +111,6 @@ def main() -> None:
     print("|---|---|---|---|---|---|")
     for run in args.runs:
         run_dir = Path(run)
-        if args.step is None and not (run_dir / "mesh.ply").is_file():
-            raise SystemExit(f"{run_dir}: no mesh.ply; expected a finished run folder")
         summary, arrays = split_missed(run_dir, args.points, step=args.step)
         stem = "missed_surface" if args.step is None else f"missed_surface_{args.step}"
         (run_dir / f"{stem}.json").write_text(json.dumps(summary, indent=1))

@@ -217,12 +217,11 @@ def run_passive(config: Config, trajectory: str, steps: int, out_dir, active_ray
 
     def on_frame(t, mapper, state):  # completion snapshots every loop.snapshot_every frames, as active runs
         if every and (t + 1) % every == 0:
-            from narutojax.eval.snapshots import snapshot
+            from narutojax.eval.snapshots import save_snapshot_mesh, snapshot
 
             mesh, ratio, seconds = snapshot(mapper.field, state.params, mapper.bound, config.mapping, scene, config.loop.eval_points, config.loop.seed)
             written = time.perf_counter()
-            (out / "snapshots").mkdir(exist_ok=True)
-            mesh.export(out / "snapshots" / f"mesh_{t + 1:05d}.ply")
+            save_snapshot_mesh(mesh, out, t + 1)
             snapshots["steps"].append(t + 1)
             snapshots["ratio"].append(ratio)
             snapshots["seconds"].append(seconds + time.perf_counter() - written)  # not mapping time

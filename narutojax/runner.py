@@ -23,6 +23,7 @@ import numpy as np
 
 from narutojax import config as C
 from narutojax import scenes, trajectories
+from narutojax.eval.snapshots import save_snapshot_mesh
 from narutojax.ground_truth import backface_share, given_start_pose, gt_collisions, outside_poses, start_pose  # noqa: F401  (re-exported)
 from narutojax.loop import loop_knobs, make_loop
 from narutojax.mapping.mapper import check_finite
@@ -224,8 +225,7 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
             if out is not None and every and done % every < chunk:
                 mesh, ratio, seconds = _snapshot(loop, state, config.mapping, scene, 0.05, config.loop.eval_points, config.loop.seed)
                 snapshots.setdefault("seconds", []).append(seconds)
-                (out / "snapshots").mkdir(exist_ok=True)
-                mesh.export(out / "snapshots" / f"mesh_{done:05d}.ply")
+                save_snapshot_mesh(mesh, out, done)
                 snapshots["steps"].append(done)
                 snapshots["ratio"].append(ratio)
             goals.append((done, planner_sample(state.planner)))

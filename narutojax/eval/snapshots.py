@@ -4,6 +4,20 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
+
+
+def snapshot_mesh_path(run_dir, step: int) -> Path:
+    """Where a run folder keeps the snapshot mesh of ``step``: snapshots/mesh_NNNNN.ply."""
+    return Path(run_dir) / "snapshots" / f"mesh_{step:05d}.ply"
+
+
+def save_snapshot_mesh(mesh, run_dir, step: int) -> Path:
+    """Write a snapshot mesh (trimesh) to ``snapshot_mesh_path(run_dir, step)``. -> that path."""
+    path = snapshot_mesh_path(run_dir, step)
+    path.parent.mkdir(exist_ok=True)
+    mesh.export(path)
+    return path
 
 
 def snapshot(field, params, bound, mapping_cfg, scene, n_points: int, seed: int, voxel: float = 0.05):
