@@ -88,5 +88,9 @@ def test_evaluate_with_the_fair_gt_says_so(closet):
     metrics = evaluate(gt, scene, None, CameraConfig(), cull=False, gt_cull=True, n_points=20_000, start=(-1.0, 0.0, 0.0), n_viewpoints=64)
     assert metrics["gt"].startswith("fair GT") and 70 < metrics["fair_gt_share"] < 100
     assert metrics["completion_ratio"] == pytest.approx(100.0)  # the GT itself completes the fair GT
+    # the same seed's samples of the same mesh coincide; a second sampling of it leaves some 5 cm discs
+    # empty at 20,000 points: about a Poisson count's zero share
+    poisson = 100.0 * (1.0 - np.exp(-20_000 * np.pi * 0.05**2 / gt.area))
+    assert metrics["sampling_ceiling_ratio"] == pytest.approx(poisson, abs=5.0) and metrics["sampling_ceiling_ratio"] < 99.0
     with pytest.raises(ValueError, match="needs the run's start"):
         evaluate(gt, scene, None, CameraConfig(), cull=False, gt_cull=True, n_points=1000)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from narutojax.eval.metrics import evaluate_meshes, mad, point_metrics, point_to_mesh_metrics, sample_surface, sampling_floor_cm
+from narutojax.eval.metrics import evaluate_meshes, mad, point_metrics, point_to_mesh_metrics, sample_surface, sampling_floor_cm, sampling_reference
 from narutojax.planning.gt_sdf import point_triangle_distance
 
 
@@ -150,6 +150,20 @@ def test_point_to_mesh_hand_computed_offset_has_no_sampling_floor():
     assert 0.5 * 100 * np.sqrt(4.0 / 500) * 0.7 < floor < 0.5 * 100 * np.sqrt(4.0 / 500) * 1.5  # about 0.5 sqrt(area / n)
 
 
+def test_a_perfect_reconstructions_completion_ratio_is_below_100_when_points_are_sparse():
+    gt = plane(n=1)  # 4 m^2
+    a, b = sample_surface(gt, 500, 0), sample_surface(gt, 500, 1)
+    pairwise = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=-1)  # brute force, 500 x 500
+    ref = sampling_reference(gt, 500, 0)
+    assert ref["ceiling_ratio"] == pytest.approx(100.0 * np.mean(pairwise.min(axis=1) < 0.05))
+    assert ref["floor_cm"] == pytest.approx(100.0 * pairwise.min(axis=0).mean()) and ref["floor_cm"] == sampling_floor_cm(gt, 500, 0)
+    # 125 points per m^2 leave about one sample per 5 cm disc: a third of the GT points have none
+    assert 50.0 < ref["ceiling_ratio"] < 80.0
+    fair = a[a[:, 0] > 0.0]  # the GT points in use, e.g. a fair GT's
+    assert sampling_reference(gt, 500, 0, gt_points=fair)["ceiling_ratio"] == pytest.approx(100.0 * np.mean(pairwise[a[:, 0] > 0.0].min(axis=1) < 0.05))
+    assert sampling_reference(gt, 20_000, 0)["ceiling_ratio"] == 100.0  # 5000 per m^2: every disc holds samples
+
+
 def test_point_to_mesh_matches_brute_force_on_a_half_sphere():
     gt = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
     keep = gt.triangles_center[:, 0] > 0
@@ -223,6 +237,9 @@ def test_markdown_table_and_row():
     plain = markdown_table([("a", dict(a, mad_cm=1.44))], reference=False)
     assert plain.splitlines()[0] == "| run | Acc (cm) | Comp (cm) | Comp ratio (%) | MAD (cm) |"
     assert plain.splitlines()[2] == "| a | 6.00 | 137.33 | 33.33 | 1.44 |"
+    assert "perfect reconstruction" not in table + plain
+    sparse = markdown_table([("apartment", dict(a, sampling_ceiling_ratio=96.823)), ("room", dict(a, sampling_ceiling_ratio=100.0))])
+    assert "A perfect reconstruction scores at most 96.82 % Comp ratio here" in sparse
 
 
 def test_metrics_json_roundtrip(tmp_path):

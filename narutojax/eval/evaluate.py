@@ -15,7 +15,7 @@ import trimesh
 
 from narutojax.config import CameraConfig
 from narutojax.eval.cull import cull_mesh, virtual_cameras
-from narutojax.eval.metrics import has_surface, mad, point_metrics, point_to_mesh_metrics, sample_surface, sampling_floor_cm
+from narutojax.eval.metrics import has_surface, mad, point_metrics, point_to_mesh_metrics, sample_surface, sampling_reference
 
 
 def scene_mesh(scene) -> trimesh.Trimesh:
@@ -47,8 +47,8 @@ def evaluate(
     n_viewpoints: fair-GT viewpoints (None: ``fair_gt.DEFAULT_VIEWPOINTS``); agent_radius: its clearance.
     -> dict with accuracy_cm, completion_cm, completion_ratio (the paper's point-to-point protocol),
     reference_swapped, point_to_mesh (the same three from exact point-to-mesh distances, no
-    sampling floor), sampling_floor_cm (a perfect reconstruction's point-to-point accuracy at
-    n_points), mad_cm (if sdf_fn), and "gt" / "recon" strings saying what was compared (fair GT: also fair_gt_share, the
+    sampling floor), sampling_floor_cm and sampling_ceiling_ratio (a perfect reconstruction's
+    point-to-point accuracy and completion ratio at n_points: ``metrics.sampling_reference``), mad_cm (if sdf_fn), and "gt" / "recon" strings saying what was compared (fair GT: also fair_gt_share, the
     percentage of the GT surface that counts).
     """
     camera = camera or CameraConfig()
@@ -80,7 +80,9 @@ def evaluate(
     metrics = point_metrics(recon_points, gt_points)
     metrics.update(n_points=int(n_points), seed=int(seed))
     metrics["point_to_mesh"] = point_to_mesh_metrics(recon, gt, recon_points, gt_points)
-    metrics["sampling_floor_cm"] = sampling_floor_cm(gt, n_points, seed, samples=gt_samples)
+    perfect = sampling_reference(gt, n_points, seed, samples=gt_samples, gt_points=gt_points)
+    metrics["sampling_floor_cm"] = perfect["floor_cm"]
+    metrics["sampling_ceiling_ratio"] = perfect["ceiling_ratio"]
     if sdf_fn is not None:
         metrics["mad_cm"] = mad(sdf_fn, gt, n_points=n_points, seed=seed)
     metrics.update(extra)

@@ -170,14 +170,30 @@ def _faces_with_area(mesh, where: str) -> tuple[np.ndarray, np.ndarray]:
     return vertices, faces[face_areas(vertices, faces) > 0.0]
 
 
+def sampling_reference(gt, n_points: int = 200_000, seed: int = 0, threshold: float = 0.05, workers: int = 1, samples: np.ndarray | None = None, gt_points: np.ndarray | None = None) -> dict:
+    """What a perfect reconstruction scores point-to-point against ``gt`` at ``n_points``: an
+    independent sampling of the GT itself (seed ``seed + 1``) is the reconstruction.
+    gt: trimesh / Scene / (vertices, faces); samples: the seed's sampling of ``gt`` when the caller has
+    it (``sample_surface(gt, n_points, seed)``, (n_points, 3)); gt_points: the GT points in use (the
+    fair GT's, (M, 3)), None: ``samples``; threshold: metres.
+    -> {"floor_cm": its Accuracy (mean distance to the GT samples, cm), "ceiling_ratio": its
+    Completion ratio (% of gt_points within ``threshold`` of it)}. Both depend on the GT's area per
+    point: on a large scene the ceiling is below 100 %, so no run can score above it."""
+    a = sample_surface(gt, n_points, seed) if samples is None else samples
+    b = sample_surface(gt, n_points, seed + 1)
+    points = a if gt_points is None else np.asarray(gt_points, np.float64).reshape(-1, 3)
+    return {
+        "floor_cm": float(nearest_distances(b, a, workers).mean() * 100.0),
+        "ceiling_ratio": float(np.mean(nearest_distances(points, b, workers) < threshold) * 100.0),
+    }
+
+
 def sampling_floor_cm(gt, n_points: int = 200_000, seed: int = 0, workers: int = 1, samples: np.ndarray | None = None) -> float:
     """What a perfect reconstruction scores as point-to-point Accuracy (cm) against ``gt`` at
     ``n_points``: the mean nearest-neighbour distance between two independent samplings of the GT
     (seeds ``seed`` and ``seed + 1``). gt: trimesh / Scene / (vertices, faces); samples: the seed's
     sampling when the caller has it (``sample_surface(gt, n_points, seed)``, (n_points, 3)) -> float cm."""
-    a = sample_surface(gt, n_points, seed) if samples is None else samples
-    b = sample_surface(gt, n_points, seed + 1)
-    return float(nearest_distances(b, a, workers).mean() * 100.0)
+    return sampling_reference(gt, n_points, seed, workers=workers, samples=samples)["floor_cm"]
 
 
 def mad(sdf_fn_metres: Callable, gt, n_points: int = 200_000, seed: int = 0, chunk: int = 65536) -> float:

@@ -96,6 +96,9 @@ def markdown_table(rows, reference: bool = True, digits: int = 2, name_title: st
     lines.append("| " + " | ".join([name_title] + [title for title, _ in columns]) + " |")
     lines.append("|" + "|".join(["---"] + ["---:"] * len(columns)) + "|")
     lines += [markdown_row(name, metrics, columns, digits) for name, metrics in items]
+    ceilings = [m["sampling_ceiling_ratio"] for _, m in items if isinstance(m.get("sampling_ceiling_ratio"), (int, float))]
+    if ceilings and min(ceilings) < 99.5:
+        lines += ["", f"A perfect reconstruction scores at most {min(ceilings):.2f} % Comp ratio here (`sampling_ceiling_ratio`: the GT's own second sampling at these points per mesh); p2m has no such ceiling."]
     if any(name == "p2m Acc (cm)" for name, _ in columns):
         lines += ["", "p2m: the same metrics from exact point-to-mesh distances (no point-sampling floor; the paper's Acc / Comp / Comp ratio are point-to-point)."]
     if reference:
