@@ -6,7 +6,15 @@ import numpy as np
 import pytest
 import trimesh
 
-from narutojax.eval.metrics import evaluate_meshes, mad, point_metrics, point_to_mesh_metrics, sample_surface, sampling_floor_cm, sampling_reference
+from narutojax.eval.metrics import (
+    evaluate_meshes,
+    mad,
+    point_metrics,
+    point_to_mesh_metrics,
+    sample_surface,
+    sampling_floor_cm,
+    sampling_reference,
+)
 from narutojax.planning.gt_sdf import point_triangle_distance
 
 
