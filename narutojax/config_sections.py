@@ -170,7 +170,7 @@ class PlanningConfig:
     lookat_view_gain: float = 0.25  # efficient: a second (third ...) view counts only if it adds at least this share of the first view's value
     turn_goals: int = 0  # efficient: the best this many goals of a search are re-weighted by the steps their visit takes, max(travel, turning to their look-at views) at the motion limits, and by the share of their value those views cover (information per step of turning too; 0: travel only)
     min_goal_travel: float = 1.0  # efficient: a goal at least this far from the agent is preferred whenever one scores (look on the way, not turn in place again: 10 steps of travel give 100 deg of turning; 0: none)
-    view_rays: tuple = (24, 14)  # efficient: rays (across, down) cast through the map each step for the observation counts
+    view_rays: tuple = (48, 28)  # efficient: rays (across, down) cast through the map each step for the observation counts (1.9 deg apart: about one voxel at 3 m, so what a frame sees is counted observed)
     counts_from: str = "map"  # efficient: the observation counts' rays end at the map's first surface (map) or at the depth the simulator measures for the same pixels, cast every step (sensor; the counts' grid is then the camera's own)
     retire_after: int = 30  # efficient: a target observed this many steps without its sigma^2 dropping is retired
     revisit_factor: float = 0.25  # efficient: the score of a goal within 0.5 m of a goal planned before is multiplied by this (a viewpoint used once has given most of what it sees; 1: none)

@@ -10,7 +10,9 @@ import numpy as np
 from narutojax.geometry import look_at
 from narutojax.planning import exploration as ex
 from narutojax.planning.box_scenes import box_room
+from narutojax.planning.goal_search import line_of_sight
 from narutojax.planning.gt_sdf import gt_sdf_grid
+from narutojax.planning.motion import in_view
 from narutojax.planning.planner import MOVE, make_planner
 from narutojax.planning.volumes import volumes_from_arrays
 from tests.planning_worlds import CFG, small_world
@@ -41,6 +43,29 @@ def test_ray_voxels_match_a_python_march():
         flat, valid = jax.jit(lambda o, d: ex.ray_voxels(vol, o, d, 5.0, 100), )(jnp.asarray(origin), jnp.asarray(direction))
         got = np.asarray(flat)[np.asarray(valid)].tolist()
         assert got == reference_ray_voxels(vol, origin, direction, 5.0, 100)
+
+
+def test_one_frame_of_the_default_ray_grid_observes_the_free_space_it_sees():
+    # a voxel the camera sees but no count ray crosses stays "unknown" and becomes a frontier target
+    # the agent goes back for (an office run: two thirds of its frontier voxels lay in some frame's view)
+    vol, _ = small_world()
+    pose = look_at(jnp.array([0.3, 1.0, 1.2]), jnp.array([2.9, 1.0, 0.8]))
+    cfg = dataclasses.replace(CFG, lookat_view_share=0.9)
+    centres = np.asarray(vol.origin) + 0.1 * np.stack(np.meshgrid(*[np.arange(n) for n in vol.shape], indexing="ij"), -1).reshape(-1, 3)
+    inner = np.asarray(in_view(pose, jnp.asarray(centres, jnp.float32), cfg))
+    sight = np.asarray(line_of_sight(vol, pose[:3, 3], jnp.asarray(centres, jnp.float32), cfg))
+    near = np.linalg.norm(centres - np.asarray(pose[:3, 3]), axis=1) < 3.0
+    seen_free = inner & sight & near & (np.asarray(vol.sdf).reshape(-1) > 0.1)
+
+    def missed(n_u, n_v):
+        half_u, half_v = np.tan(np.radians(cfg.view_hfov_deg) / 2), np.tan(np.radians(cfg.view_vfov_deg) / 2)
+        dirs = ex.view_directions((n_u / (2 * half_u), n_v / (2 * half_v), n_u / 2 - 0.5, n_v / 2 - 0.5), n_u, n_v, n_u, n_v)
+        counts, _ = ex.observe_counts(jnp.zeros(vol.shape, jnp.int32), jnp.zeros(vol.shape), vol, pose, dirs, cfg.view_range, 100)
+        return np.mean(np.asarray(counts).reshape(-1)[seen_free] == 0)
+
+    assert seen_free.sum() > 3000
+    assert missed(*CFG.view_rays) < 0.01  # the default grid: 1.9 deg between rays, about a voxel at 3 m
+    assert missed(24, 14) > 0.3  # the old 24 x 14 grid left a third of it unknown
 
 
 def test_counts_frontier_and_retirement_by_hand():
