@@ -58,8 +58,7 @@ def test_one_frame_of_the_default_ray_grid_observes_the_free_space_it_sees():
     seen_free = inner & sight & near & (np.asarray(vol.sdf).reshape(-1) > 0.1)
 
     def missed(n_u, n_v):
-        half_u, half_v = np.tan(np.radians(cfg.view_hfov_deg) / 2), np.tan(np.radians(cfg.view_vfov_deg) / 2)
-        dirs = ex.view_directions((n_u / (2 * half_u), n_v / (2 * half_v), n_u / 2 - 0.5, n_v / 2 - 0.5), n_u, n_v, n_u, n_v)
+        dirs = ex.count_ray_directions(cfg.view_hfov_deg, cfg.view_vfov_deg, n_u, n_v)
         counts, _ = ex.observe_counts(jnp.zeros(vol.shape, jnp.int32), jnp.zeros(vol.shape), vol, pose, dirs, cfg.view_range, 100)
         return np.mean(np.asarray(counts).reshape(-1)[seen_free] == 0)
 

@@ -61,6 +61,13 @@ def view_directions(intrinsics, width: int, height: int, n_u: int, n_v: int):
     return jnp.stack([(uu - cx) / fx, (vv - cy) / fy, jnp.ones_like(uu)], axis=-1).reshape(-1, 3)
 
 
+def count_ray_directions(hfov_deg: float, vfov_deg: float, n_u: int, n_v: int):
+    """The observation counts' rays of the planner's camera model: an n_u x n_v grid of pixel centres
+    spanning ``hfov_deg`` x ``vfov_deg`` (``view_directions`` of that pinhole). -> (n_u n_v, 3), z = 1."""
+    half_u, half_v = np.tan(np.radians(hfov_deg) / 2), np.tan(np.radians(vfov_deg) / 2)
+    return view_directions((n_u / (2 * half_u), n_v / (2 * half_v), n_u / 2 - 0.5, n_v / 2 - 0.5), n_u, n_v, n_u, n_v)
+
+
 def _ray_lattice(vol: Volumes, origin, unit_direction, far: float, n_samples: int):
     """The samples every far / n_samples along a unit ray and their voxels: -> (t (n_samples,),
     flat voxel indices (n_samples,) int32, inside (n_samples,) bool: the ray has not left the lattice yet)."""

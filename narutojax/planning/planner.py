@@ -28,7 +28,7 @@ import numpy as np
 from narutojax.config import PlanningConfig
 
 from .escape import escape_path, nearest_free_point
-from .exploration import observe_counts, observe_counts_sensed, open_to_outside, target_values, view_directions, view_pixels
+from .exploration import count_ray_directions, observe_counts, observe_counts_sensed, open_to_outside, target_values, view_pixels
 from .geodesic import lattice_plan
 from .goal_search import goal_search, goal_space, line_of_sight, search_config
 from .motion import ObserveQueue, in_view, look_while_moving, move_step, observe_queue, observe_step
@@ -85,8 +85,7 @@ def make_planner(cfg: PlanningConfig, bound, camera=None) -> Planner:
     goals_np = goal_space(bound, cfg)
     vol_shape = grid_shape(bound, cfg.voxel)
     n_u, n_v = (int(v) for v in cfg.view_rays)
-    half_u, half_v = np.tan(np.radians(cfg.view_hfov_deg) / 2), np.tan(np.radians(cfg.view_vfov_deg) / 2)
-    view_dirs = view_directions((n_u / (2 * half_u), n_v / (2 * half_v), n_u / 2 - 0.5, n_v / 2 - 0.5), n_u, n_v, n_u, n_v)
+    view_dirs = count_ray_directions(cfg.view_hfov_deg, cfg.view_vfov_deg, n_u, n_v)
     sensed_pixels = None
     if sensed_counts:
         sensed_pixels, sensed_dirs = view_pixels(camera.intrinsics, camera.image_width, camera.image_height, n_u, n_v)
