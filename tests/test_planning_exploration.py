@@ -319,3 +319,26 @@ def test_goals_near_a_goal_planned_before_are_discounted():
     plain = np.asarray(planner.search(vol, state.replace(near_planned=jnp.zeros_like(state.near_planned)), reachable, dist, position, allowed).scores)
     np.testing.assert_allclose(weighted, np.where(want, CFG.revisit_factor * plain, plain), rtol=1e-6)
     assert np.any(want & (plain > 0))
+
+
+def test_seen_halving_discounts_observed_surface_by_its_count_and_leaves_frontiers_and_unseen_whole():
+    vol, _ = small_world()
+    sdf = np.asarray(vol.sdf)
+    unc = np.full(vol.shape, 2.0, np.float32)
+    vol = vol.replace(uncertainty=jnp.asarray(unc))
+    band = (sdf >= 0) & (sdf < 0.05)
+    counts = np.zeros(vol.shape, np.int32)
+    counts[sdf > 0.3] = 1  # the open inside is known free: band voxels beside it that are unknown are frontiers
+    ii = np.argwhere(band)
+    seen = ii[::2]  # half the band observed, 0..9 times
+    counts[tuple(seen.T)] = np.arange(len(seen)) % 10
+    first = np.where(counts > 0, 2.0, 0.0).astype(np.float32)
+    whole, front_w = ex.target_values(jnp.asarray(counts), jnp.asarray(first), vol, 0.05, 0.08, 30, 0.8)
+    halved, front_h = ex.target_values(jnp.asarray(counts), jnp.asarray(first), vol, 0.05, 0.08, 30, 0.8, None, 5.0)
+    whole, halved, front = np.asarray(whole), np.asarray(halved), np.asarray(front_h)
+    assert np.array_equal(front, np.asarray(front_w))
+    for i, j, k in ii[:200]:
+        n, f = counts[i, j, k], front[i, j, k]
+        want = 2.0 if (f or n == 0) else 2.0 / (1.0 + n / 5.0)
+        assert abs(halved[i, j, k] - want) < 1e-6 and abs(whole[i, j, k] - 2.0) < 1e-6
+    assert np.array_equal(halved == 0, whole == 0)  # the same voxels are targets

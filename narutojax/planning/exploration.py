@@ -140,15 +140,20 @@ def frontier(counts, vol: Volumes, clearance: float):
     return (counts == 0) & six_neighbours(known_free)
 
 
-def target_values(counts, first_sigma2, vol: Volumes, band: float, clearance: float, retire_after: int, retire_ratio: float, pending=None):
+def target_values(counts, first_sigma2, vol: Volumes, band: float, clearance: float, retire_after: int, retire_ratio: float, pending=None, seen_halving: float = 0.0):
     """The efficient planner's target values: sigma^2 on surface-band voxels that have not retired and
     are not ``pending`` ((X, Y, Z) bool or None: observed so recently that the map has not learnt
-    from those frames yet), and on frontier voxels, 0 elsewhere. -> (values (X, Y, Z), frontier (X, Y, Z) bool)."""
+    from those frames yet), and on frontier voxels, 0 elsewhere. seen_halving > 0: a surface voxel
+    observed n times is worth sigma^2 / (1 + n / seen_halving) (its surface is in the keyframes
+    already; what is left is the map's learning, not coverage). -> (values (X, Y, Z), frontier (X, Y, Z) bool)."""
     surface = (vol.sdf >= 0.0) & (vol.sdf < band) & ~retired(counts, first_sigma2, vol, retire_after, retire_ratio)
     if pending is not None:
         surface = surface & ~pending
     front = frontier(counts, vol, clearance)
-    return jnp.where(surface | front, vol.uncertainty, 0.0), front
+    value = vol.uncertainty
+    if seen_halving > 0:
+        value = jnp.where(front, value, value / (1.0 + counts.astype(value.dtype) / seen_halving))
+    return jnp.where(surface | front, value, 0.0), front
 
 
 def open_to_outside(counts, vol: Volumes, open_dirs: int):

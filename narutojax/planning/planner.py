@@ -167,7 +167,7 @@ def make_planner(cfg: PlanningConfig, bound, camera=None) -> Planner:
         goals = jnp.asarray(goals_np)
         if efficient:
             pending = (state.n_steps - state.last_seen < cfg.pending_steps) if cfg.pending_steps > 0 else None
-            values, front = target_values(state.seen_count, state.first_sigma2, vol, cfg.surface_band, clearance(cfg), cfg.retire_after, cfg.retire_ratio, pending)
+            values, front = target_values(state.seen_count, state.first_sigma2, vol, cfg.surface_band, clearance(cfg), cfg.retire_after, cfg.retire_ratio, pending, cfg.seen_halving)
             # a frontier target sits in unknown space: its own voxel does not block the view of it
             search_vol = vol.replace(sdf=jnp.where(front, jnp.maximum(vol.sdf, 1e-3), vol.sdf))
             travel = goal_travel(dist) if geodesic_travel else None
