@@ -342,3 +342,32 @@ def test_seen_halving_discounts_observed_surface_by_its_count_and_leaves_frontie
         want = 2.0 if (f or n == 0) else 2.0 / (1.0 + n / 5.0)
         assert abs(halved[i, j, k] - want) < 1e-6 and abs(whole[i, j, k] - 2.0) < 1e-6
     assert np.array_equal(halved == 0, whole == 0)  # the same voxels are targets
+
+
+def test_the_planner_scores_observed_surface_at_its_discounted_value_and_frontiers_whole():
+    """The door world of the frontier test, room one's surfaces observed 20 times with sigma^2 still
+    2.0 (fewer than retire_after observations: not retired). The goal looks through the door either
+    way; its look-at values are what the search scored: 2.0 for room one at sigma^2, 2.0 / (1 + 20 / 5)
+    with seen_halving=5, and the door's frontier voxels at the initial 3.06 first in both."""
+    wall = [((1.9, 0.0, 0.0), (2.1, 1.0, 2.0)), ((1.9, 1.9, 0.0), (2.1, 3.0, 2.0)), ((1.9, 1.0, 1.9), (2.1, 1.9, 2.0))]
+    vertices, faces, bound = box_room(size=(4.0, 3.0, 2.0), furniture=wall)
+    sdf = gt_sdf_grid(vertices + np.float32(0.013), faces, bound)
+    x = np.asarray(bound)[0, 0] + 0.1 * np.arange(sdf.shape[0])
+    unknown_room = x[:, None, None] > 2.0
+    vol = volumes_from_arrays(np.where(unknown_room, -0.2, sdf).astype(np.float32), np.broadcast_to(np.where(unknown_room, 3.06, 2.0), sdf.shape).astype(np.float32), bound, 0.1)
+    counts = np.broadcast_to(np.where(unknown_room, 0, 20), sdf.shape)  # room one: free space and surfaces observed 20 times
+    pose = look_at(jnp.array([0.8, 1.5, 1.0]), jnp.array([0.8, 0.5, 1.0]))
+
+    def lookat(halving):
+        planner = make_planner(dataclasses.replace(CFG, seen_halving=halving), bound)
+        state = planner.init(pose).replace(seen_count=jnp.asarray(counts), first_sigma2=jnp.full(vol.shape, 3.06))
+        state, _, action = jax.jit(planner.step)(state, jax.random.PRNGKey(0), vol, pose)
+        assert int(action) == MOVE
+        valid = np.asarray(state.lookat.valid)
+        return np.asarray(state.lookat.points)[valid], np.asarray(state.lookat_sigma2)[valid]
+
+    for halving, surface_value in ((0.0, 2.0), (5.0, 2.0 / (1.0 + 20.0 / 5.0))):
+        points, value = lookat(halving)
+        door = points[:, 0] >= 2.0 - 1e-4
+        assert door[0] and np.all((points[door, 1] > 0.95) & (points[door, 1] < 1.95))
+        assert np.allclose(value[door], 3.06) and (~door).any() and np.allclose(value[~door], surface_value)

@@ -132,7 +132,7 @@ class Planner:
         frontiers in)."""
         cfg = self.cfg
         if cfg.variant == "efficient":
-            values, _ = target_values(state.seen_count, state.first_sigma2, volumes, cfg.surface_band, clearance(cfg), cfg.retire_after, cfg.retire_ratio, None, cfg.seen_halving)
+            values, _ = target_values(state.seen_count, state.first_sigma2, volumes, cfg.surface_band, clearance(cfg), cfg.retire_after, cfg.retire_ratio)
         else:
             values = target_uncertainty(volumes, cfg.surface_band)
         return float(jnp.max(values))
