@@ -175,7 +175,7 @@ class PlanningConfig:
     retire_after: int = 30  # efficient: a target observed this many steps without its sigma^2 dropping is retired
     revisit_factor: float = 0.25  # efficient: the score of a goal within 0.5 m of a goal planned before is multiplied by this (a viewpoint used once has given most of what it sees; 1: none)
     pending_steps: int = 10  # efficient: a surface target observed within this many steps is no target yet (the map has not trained on those frames: two map updates); 0: none
-    seen_halving: float = 0.0  # efficient: a surface target observed n times is worth sigma^2 / (1 + n / this): coverage first, the map's learning after (0: sigma^2, no discount)
+    seen_halving: float = 5.0  # efficient: a surface target observed n times is worth sigma^2 / (1 + n / this): coverage first, the map's learning after (0: sigma^2, no discount, as before session 18)
     retire_ratio: float = 0.8  # efficient: "not dropping" = sigma^2 still >= this share of its value at the first observation
     region_size: float = 1.0  # efficient: diminishing returns, a goal's score sums sqrt(region sum) over target regions of this size (metres)
     travel_scale: float = 3.0  # efficient: goal scores are divided by 1 + distance / this (metres)
