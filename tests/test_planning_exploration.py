@@ -371,3 +371,11 @@ def test_the_planner_scores_observed_surface_at_its_discounted_value_and_frontie
         door = points[:, 0] >= 2.0 - 1e-4
         assert door[0] and np.all((points[door, 1] > 0.95) & (points[door, 1] < 1.95))
         assert np.allclose(value[door], 3.06) and (~door).any() and np.allclose(value[~door], surface_value)
+
+
+def test_a_negative_seen_halving_is_refused_by_name():
+    import pytest
+
+    _, bound = small_world()
+    with pytest.raises(ValueError, match="seen_halving"):
+        make_planner(dataclasses.replace(CFG, seen_halving=-1.0), bound)

@@ -76,6 +76,8 @@ def make_planner(cfg: PlanningConfig, bound, camera=None) -> Planner:
         raise ValueError(f"PlanningConfig.spread_targets must be 'all' or 'frontier', got {cfg.spread_targets!r}")
     if cfg.counts_from not in ("map", "sensor"):
         raise ValueError(f"PlanningConfig.counts_from must be 'map' or 'sensor', got {cfg.counts_from!r}")
+    if not cfg.seen_halving >= 0.0:
+        raise ValueError(f"PlanningConfig.seen_halving must be >= 0 (0: no discount), got {cfg.seen_halving!r}")
     efficient = cfg.variant == "efficient"
     sensed_counts = efficient and cfg.counts_from == "sensor"
     if sensed_counts and camera is None:
