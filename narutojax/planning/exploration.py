@@ -151,8 +151,8 @@ def target_values(counts, first_sigma2, vol: Volumes, band: float, clearance: fl
         surface = surface & ~pending
     front = frontier(counts, vol, clearance)
     value = vol.uncertainty
-    if seen_halving > 0:
-        value = jnp.where(front, value, value / (1.0 + counts.astype(value.dtype) / seen_halving))
+    if seen_halving > 0:  # frontier and never-observed voxels have count 0: undiscounted
+        value = value / (1.0 + counts.astype(value.dtype) / seen_halving)
     return jnp.where(surface | front, value, 0.0), front
 
 
