@@ -125,13 +125,19 @@ def test_a_never_resolvable_target_retires():
     assert float(jnp.max(jnp.where(seen_planted, values, 0.0))) == 0.0  # retired: no target any more
 
 
+def door_world():
+    """Two rooms (4 x 3 x 2 m) split at x = 2 m by a wall with a door at y 1.0-1.9 m, z < 1.9 m.
+    -> (GT SDF on the 0.1 m lattice (X, Y, Z), bound (3, 2))."""
+    wall = [((1.9, 0.0, 0.0), (2.1, 1.0, 2.0)), ((1.9, 1.9, 0.0), (2.1, 3.0, 2.0)), ((1.9, 1.0, 1.9), (2.1, 1.9, 2.0))]
+    vertices, faces, bound = box_room(size=(4.0, 3.0, 2.0), furniture=wall)
+    return gt_sdf_grid(vertices + np.float32(0.013), faces, bound), bound
+
+
 def test_a_frontier_behind_a_door_becomes_the_goal():
     """Two rooms joined by a door; the agent has seen only the first (its counts planted), where
     every surface is resolved: the only targets are the frontier voxels in the door, and the goal
     looks through it."""
-    wall = [((1.9, 0.0, 0.0), (2.1, 1.0, 2.0)), ((1.9, 1.9, 0.0), (2.1, 3.0, 2.0)), ((1.9, 1.0, 1.9), (2.1, 1.9, 2.0))]  # door y 1.0-1.9, z < 1.9
-    vertices, faces, bound = box_room(size=(4.0, 3.0, 2.0), furniture=wall)
-    sdf = gt_sdf_grid(vertices + np.float32(0.013), faces, bound)
+    sdf, bound = door_world()
     vol = volumes_from_arrays(sdf, np.full(sdf.shape, 0.02, np.float32), bound, 0.1)  # the first room's surfaces: resolved
     x = np.asarray(vol.origin)[0] + 0.1 * np.arange(vol.shape[0])
     unknown_room = x[:, None, None] > 2.0
@@ -349,9 +355,7 @@ def test_the_planner_scores_observed_surface_at_its_discounted_value_and_frontie
     2.0 (fewer than retire_after observations: not retired). The goal looks through the door either
     way; its look-at values are what the search scored: 2.0 for room one at sigma^2, 2.0 / (1 + 20 / 5)
     with seen_halving=5, and the door's frontier voxels at the initial 3.06 first in both."""
-    wall = [((1.9, 0.0, 0.0), (2.1, 1.0, 2.0)), ((1.9, 1.9, 0.0), (2.1, 3.0, 2.0)), ((1.9, 1.0, 1.9), (2.1, 1.9, 2.0))]
-    vertices, faces, bound = box_room(size=(4.0, 3.0, 2.0), furniture=wall)
-    sdf = gt_sdf_grid(vertices + np.float32(0.013), faces, bound)
+    sdf, bound = door_world()
     x = np.asarray(bound)[0, 0] + 0.1 * np.arange(sdf.shape[0])
     unknown_room = x[:, None, None] > 2.0
     vol = volumes_from_arrays(np.where(unknown_room, -0.2, sdf).astype(np.float32), np.broadcast_to(np.where(unknown_room, 3.06, 2.0), sdf.shape).astype(np.float32), bound, 0.1)
