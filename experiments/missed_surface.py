@@ -1,6 +1,6 @@
 """Where a run's completion goes: the GT surface the reconstruction misses, split by cause.
 
-    python experiments/missed_surface.py RUN [RUN ...] [--points 100000] [--step N]
+    python experiments/missed_surface.py RUN [RUN ...] [--points 100000] [--step N] [--distance p2m|p2p]
 
 For each finished run folder: GT surface samples farther than the threshold (5 cm) from the culled
 reconstruction (the protocol of ``narutojax eval``: culled by every 2nd pose of trajectory.txt
@@ -12,7 +12,11 @@ against the reconstruction's own depth, eps 3 cm) are split into
   the culling removed that part (the reconstruction occludes itself there, e.g. a table top a few
   cm too wide hides the chair under it): the evaluation's occlusion test;
 - seen, missed: seen, and the reconstruction is off by more than the threshold: mapping.
-Each is broken down by surface orientation and by height. Writes missed_surface.json and
+Each is broken down by surface orientation and by height. Distances from a GT sample to the
+reconstruction are exact point-to-mesh distances by default (``--distance p2m``, the ``p2m`` columns
+of ``eval``); ``--distance p2p`` measures them to random samples of the reconstruction as the paper's
+Comp ratio does, where on a large scene the gaps between those samples (the evaluation's sampling
+ceiling) land in "culled" and "seen, missed" as noise. Writes missed_surface.json and
 missed_surface.png (top and side views: never seen red, seen-missed blue, culled green) into the
 run folder and prints a table.
 
@@ -34,13 +38,32 @@ import trimesh
 from narutojax import config as C
 from narutojax import scenes, trajectories
 from narutojax.eval.cull import cull_mesh, observe_vertices, sensor_caster
-from narutojax.eval.metrics import nearest_distances, sample_surface
+from narutojax.eval.metrics import face_areas, mesh_arrays, nearest_distances, sample_surface
 from narutojax.eval.snapshots import snapshot_mesh_path
+from narutojax.planning.gt_sdf import MeshDistance
+
+DISTANCES = ("p2m", "p2p")
 
 
-def split_missed(run_dir: Path, n_points: int, threshold: float = 0.05, seed: int = 0, step: int | None = None) -> tuple[dict, dict]:
+def distances_to(points: np.ndarray, mesh, distance: str, n_samples: int, seed: int) -> np.ndarray:
+    """Distance of each point (N, 3) to ``mesh`` (trimesh): exact to its faces (p2m; exact below
+    0.5 m, an upper bound beyond, ``MeshDistance``) or to ``n_samples`` random samples of its surface
+    (p2p). A mesh without faces of area gives inf. -> (N,) metres."""
+    if distance not in DISTANCES:
+        raise ValueError(f"missed_surface: distance must be one of {DISTANCES}, got {distance!r}")
+    vertices, faces = mesh_arrays(mesh, "missed_surface reconstruction")
+    faces = faces[face_areas(vertices, faces) > 0.0] if len(faces) else faces
+    if len(faces) == 0:
+        return np.full(len(points), np.inf)
+    if distance == "p2m":
+        return MeshDistance(vertices, faces).distance(points)
+    return nearest_distances(points, sample_surface(mesh, n_samples, seed))
+
+
+def split_missed(run_dir: Path, n_points: int, threshold: float = 0.05, seed: int = 0, step: int | None = None, distance: str = "p2m") -> tuple[dict, dict]:
     """step: None for the final mesh (culled as eval does), or a snapshot's step (its uncropped
-    mesh, the poses of steps 0..step).
+    mesh, the poses of steps 0..step); distance: p2m (exact) or p2p (to 2 * n_points samples of the
+    reconstruction, the paper's way).
     -> (summary dict of shares in % of the GT surface, arrays: points (N, 3), normals (N, 3) and
     the never_seen / culled / mapping (N,) bool masks)."""
     cfg = C.load(run_dir / "config.json")
@@ -56,9 +79,9 @@ def split_missed(run_dir: Path, n_points: int, threshold: float = 0.05, seed: in
     gt = trimesh.Trimesh(np.asarray(scene.vertices), np.asarray(scene.faces), process=False)
     points, face = trimesh.sample.sample_surface(gt, n_points, seed=seed)
     normals = gt.face_normals[face]
-    d_whole = nearest_distances(points, sample_surface(recon, 2 * n_points, seed))
+    d_whole = distances_to(points, recon, distance, 2 * n_points, seed)
     if step is None:
-        d_culled = nearest_distances(points, sample_surface(cull_mesh(recon, poses, cfg.camera, every=2), 2 * n_points, seed))
+        d_culled = distances_to(points, cull_mesh(recon, poses, cfg.camera, every=2), distance, 2 * n_points, seed)
     else:
         d_culled = d_whole  # the curve scores snapshots uncropped
     caster, close = sensor_caster(np.asarray(scene.vertices), np.asarray(scene.faces), cfg.camera)
@@ -75,7 +98,7 @@ def split_missed(run_dir: Path, n_points: int, threshold: float = 0.05, seed: in
     for lo in np.arange(0.0, z.max() + 1e-9, 0.5):
         groups[f"height {lo:.1f}-{lo + 0.5:.1f} m"] = (z >= lo) & (z < lo + 0.5)
     summary = {
-        "run": str(run_dir), "step": step, "points": int(n_points), "threshold_cm": 100 * threshold,
+        "run": str(run_dir), "step": step, "points": int(n_points), "distance": distance, "threshold_cm": 100 * threshold,
         "completion_ratio": share(~missed), "seen_by_run_cameras": share(seen), "uncropped_recon_completion": share(d_whole <= threshold),
         **{k: share(m) for k, m in masks.items()},
         "by_group": {g: {"share_of_gt": share(gm), **{k: share(m & gm) for k, m in masks.items()}} for g, gm in groups.items()},
@@ -106,12 +129,13 @@ def main() -> None:
     p.add_argument("runs", nargs="+", help="finished run folders")
     p.add_argument("--points", type=int, default=100_000, help="GT surface samples")
     p.add_argument("--step", type=int, default=None, help="split the completion snapshot of this step (uncropped) instead of the final mesh")
+    p.add_argument("--distance", choices=DISTANCES, default="p2m", help="GT sample to reconstruction: exact point-to-mesh (p2m) or to its random samples (p2p, the paper's)")
     args = p.parse_args()
-    print("| run | Comp ratio (%) | never seen (%) | seen, culled (%) | seen, missed (%) | uncropped recon (%) |")
+    print(f"| run | Comp ratio (%, {args.distance}) | never seen (%) | seen, culled (%) | seen, missed (%) | uncropped recon (%) |")
     print("|---|---|---|---|---|---|")
     for run in args.runs:
         run_dir = Path(run)
-        summary, arrays = split_missed(run_dir, args.points, step=args.step)
+        summary, arrays = split_missed(run_dir, args.points, step=args.step, distance=args.distance)
         stem = "missed_surface" if args.step is None else f"missed_surface_{args.step}"
         (run_dir / f"{stem}.json").write_text(json.dumps(summary, indent=1))
         plot(run_dir / f"{stem}.png", arrays)

@@ -314,10 +314,17 @@ def test_missed_surface_at_a_snapshot_uses_the_poses_up_to_its_step_and_no_culli
     assert lost.sum() > 50
     assert np.all(a["never_seen"][lost]) and np.all(f["mapping"][lost])  # seen at step 1 only
     shadow = np.isclose(p[:, 0], 4.0, atol=1e-4) & (np.abs(p[:, 1] - 2.0) < 0.8) & (np.abs(p[:, 2] - 1.5) < 0.8)
-    # the snapshot is scored uncropped: the slab's shadow counts as reconstructed (but for the gaps of
-    # 40,000 random samples on 70 m^2 of reconstruction, about 4 cm apart)
-    assert not np.any(a["culled"]) and np.mean(a["mapping"][shadow] | a["never_seen"][shadow]) < 0.03
+    # the snapshot is scored uncropped: the slab's shadow counts as reconstructed; exact point-to-mesh
+    # distances (the default) leave no gaps there
+    assert not np.any(a["culled"]) and not np.any(a["mapping"][shadow] | a["never_seen"][shadow])
     assert np.mean(f["culled"][shadow]) > 0.95
+    # to random samples (p2p) the same split holds but for the gaps of 40,000 samples on 70 m^2 of
+    # reconstruction, about 4 cm apart
+    at0_p2p, b = missed_surface.split_missed(run, 20_000, step=0, distance="p2p")
+    assert at0_p2p["distance"] == "p2p" and at0["distance"] == "p2m"
+    assert not np.any(b["culled"]) and np.mean(b["mapping"][shadow] | b["never_seen"][shadow]) < 0.03
+    missed_p2m, missed_p2p = a["never_seen"] | a["mapping"], b["never_seen"] | b["mapping"]
+    assert not np.any(missed_p2m & ~missed_p2p)  # a sample of a mesh is never closer than the mesh
     assert at0["step"] == 0 and final["step"] is None and at0["seen_by_run_cameras"] < final["seen_by_run_cameras"]
     with pytest.raises(SystemExit, match="mesh_00007.ply"):
         missed_surface.split_missed(run, 1000, step=7)
