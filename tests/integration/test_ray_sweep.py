@@ -74,7 +74,9 @@ def test_ray_sweep_survives_a_killed_worker_bit_for_bit(tmp_path):
     assert sweep.init_ray("local", num_cpus=2)
     try:
         assert {node["NodeManagerAddress"] for node in ray.nodes()} == {"127.0.0.1"}
-        results = sweep.run_ray(on_ray, fn=dies_once, retries=2, timeout_s=240)
+        # the timeout only guards against a hang: with two other runs on the 2-core machine the two jobs
+        # took longer than 240 s
+        results = sweep.run_ray(on_ray, fn=dies_once, retries=2, timeout_s=480)
         assert [r["status"] for r in results] == ["done", "done"], [r.get("error") for r in results]
         # the victim died once after its checkpoint and the retry continued from it
         killed = int(marker.read_text())
