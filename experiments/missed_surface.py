@@ -38,7 +38,7 @@ import trimesh
 from narutojax import config as C
 from narutojax import scenes, trajectories
 from narutojax.eval.cull import cull_mesh, observe_vertices, sensor_caster
-from narutojax.eval.metrics import face_areas, mesh_arrays, nearest_distances, sample_surface
+from narutojax.eval.metrics import faces_with_area, nearest_distances, sample_surface
 from narutojax.eval.snapshots import snapshot_mesh_path
 from narutojax.planning.gt_sdf import MeshDistance
 
@@ -51,8 +51,7 @@ def distances_to(points: np.ndarray, mesh, distance: str, n_samples: int, seed: 
     (p2p). A mesh without faces of area gives inf. -> (N,) metres."""
     if distance not in DISTANCES:
         raise ValueError(f"missed_surface: distance must be one of {DISTANCES}, got {distance!r}")
-    vertices, faces = mesh_arrays(mesh, "missed_surface reconstruction")
-    faces = faces[face_areas(vertices, faces) > 0.0] if len(faces) else faces
+    vertices, faces = faces_with_area(mesh, "missed_surface reconstruction")
     if len(faces) == 0:
         return np.full(len(points), np.inf)
     if distance == "p2m":

@@ -6,6 +6,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from narutojax.geometry import look_at
 from narutojax.planning import exploration as ex
@@ -378,8 +379,6 @@ def test_the_planner_scores_observed_surface_at_its_discounted_value_and_frontie
 
 
 def test_a_negative_seen_halving_is_refused_by_name():
-    import pytest
-
     _, bound = small_world()
     with pytest.raises(ValueError, match="seen_halving"):
         make_planner(dataclasses.replace(CFG, seen_halving=-1.0), bound)

@@ -153,8 +153,8 @@ def point_to_mesh_metrics(recon, gt, recon_points: np.ndarray, gt_points: np.nda
         raise ValueError("point_to_mesh_metrics: the ground truth has no points")
     if not has_surface(recon) or len(recon_points) == 0:
         return {"accuracy_cm": float("inf"), "completion_cm": float("inf"), "completion_ratio": 0.0}
-    recon_to_gt = MeshDistance(*_faces_with_area(gt, "GT mesh")).distance(recon_points)
-    gt_to_recon = MeshDistance(*_faces_with_area(recon, "reconstruction")).distance(gt_points)
+    recon_to_gt = MeshDistance(*faces_with_area(gt, "GT mesh")).distance(recon_points)
+    gt_to_recon = MeshDistance(*faces_with_area(recon, "reconstruction")).distance(gt_points)
     if not (np.all(np.isfinite(recon_to_gt)) and np.all(np.isfinite(gt_to_recon))):
         raise FloatingPointError("point_to_mesh_metrics: a point-to-mesh distance is not finite (non-finite mesh vertices or samples?)")
     return {
@@ -164,8 +164,9 @@ def point_to_mesh_metrics(recon, gt, recon_points: np.ndarray, gt_points: np.nda
     }
 
 
-def _faces_with_area(mesh, where: str) -> tuple[np.ndarray, np.ndarray]:
-    """The mesh's vertices and its faces of non-zero area (marching cubes emits slivers)."""
+def faces_with_area(mesh, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """The mesh's vertices and its faces of non-zero area (marching cubes emits slivers); ``where``
+    names the mesh in errors. -> vertices (V, 3), faces (F, 3)."""
     vertices, faces = mesh_arrays(mesh, where)
     return vertices, faces[face_areas(vertices, faces) > 0.0]
 
