@@ -8,7 +8,7 @@ import pytest
 
 from narutojax.config import PlanningConfig
 from narutojax.planning.box_scenes import box_room
-from narutojax.planning.goal_search import goal_search, goal_space, select_targets
+from narutojax.planning.goal_search import goal_search, goal_space, select_targets, spread_capacity
 from narutojax.planning.gt_sdf import gt_sdf_grid
 from narutojax.planning.volumes import volumes_from_arrays
 
@@ -139,7 +139,7 @@ def test_targets_are_true_top_k_of_reachable_surface(small_volume):
 def test_spread_targets_are_top_k_with_a_cap_per_cell(small_volume, per_cell_k):
     """target_cell: the k best eligible voxels when each 0.5 m cube gives at most per_cell_k (brute force)."""
     sdf, unc, reachable, bound = small_volume
-    cfg = dataclasses.replace(PlanningConfig(), top_k=40, targets_per_cell=per_cell_k)
+    cfg = dataclasses.replace(PlanningConfig(), top_k=40, efficient_top_k=40, targets_per_cell=per_cell_k)
     vol = volumes_from_arrays(sdf, unc, bound, 0.1)
     targets, values, valid = select_targets(vol, jnp.asarray(reachable), cfg, target_cell=0.5)
     eligible = (sdf >= 0) & (sdf < 0.05) & reachable
@@ -156,10 +156,36 @@ def test_spread_targets_are_top_k_with_a_cap_per_cell(small_volume, per_cell_k):
     assert per.max() <= per_cell_k and len(cells) >= n / per_cell_k
 
 
+def test_spread_targets_by_default_keep_a_quota_per_cube_of_the_lattice(small_volume):
+    """efficient_top_k = 0: the spread search keeps targets_per_cell for each cube's worth of the
+    lattice's volume (hand count), never fewer than top_k, and they are the brute-force best."""
+    sdf, unc, reachable, bound = small_volume
+    cfg = dataclasses.replace(PlanningConfig(), top_k=10, targets_per_cell=2)
+    vol = volumes_from_arrays(sdf, unc, bound, 0.1)
+    expected = int(round(2 * np.prod(sdf.shape) / 5**3))
+    assert spread_capacity(sdf.shape, 5, cfg) == expected > 10
+    assert spread_capacity(sdf.shape, 5, dataclasses.replace(cfg, top_k=10_000)) == 10_000
+    assert spread_capacity(sdf.shape, 5, dataclasses.replace(cfg, efficient_top_k=7)) == 7
+    targets, values, valid = select_targets(vol, jnp.asarray(reachable), cfg, target_cell=0.5)
+    assert values.shape == (expected,)
+    eligible = (sdf >= 0) & (sdf < 0.05) & reachable
+    by_cell = {}
+    for ijk in zip(*np.nonzero(eligible)):
+        by_cell.setdefault(tuple(i // 5 for i in ijk), []).append(unc[ijk])
+    kept = sorted((v for vals in by_cell.values() for v in sorted(vals, reverse=True)[:2]), reverse=True)
+    n = min(expected, len(kept))
+    np.testing.assert_allclose(np.asarray(values)[:n], kept[:n])
+    assert int(np.sum(valid)) == n
+    # the paper's plain top-k (target_cell 0) keeps top_k whatever the lattice
+    assert select_targets(vol, jnp.asarray(reachable), cfg)[1].shape == (10,)
+    with pytest.raises(ValueError, match="efficient_top_k"):
+        goal_search(vol, jnp.asarray(goal_space(bound, cfg)), jnp.asarray(reachable), jnp.ones(1, bool), dataclasses.replace(cfg, efficient_top_k=-1))
+
+
 def test_spread_mask_caps_only_its_voxels(small_volume):
     """spread_mask: masked voxels are capped per cube, the others ranked plainly; the k best of both (brute force)."""
     sdf, unc, reachable, bound = small_volume
-    cfg = dataclasses.replace(PlanningConfig(), top_k=40, targets_per_cell=1)
+    cfg = dataclasses.replace(PlanningConfig(), top_k=40, efficient_top_k=40, targets_per_cell=1)
     vol = volumes_from_arrays(sdf, unc, bound, 0.1)
     mask = np.random.default_rng(1).random(sdf.shape) < 0.5
     targets, values, valid = select_targets(vol, jnp.asarray(reachable), cfg, target_cell=0.5, spread_mask=jnp.asarray(mask))

@@ -117,6 +117,7 @@ def select_targets(vol: Volumes, reachable, cfg: PlanningConfig, agent=None, val
     k = min(cfg.top_k, flat.shape[0])
     if target_cell > 0:
         per_cell = max(1, int(round(target_cell / vol.voxel)))
+        k = min(spread_capacity(counts.shape, per_cell, cfg), flat.shape[0])
         if spread_mask is None:
             index, ok = _spread_top_k(flat.reshape(counts.shape), k, per_cell, cfg.targets_per_cell)
         else:
@@ -134,6 +135,17 @@ def select_targets(vol: Volumes, reachable, cfg: PlanningConfig, agent=None, val
     ijk = jnp.stack(jnp.unravel_index(index, vol.sdf.shape), axis=-1).astype(jnp.float32)
     valid = values > -jnp.inf
     return vol.origin[None, :] + ijk * vol.voxel, jnp.where(valid, values, 0.0), valid
+
+
+def spread_capacity(dims, per_cell: int, cfg: PlanningConfig) -> int:
+    """How many targets a spread search keeps on a lattice of ``dims`` (X, Y, Z) voxels with cubes of
+    per_cell^3 voxels: ``cfg.efficient_top_k`` where set, else ``targets_per_cell`` for each cube's
+    worth of the lattice's volume (prod(dims) / per_cell^3, rounded), never fewer than ``cfg.top_k``.
+    -> int (static: the shapes under jit depend on it)."""
+    if cfg.efficient_top_k > 0:
+        return int(cfg.efficient_top_k)
+    cubes = math.prod(int(n) for n in dims) / per_cell**3
+    return max(int(cfg.top_k), int(round(cubes * min(int(cfg.targets_per_cell), per_cell**3))))
 
 
 def _spread_top_k(rank, k: int, per_cell: int, per_cell_k: int):
@@ -218,6 +230,8 @@ def _check_config(cfg: PlanningConfig):
         raise ValueError(f"planning.pair_capacity must be in (0, 1], got {cfg.pair_capacity}")
     if not (cfg.target_cell >= 0.0 and cfg.targets_per_cell >= 1):
         raise ValueError(f"planning: need target_cell >= 0 and targets_per_cell >= 1, got {cfg.target_cell}, {cfg.targets_per_cell}")
+    if cfg.efficient_top_k < 0:
+        raise ValueError(f"planning: need efficient_top_k >= 0 (0: every cube's quota), got {cfg.efficient_top_k}")
     if cfg.visibility_samples < 2 or cfg.top_k < 1 or cfg.n_lookat < 1 or cfg.goal_batch < 1:
         raise ValueError(
             f"planning: need visibility_samples >= 2, top_k >= 1, n_lookat >= 1, goal_batch >= 1, got "
