@@ -147,7 +147,7 @@ def debug() -> Config:
             mesh_voxel=0.05,
             smooth_lattice=8,
         ),
-        planning=PlanningConfig(top_k=64, efficient_top_k=64, rrt_max_nodes=1024, rrt_max_iters=400),
+        planning=PlanningConfig(top_k=64, rrt_max_nodes=1024, rrt_max_iters=400),
         loop=LoopConfig(steps=20, chunk=10, checkpoint_every=10, eval_points=20_000),
     )
 

@@ -139,7 +139,7 @@ def test_targets_are_true_top_k_of_reachable_surface(small_volume):
 def test_spread_targets_are_top_k_with_a_cap_per_cell(small_volume, per_cell_k):
     """target_cell: the k best eligible voxels when each 0.5 m cube gives at most per_cell_k (brute force)."""
     sdf, unc, reachable, bound = small_volume
-    cfg = dataclasses.replace(PlanningConfig(), top_k=40, efficient_top_k=40, targets_per_cell=per_cell_k)
+    cfg = dataclasses.replace(PlanningConfig(), top_k=40, targets_per_cell=per_cell_k)
     vol = volumes_from_arrays(sdf, unc, bound, 0.1)
     targets, values, valid = select_targets(vol, jnp.asarray(reachable), cfg, target_cell=0.5)
     eligible = (sdf >= 0) & (sdf < 0.05) & reachable
@@ -156,11 +156,13 @@ def test_spread_targets_are_top_k_with_a_cap_per_cell(small_volume, per_cell_k):
     assert per.max() <= per_cell_k and len(cells) >= n / per_cell_k
 
 
-def test_spread_targets_by_default_keep_a_quota_per_cube_of_the_lattice(small_volume):
-    """efficient_top_k = 0: the spread search keeps targets_per_cell for each cube's worth of the
-    lattice's volume (hand count), never fewer than top_k, and they are the brute-force best."""
+def test_spread_targets_scaled_with_the_lattice_keep_a_quota_per_cube(small_volume):
+    """efficient_top_k = -1: the spread search keeps targets_per_cell for each cube's worth of the
+    lattice's volume (hand count), never fewer than top_k, and they are the brute-force best;
+    0 keeps top_k, > 0 that many."""
     sdf, unc, reachable, bound = small_volume
-    cfg = dataclasses.replace(PlanningConfig(), top_k=10, targets_per_cell=2)
+    cfg = dataclasses.replace(PlanningConfig(), top_k=10, targets_per_cell=2, efficient_top_k=-1)
+    assert spread_capacity(sdf.shape, 5, dataclasses.replace(cfg, efficient_top_k=0)) == 10
     vol = volumes_from_arrays(sdf, unc, bound, 0.1)
     expected = int(round(2 * np.prod(sdf.shape) / 5**3))
     assert spread_capacity(sdf.shape, 5, cfg) == expected > 10
@@ -179,13 +181,13 @@ def test_spread_targets_by_default_keep_a_quota_per_cube_of_the_lattice(small_vo
     # the paper's plain top-k (target_cell 0) keeps top_k whatever the lattice
     assert select_targets(vol, jnp.asarray(reachable), cfg)[1].shape == (10,)
     with pytest.raises(ValueError, match="efficient_top_k"):
-        goal_search(vol, jnp.asarray(goal_space(bound, cfg)), jnp.asarray(reachable), jnp.ones(1, bool), dataclasses.replace(cfg, efficient_top_k=-1))
+        goal_search(vol, jnp.asarray(goal_space(bound, cfg)), jnp.asarray(reachable), jnp.ones(1, bool), dataclasses.replace(cfg, efficient_top_k=-2))
 
 
 def test_spread_mask_caps_only_its_voxels(small_volume):
     """spread_mask: masked voxels are capped per cube, the others ranked plainly; the k best of both (brute force)."""
     sdf, unc, reachable, bound = small_volume
-    cfg = dataclasses.replace(PlanningConfig(), top_k=40, efficient_top_k=40, targets_per_cell=1)
+    cfg = dataclasses.replace(PlanningConfig(), top_k=40, targets_per_cell=1)
     vol = volumes_from_arrays(sdf, unc, bound, 0.1)
     mask = np.random.default_rng(1).random(sdf.shape) < 0.5
     targets, values, valid = select_targets(vol, jnp.asarray(reachable), cfg, target_cell=0.5, spread_mask=jnp.asarray(mask))

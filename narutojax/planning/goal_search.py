@@ -139,11 +139,11 @@ def select_targets(vol: Volumes, reachable, cfg: PlanningConfig, agent=None, val
 
 def spread_capacity(dims, per_cell: int, cfg: PlanningConfig) -> int:
     """How many targets a spread search keeps on a lattice of ``dims`` (X, Y, Z) voxels with cubes of
-    per_cell^3 voxels: ``cfg.efficient_top_k`` where set, else ``targets_per_cell`` for each cube's
-    worth of the lattice's volume (prod(dims) / per_cell^3, rounded), never fewer than ``cfg.top_k``.
-    -> int (static: the shapes under jit depend on it)."""
-    if cfg.efficient_top_k > 0:
-        return int(cfg.efficient_top_k)
+    per_cell^3 voxels: ``cfg.efficient_top_k`` when > 0, ``cfg.top_k`` when 0, and when -1
+    ``targets_per_cell`` for each cube's worth of the lattice's volume (prod(dims) / per_cell^3,
+    rounded), never fewer than ``cfg.top_k``. -> int (static: the shapes under jit depend on it)."""
+    if cfg.efficient_top_k >= 0:
+        return int(cfg.efficient_top_k or cfg.top_k)
     cubes = math.prod(int(n) for n in dims) / per_cell**3
     return max(int(cfg.top_k), int(round(cubes * min(int(cfg.targets_per_cell), per_cell**3))))
 
@@ -230,8 +230,8 @@ def _check_config(cfg: PlanningConfig):
         raise ValueError(f"planning.pair_capacity must be in (0, 1], got {cfg.pair_capacity}")
     if not (cfg.target_cell >= 0.0 and cfg.targets_per_cell >= 1):
         raise ValueError(f"planning: need target_cell >= 0 and targets_per_cell >= 1, got {cfg.target_cell}, {cfg.targets_per_cell}")
-    if cfg.efficient_top_k < 0:
-        raise ValueError(f"planning: need efficient_top_k >= 0 (0: every cube's quota), got {cfg.efficient_top_k}")
+    if cfg.efficient_top_k < -1:
+        raise ValueError(f"planning: need efficient_top_k >= -1 (0: top_k, -1: scaled with the lattice), got {cfg.efficient_top_k}")
     if cfg.visibility_samples < 2 or cfg.top_k < 1 or cfg.n_lookat < 1 or cfg.goal_batch < 1:
         raise ValueError(
             f"planning: need visibility_samples >= 2, top_k >= 1, n_lookat >= 1, goal_batch >= 1, got "
