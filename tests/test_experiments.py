@@ -328,3 +328,24 @@ def test_missed_surface_at_a_snapshot_uses_the_poses_up_to_its_step_and_no_culli
     assert at0["step"] == 0 and final["step"] is None and at0["seen_by_run_cameras"] < final["seen_by_run_cameras"]
     with pytest.raises(SystemExit, match="mesh_00007.ply"):
         missed_surface.split_missed(run, 1000, step=7)
+
+
+def test_seed_table_summarises_each_reading_and_counts_runs_holding_the_bar(tmp_path):
+    """Three planted evals: the means by hand, the p2p floor shown, and the bar counted per reading."""
+    import seed_table
+
+    files = []
+    for i, (p2p, acc, p2m, acc_m) in enumerate([(93.0, 2.6, 95.5, 1.0), (96.0, 2.4, 96.5, 0.9), (95.0, 2.0, 94.0, 1.1)]):
+        path = tmp_path / f"eval{i}.json"
+        path.write_text(json.dumps({"completion_ratio": p2p, "accuracy_cm": acc, "sampling_ceiling_ratio": 98.7, "point_to_mesh": {"completion_ratio": p2m, "accuracy_cm": acc_m}}))
+        files.append(str(path))
+    groups = seed_table.load_groups(["apt=" + ",".join(files)])
+    (row,) = seed_table.table_rows(groups, bar=95.0, acc_bar=2.5)
+    assert row[:2] == ["apt", 3]
+    assert row[2] == common.summarise([93.0, 96.0, 95.0]).cell() and row[2].startswith("94.67 ± 1.53")
+    assert row[4].startswith("95.33 ± 1.26") and row[6].startswith("98.70 ± 0.00")  # p2m ratio; the same floor thrice
+    assert row[7:] == ["2 of 3", "2 of 3"]  # p2p: runs 1 and 2 (run 0 below 95 %); p2m: runs 0 and 1
+    with pytest.raises(SystemExit, match="LABEL=EVAL.json"):
+        seed_table.load_groups(["no-equals-sign"])
+    with pytest.raises(SystemExit, match="no such eval file"):
+        seed_table.load_groups([f"x={tmp_path / 'missing.json'}"])

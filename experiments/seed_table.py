@@ -1,0 +1,90 @@
+"""Seeds of one setting, read from their eval.json files: each reading's mean, std and 95 % interval,
+and how many runs hold a bar.
+
+    python experiments/seed_table.py [--bar 95 --acc-bar 2.5] [--out DIR --name NAME] \
+        LABEL=RUN_A/eval.json,RUN_B/eval.json [LABEL2=...]
+
+Readings: the paper's point-to-point metrics at the eval's sample count (``completion_ratio``,
+``accuracy_cm``) and the exact point-to-mesh ones (``point_to_mesh``), so a scene whose size puts the
+point-to-point sampling floor near the bar (``sampling_ceiling_ratio``: a perfect map's ratio) can be
+read without it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from common import summarise, write_table
+
+READINGS = (
+    ("p2p ratio (%)", ("completion_ratio",), "ratio"),
+    ("p2p Acc (cm)", ("accuracy_cm",), "acc"),
+    ("p2m ratio (%)", ("point_to_mesh", "completion_ratio"), "ratio"),
+    ("p2m Acc (cm)", ("point_to_mesh", "accuracy_cm"), "acc"),
+    ("a perfect map's p2p ratio (%)", ("sampling_ceiling_ratio",), None),
+)
+
+
+def reading(metrics: dict, path: tuple[str, ...]):
+    """metrics[path[0]][path[1]]..., or None where the eval did not record it."""
+    value = metrics
+    for key in path:
+        if not isinstance(value, dict) or key not in value:
+            return None
+        value = value[key]
+    return float(value)
+
+
+def load_groups(specs: list[str]) -> dict[str, list[dict]]:
+    """LABEL=FILE,FILE,... -> {label: [eval metrics dicts]} (a clear error for a bad spec or file)."""
+    groups = {}
+    for spec in specs:
+        label, sep, files = spec.partition("=")
+        if not sep or not label or not files:
+            raise SystemExit(f"seed_table: expected LABEL=EVAL.json[,EVAL.json...], got {spec!r}")
+        runs = []
+        for name in files.split(","):
+            path = Path(name)
+            if not path.is_file():
+                raise SystemExit(f"seed_table: {path}: no such eval file (narutojax eval RUN writes RUN/eval.json)")
+            runs.append(json.loads(path.read_text()))
+        groups[label] = runs
+    return groups
+
+
+def table_rows(groups: dict[str, list[dict]], bar: float, acc_bar: float) -> list[list]:
+    """One row per group: label, n, each reading's Summary cell, and 'k of n' runs holding the bars
+    (ratio >= bar and Acc <= acc_bar) by point to point and by point to mesh."""
+    rows = []
+    for label, runs in groups.items():
+        cells = [summarise(reading(m, path) for m in runs).cell() for _, path, _ in READINGS]
+        held = []
+        for ratio_path, acc_path in ((("completion_ratio",), ("accuracy_cm",)), (("point_to_mesh", "completion_ratio"), ("point_to_mesh", "accuracy_cm"))):
+            ok = [(reading(m, ratio_path) or 0.0) >= bar and (reading(m, acc_path) or float("inf")) <= acc_bar for m in runs]
+            held.append(f"{sum(ok)} of {len(runs)}")
+        rows.append([label, len(runs), *cells, *held])
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("groups", nargs="+", help="LABEL=EVAL.json,EVAL.json,...")
+    ap.add_argument("--bar", type=float, default=95.0, help="completion ratio bar (%%)")
+    ap.add_argument("--acc-bar", type=float, default=2.5, help="accuracy bar (cm)")
+    ap.add_argument("--out", type=Path, default=None, help="also write NAME.md / NAME.csv here")
+    ap.add_argument("--name", default="seeds")
+    args = ap.parse_args()
+    header = ["setting", "n", *(name for name, _, _ in READINGS), f"runs >= {args.bar:g} % and Acc <= {args.acc_bar:g} cm, p2p", "p2m"]
+    rows = table_rows(load_groups(args.groups), args.bar, args.acc_bar)
+    print("| " + " | ".join(header) + " |")
+    print("|" + "---|" * len(header))
+    for row in rows:
+        print("| " + " | ".join(str(c) for c in row) + " |")
+    if args.out is not None:
+        write_table(args.out, args.name, header, rows, notes="mean ± std [95 % t interval] over the runs of each setting")
+
+
+if __name__ == "__main__":
+    main()
