@@ -139,14 +139,23 @@ def code_match(runs: list[dict], baselines: list[dict]) -> str:
     """Whether paired runs came from the same sources (metrics.json ``code_fingerprint``,
     ``narutojax.provenance``): runs and baselines are metrics dicts in pair order. -> "same" (every
     pair shares one), "differs (k of n)" (k pairs do not), or "unrecorded (k of n)" (k pairs lack a
-    fingerprint: runs older than the field). A paired difference across other code measures more
-    than the row's switch."""
+    fingerprint: runs older than the field). Runs that record ``encoding_kernel`` differ also where
+    their kernels do; a run older than that field matches either kernel. A paired difference across
+    other code measures more than the row's switch."""
     pairs = list(zip(runs, baselines))
     unknown = sum(1 for a, b in pairs if not a.get("code_fingerprint") or not b.get("code_fingerprint"))
-    differ = sum(1 for a, b in pairs if a.get("code_fingerprint") and b.get("code_fingerprint") and a["code_fingerprint"] != b["code_fingerprint"])
+    differ = sum(1 for a, b in pairs if a.get("code_fingerprint") and b.get("code_fingerprint") and not _same_program(a, b))
     if unknown:
         return f"unrecorded ({unknown} of {len(pairs)})" + (f", differs ({differ})" if differ else "")
     return f"differs ({differ} of {len(pairs)})" if differ else "same"
+
+
+def _same_program(a: dict, b: dict) -> bool:
+    """Whether two runs' metrics share their sources and, where both record it, their hash-encoding
+    kernel (the native and XLA kernels agree up to float rounding, which over a run changes the
+    trajectory)."""
+    kernels = (a.get("encoding_kernel"), b.get("encoding_kernel"))
+    return a["code_fingerprint"] == b["code_fingerprint"] and (None in kernels or kernels[0] == kernels[1])
 
 
 def paired_call(diff: Summary) -> str:

@@ -31,6 +31,7 @@ import numpy as np
 from narutojax import actuation, scenes, trajectories
 from narutojax import config as config_module
 from narutojax.config import Config
+from narutojax.mapping.encoding import encoding_kernel
 from narutojax.mapping.frame import MISS_DEPTH, Frame
 from narutojax.mapping.mapper import check_finite, make_mapper
 from narutojax.mapping.tracking import make_tracker, motion_prior
@@ -254,6 +255,7 @@ def run_passive(config: Config, trajectory: str, steps: int, out_dir, active_ray
         scene=scene.name,
         completion_curve={"steps": snapshots["steps"], "ratio": snapshots["ratio"]},
         code_fingerprint=code_fingerprint(),
+        encoding_kernel=encoding_kernel(config.mapping.encoding_backend),
     )
     write_metrics_json(metrics, out / "metrics.json")
     sensor.close()
@@ -347,6 +349,7 @@ def run_sequence(config: Config, sequence_dir, out_dir, steps: int | None = None
         mapping_wall_s=map_seconds,
         final_loss=losses[-1] if losses else None,
         code_fingerprint=code_fingerprint(),
+        encoding_kernel=encoding_kernel(config.mapping.encoding_backend),
     )
     write_metrics_json(metrics, out / "metrics.json")
     return json.loads((out / "metrics.json").read_text())

@@ -26,6 +26,7 @@ from narutojax import scenes, trajectories
 from narutojax.eval.snapshots import save_snapshot_mesh
 from narutojax.ground_truth import backface_share, given_start_pose, gt_collisions, outside_poses, start_pose  # noqa: F401  (re-exported)
 from narutojax.loop import loop_knobs, make_loop
+from narutojax.mapping.encoding import encoding_kernel
 from narutojax.mapping.mapper import check_finite
 from narutojax.planning.protocol import ACTION_NAMES, action_name
 from narutojax.provenance import code_fingerprint
@@ -335,6 +336,7 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
         wall_time_s=time.perf_counter() - wall_start,
         peak_memory_gb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2,
         code_fingerprint=code_fingerprint(),  # which sources produced this run (narutojax.provenance)
+        encoding_kernel=encoding_kernel(config.mapping.encoding_backend),  # and which hash-encoding kernel ran them
     )
     summary = getattr(loop.planner, "summary", None)
     if summary is not None:

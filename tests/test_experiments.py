@@ -123,6 +123,8 @@ def test_code_match_names_pairs_across_other_sources():
     assert common.code_match(same, same) == "same"
     assert common.code_match(same, [{"code_fingerprint": "a"}, {"code_fingerprint": "c"}]) == "differs (1 of 2)"
     assert common.code_match(same, [{}, {"code_fingerprint": "c"}]) == "unrecorded (1 of 2), differs (1)"
+    native, xla = {"code_fingerprint": "a", "encoding_kernel": "native"}, {"code_fingerprint": "a", "encoding_kernel": "xla"}
+    assert common.code_match([native, native], [xla, {"code_fingerprint": "a"}]) == "differs (1 of 2)"  # kernels compared where both record one
     assert common.code_match([], []) == "same"
 
 

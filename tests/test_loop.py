@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from narutojax import config as C
+from narutojax.mapping import native_encoding
 from narutojax.provenance import code_fingerprint
 from narutojax.runner import run, start_pose
 
@@ -51,6 +52,7 @@ def test_run_writes_every_output(uninterrupted):
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["steps"] == 20 and metrics["gt_collisions"] == 0 and metrics["outside_poses"] == 0
     assert metrics["code_fingerprint"] == code_fingerprint() and len(metrics["code_fingerprint"]) == 12  # which sources ran
+    assert metrics["encoding_kernel"] == ("native" if native_encoding.available() else "xla")  # and which kernel
     derived = C.load_derived(out / "config.json")  # what the run applied to the scene, beside the config
     np.testing.assert_allclose(derived["scene_to_world"], np.eye(4)) and C.load(out / "config.json")
     assert np.asarray(derived["scene_bound"]).shape == (3, 2)

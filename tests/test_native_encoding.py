@@ -174,6 +174,7 @@ def test_auto_picks_the_native_kernel_on_the_cpu():
     cfg, bound = GRIDS["tiny"]
     auto = encoding.make_hash_spec(cfg, bound)
     assert cfg.encoding_backend == "auto" and auto.backend == "auto" and encoding.uses_native(auto)
+    assert (encoding.encoding_kernel("auto"), encoding.encoding_kernel("native"), encoding.encoding_kernel("xla")) == ("native", "native", "xla")
     xla = encoding.make_hash_spec(dataclasses.replace(cfg, encoding_backend="xla"), bound)
     assert not encoding.uses_native(xla)
     table = random_table(jax.random.PRNGKey(10), auto)
@@ -214,5 +215,6 @@ def test_backend_field_is_validated_and_an_unbuilt_kernel_is_explained(monkeypat
         encoding.make_hash_spec(dataclasses.replace(TINY, encoding_backend="native"), TINY_BOUND)
     auto = encoding.make_hash_spec(TINY, TINY_BOUND)
     assert not encoding.uses_native(auto)  # auto falls back to XLA
+    assert encoding.encoding_kernel("auto") == "xla" and encoding.encoding_kernel("xla_autodiff") == "xla"  # what metrics.json records
     table = random_table(jax.random.PRNGKey(13), auto)
     assert encoding.hash_encode_batch(auto, table, random_points(jax.random.PRNGKey(14), TINY_BOUND, 8)).shape == (8, auto.out_dim)

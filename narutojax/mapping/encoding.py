@@ -257,15 +257,22 @@ def uses_native(spec: HashGridSpec) -> bool:
     "auto": native when the extension is built and JAX's default backend is the CPU (GPU/TPU keep
     XLA); "native": always (a clear error when unbuilt or off the CPU); "xla": never.
     """
-    if spec.backend in ("xla", "xla_autodiff"):
-        return False
+    return encoding_kernel(spec.backend) == "native"
+
+
+def encoding_kernel(backend: str) -> str:
+    """The kernel an ``encoding_backend`` ("auto", "native", "xla", "xla_autodiff") runs on this
+    machine: "native" or "xla" (``uses_native``'s rule). Runs record it in metrics.json: the two agree
+    up to float rounding, and over a run that is enough to change the trajectory. -> str."""
+    if backend in ("xla", "xla_autodiff"):
+        return "xla"
     on_cpu = jax.default_backend() == "cpu"
-    if spec.backend == "native":
+    if backend == "native":
         native_encoding.require()
         if not on_cpu:
             raise RuntimeError(f"MappingConfig.encoding_backend='native' runs on the CPU only, JAX's default backend is {jax.default_backend()!r}; use 'auto' or 'xla'")
-        return True
-    return on_cpu and native_encoding.available()
+        return "native"
+    return "native" if on_cpu and native_encoding.available() else "xla"
 
 
 def hash_encode_batch(spec: HashGridSpec, table, points) -> jax.Array:
