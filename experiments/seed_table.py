@@ -18,6 +18,8 @@ from pathlib import Path
 
 from common import summarise, write_table
 
+from narutojax.eval.report import lookup
+
 READINGS = (
     ("p2p ratio (%)", ("completion_ratio",), "ratio"),
     ("p2p Acc (cm)", ("accuracy_cm",), "acc"),
@@ -28,13 +30,9 @@ READINGS = (
 
 
 def reading(metrics: dict, path: tuple[str, ...]):
-    """metrics[path[0]][path[1]]..., or None where the eval did not record it."""
-    value = metrics
-    for key in path:
-        if not isinstance(value, dict) or key not in value:
-            return None
-        value = value[key]
-    return float(value)
+    """metrics[path[0]][path[1]]... as a float, or None where the eval did not record it."""
+    value = lookup(metrics, path)
+    return None if value is None else float(value)
 
 
 def load_groups(specs: list[str]) -> dict[str, list[dict]]:
