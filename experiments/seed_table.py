@@ -21,12 +21,13 @@ from common import summarise, write_table
 from narutojax.eval.report import lookup
 
 READINGS = (
-    ("p2p ratio (%)", ("completion_ratio",), "ratio"),
-    ("p2p Acc (cm)", ("accuracy_cm",), "acc"),
-    ("p2m ratio (%)", ("point_to_mesh", "completion_ratio"), "ratio"),
-    ("p2m Acc (cm)", ("point_to_mesh", "accuracy_cm"), "acc"),
-    ("a perfect map's p2p ratio (%)", ("sampling_ceiling_ratio",), None),
+    ("p2p ratio (%)", ("completion_ratio",)),
+    ("p2p Acc (cm)", ("accuracy_cm",)),
+    ("p2m ratio (%)", ("point_to_mesh", "completion_ratio")),
+    ("p2m Acc (cm)", ("point_to_mesh", "accuracy_cm")),
+    ("a perfect map's p2p ratio (%)", ("sampling_ceiling_ratio",)),
 )
+BARS = ((READINGS[0][1], READINGS[1][1]), (READINGS[2][1], READINGS[3][1]))  # (ratio, Acc) paths: p2p, p2m
 
 
 def reading(metrics: dict, path: tuple[str, ...]):
@@ -57,9 +58,9 @@ def table_rows(groups: dict[str, list[dict]], bar: float, acc_bar: float) -> lis
     (ratio >= bar and Acc <= acc_bar) by point to point and by point to mesh."""
     rows = []
     for label, runs in groups.items():
-        cells = [summarise(reading(m, path) for m in runs).cell() for _, path, _ in READINGS]
+        cells = [summarise(reading(m, path) for m in runs).cell() for _, path in READINGS]
         held = []
-        for ratio_path, acc_path in ((("completion_ratio",), ("accuracy_cm",)), (("point_to_mesh", "completion_ratio"), ("point_to_mesh", "accuracy_cm"))):
+        for ratio_path, acc_path in BARS:
             ok = [(reading(m, ratio_path) or 0.0) >= bar and (reading(m, acc_path) or float("inf")) <= acc_bar for m in runs]
             held.append(f"{sum(ok)} of {len(runs)}")
         rows.append([label, len(runs), *cells, *held])
@@ -74,7 +75,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=None, help="also write NAME.md / NAME.csv here")
     ap.add_argument("--name", default="seeds")
     args = ap.parse_args()
-    header = ["setting", "n", *(name for name, _, _ in READINGS), f"runs >= {args.bar:g} % and Acc <= {args.acc_bar:g} cm, p2p", "p2m"]
+    header = ["setting", "n", *(name for name, _ in READINGS), f"runs >= {args.bar:g} % and Acc <= {args.acc_bar:g} cm, p2p", "p2m"]
     rows = table_rows(load_groups(args.groups), args.bar, args.acc_bar)
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))

@@ -31,12 +31,11 @@ import numpy as np
 from narutojax import actuation, scenes, trajectories
 from narutojax import config as config_module
 from narutojax.config import Config
-from narutojax.mapping.encoding import encoding_kernel
 from narutojax.mapping.frame import MISS_DEPTH, Frame
 from narutojax.mapping.mapper import check_finite, make_mapper
 from narutojax.mapping.tracking import make_tracker, motion_prior
 from narutojax.observation import stratified_pixels
-from narutojax.provenance import code_fingerprint
+from narutojax.provenance import run_provenance
 from narutojax.scenes import orient
 from narutojax.sim import Sensor
 
@@ -254,8 +253,7 @@ def run_passive(config: Config, trajectory: str, steps: int, out_dir, active_ray
         final_loss=losses[-1] if losses else None,
         scene=scene.name,
         completion_curve={"steps": snapshots["steps"], "ratio": snapshots["ratio"]},
-        code_fingerprint=code_fingerprint(),
-        encoding_kernel=encoding_kernel(config.mapping.encoding_backend),
+        **run_provenance(config.mapping.encoding_backend),
     )
     write_metrics_json(metrics, out / "metrics.json")
     sensor.close()
@@ -348,8 +346,7 @@ def run_sequence(config: Config, sequence_dir, out_dir, steps: int | None = None
         trajectory_length_m=trajectories.path_length(poses if has_gt else est),
         mapping_wall_s=map_seconds,
         final_loss=losses[-1] if losses else None,
-        code_fingerprint=code_fingerprint(),
-        encoding_kernel=encoding_kernel(config.mapping.encoding_backend),
+        **run_provenance(config.mapping.encoding_backend),
     )
     write_metrics_json(metrics, out / "metrics.json")
     return json.loads((out / "metrics.json").read_text())

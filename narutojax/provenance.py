@@ -26,3 +26,12 @@ def code_fingerprint() -> str:
         digest.update(path.relative_to(PACKAGE).as_posix().encode() + b"\0")
         digest.update(path.read_bytes() + b"\0")
     return digest.hexdigest()[:12]
+
+
+def run_provenance(encoding_backend: str) -> dict:
+    """What metrics.json records about the program behind a run: ``code_fingerprint`` and
+    ``encoding_kernel`` (what ``mapping.encoding_backend`` resolved to, native or xla: the two kernels
+    agree up to float rounding, which over an active run changes the trajectory). -> dict."""
+    from narutojax.mapping.encoding import encoding_kernel
+
+    return {"code_fingerprint": code_fingerprint(), "encoding_kernel": encoding_kernel(encoding_backend)}

@@ -26,10 +26,9 @@ from narutojax import scenes, trajectories
 from narutojax.eval.snapshots import save_snapshot_mesh
 from narutojax.ground_truth import backface_share, given_start_pose, gt_collisions, outside_poses, start_pose  # noqa: F401  (re-exported)
 from narutojax.loop import loop_knobs, make_loop
-from narutojax.mapping.encoding import encoding_kernel
 from narutojax.mapping.mapper import check_finite
 from narutojax.planning.protocol import ACTION_NAMES, action_name
-from narutojax.provenance import code_fingerprint
+from narutojax.provenance import run_provenance
 from narutojax.run_timing import module_timing
 from narutojax.scenes import orient
 from narutojax.viz.run_data import planner_sample
@@ -335,8 +334,7 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
         exploration=exploration_stats(sensor, records["action"], gt_poses),
         wall_time_s=time.perf_counter() - wall_start,
         peak_memory_gb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2,
-        code_fingerprint=code_fingerprint(),  # which sources produced this run (narutojax.provenance)
-        encoding_kernel=encoding_kernel(config.mapping.encoding_backend),  # and which hash-encoding kernel ran them
+        **run_provenance(config.mapping.encoding_backend),  # which sources and hash-encoding kernel produced this run
     )
     summary = getattr(loop.planner, "summary", None)
     if summary is not None:

@@ -114,10 +114,9 @@ def select_targets(vol: Volumes, reachable, cfg: PlanningConfig, agent=None, val
         centres = vol.origin[None, None, None, :] + grid * vol.voxel
         rank = rank - 1e-5 * jnp.linalg.norm(centres - jnp.asarray(agent, jnp.float32)[None, None, None, :], axis=-1)
     flat = jnp.where(counts, rank, -jnp.inf).reshape(-1)
-    k = min(cfg.top_k, flat.shape[0])
+    per_cell = max(1, int(round(target_cell / vol.voxel))) if target_cell > 0 else 0
+    k = min(spread_capacity(counts.shape, per_cell, cfg) if target_cell > 0 else cfg.top_k, flat.shape[0])
     if target_cell > 0:
-        per_cell = max(1, int(round(target_cell / vol.voxel)))
-        k = min(spread_capacity(counts.shape, per_cell, cfg), flat.shape[0])
         if spread_mask is None:
             index, ok = _spread_top_k(flat.reshape(counts.shape), k, per_cell, cfg.targets_per_cell)
         else:
