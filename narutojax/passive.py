@@ -35,7 +35,7 @@ from narutojax.mapping.frame import MISS_DEPTH, Frame
 from narutojax.mapping.mapper import check_finite, make_mapper
 from narutojax.mapping.tracking import make_tracker, motion_prior
 from narutojax.observation import stratified_pixels
-from narutojax.provenance import run_provenance
+from narutojax.provenance import run_provenance, warn_kernel_fallback
 from narutojax.scenes import orient
 from narutojax.sim import Sensor
 
@@ -203,6 +203,7 @@ def run_passive(config: Config, trajectory: str, steps: int, out_dir, active_ray
     from narutojax.mapping.mesh import map_queries
     from narutojax.viz.plots import save_slices
 
+    warn_kernel_fallback(config.mapping.encoding_backend)
     if active_rays is not None:
         config = dataclasses.replace(config, mapping=dataclasses.replace(config.mapping, active_rays=active_rays))
     out = Path(out_dir)
@@ -307,6 +308,7 @@ def run_sequence(config: Config, sequence_dir, out_dir, steps: int | None = None
         bound, bound_source = np.asarray(config.scene.bound, np.float32), "scene.bound"
     else:
         bound, bound_source = sequences.sequence_bound(sequence, poses, config.scene.bound_margin), "back-projected depth" + (" at the GT poses" if has_gt else " at the first pose")
+    warn_kernel_fallback(config.mapping.encoding_backend)
     config = dataclasses.replace(config, scene=dataclasses.replace(config.scene, spec=f"sequence:{sequence.root}", bound=tuple(tuple(float(v) for v in row) for row in bound)))
     record = {
         "dir": str(sequence.root),

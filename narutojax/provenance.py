@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import sys
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent
@@ -35,3 +36,30 @@ def run_provenance(encoding_backend: str) -> dict:
     from narutojax.mapping.encoding import encoding_kernel
 
     return {"code_fingerprint": code_fingerprint(), "encoding_kernel": encoding_kernel(encoding_backend)}
+
+
+def warn_kernel_fallback(encoding_backend: str) -> None:
+    """Print ``kernel_fallback_notice`` to stderr where it is not empty (the runs' entry points call it)."""
+    notice = kernel_fallback_notice(encoding_backend)
+    if notice:
+        print(notice, file=sys.stderr)
+
+
+def kernel_fallback_notice(encoding_backend: str) -> str:
+    """A one-line notice when ``encoding_backend="auto"`` falls back to the XLA hash-encoding kernel on
+    the CPU because the native one is not built (an uninstalled checkout, a failed build), else ''.
+    Such a run is valid but slower, and its trajectory differs from a native run's (float rounding),
+    so a user comparing numbers should know. -> str."""
+    import jax
+
+    from narutojax.mapping import native_encoding
+    from narutojax.mapping.encoding import encoding_kernel
+
+    if encoding_backend != "auto" or jax.default_backend() != "cpu" or encoding_kernel(encoding_backend) == "native":
+        return ""
+    hint = native_encoding.build_hint()
+    return (
+        f"narutojax: mapping.encoding_backend='auto' runs the XLA hash-encoding kernel: the native CPU kernel is not "
+        f"available ({native_encoding.unavailable_reason()}); the run is valid but slower, and its numbers differ from a "
+        f"native run's by float rounding (metrics.json encoding_kernel says which ran). {hint[0].upper() + hint[1:]}"
+    )

@@ -28,7 +28,7 @@ from narutojax.ground_truth import backface_share, given_start_pose, gt_collisio
 from narutojax.loop import loop_knobs, make_loop
 from narutojax.mapping.mapper import check_finite
 from narutojax.planning.protocol import ACTION_NAMES, action_name
-from narutojax.provenance import run_provenance
+from narutojax.provenance import run_provenance, warn_kernel_fallback
 from narutojax.run_timing import module_timing
 from narutojax.scenes import orient
 from narutojax.viz.run_data import planner_sample
@@ -167,6 +167,7 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
     steps = config.loop.steps
     if steps < 1:
         raise ValueError(f"loop.steps must be >= 1, got {steps}")
+    warn_kernel_fallback(config.mapping.encoding_backend)
     loop = _cached_loop(config, planner_factory)
     sensor, scene = loop.host.sensor, loop.host.sensor.scene
     chunk = chunk_length(steps, config.loop.chunk)

@@ -10,6 +10,7 @@ import pytest
 
 from narutojax.config import MappingConfig, debug
 from narutojax.mapping import encoding, native_encoding
+from narutojax.provenance import kernel_fallback_notice
 
 built = pytest.mark.skipif(not native_encoding.available(), reason=f"native hash-grid kernel unavailable: {native_encoding.unavailable_reason()}; {native_encoding.build_hint()}")
 
@@ -175,6 +176,7 @@ def test_auto_picks_the_native_kernel_on_the_cpu():
     auto = encoding.make_hash_spec(cfg, bound)
     assert cfg.encoding_backend == "auto" and auto.backend == "auto" and encoding.uses_native(auto)
     assert (encoding.encoding_kernel("auto"), encoding.encoding_kernel("native"), encoding.encoding_kernel("xla")) == ("native", "native", "xla")
+    assert kernel_fallback_notice("auto") == "" and kernel_fallback_notice("xla") == ""  # nothing to say where native runs or XLA was asked for
     xla = encoding.make_hash_spec(dataclasses.replace(cfg, encoding_backend="xla"), bound)
     assert not encoding.uses_native(xla)
     table = random_table(jax.random.PRNGKey(10), auto)
@@ -216,5 +218,8 @@ def test_backend_field_is_validated_and_an_unbuilt_kernel_is_explained(monkeypat
     auto = encoding.make_hash_spec(TINY, TINY_BOUND)
     assert not encoding.uses_native(auto)  # auto falls back to XLA
     assert encoding.encoding_kernel("auto") == "xla" and encoding.encoding_kernel("xla_autodiff") == "xla"  # what metrics.json records
+    notice = kernel_fallback_notice("auto")  # what a run prints at its start
+    assert "encoding_backend='auto' runs the XLA" in notice and "x is not built" in notice and "make install" in notice
+    assert kernel_fallback_notice("xla") == ""
     table = random_table(jax.random.PRNGKey(13), auto)
     assert encoding.hash_encode_batch(auto, table, random_points(jax.random.PRNGKey(14), TINY_BOUND, 8)).shape == (8, auto.out_dim)
