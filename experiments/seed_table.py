@@ -4,6 +4,11 @@ and how many runs hold a bar.
     python experiments/seed_table.py [--bar 95 --acc-bar 2.5] [--out DIR --name NAME] \
         LABEL=RUN_A/eval.json,RUN_B/eval.json [LABEL2=...]
 
+With two or more settings, each setting after the first is also compared with the first on the two
+Comp ratio readings: the difference of the means and the call ("higher" / "lower" only where the 95 %
+intervals separate, else "inconclusive"; ``common.compare``), e.g. a change against the code it
+replaces, where seeds pair nothing (other code, other trajectories).
+
 Readings: the paper's point-to-point metrics at the eval's sample count (``completion_ratio``,
 ``accuracy_cm``) and the exact point-to-mesh ones (``point_to_mesh``), so a scene whose size puts the
 point-to-point sampling floor near the bar (``sampling_ceiling_ratio``: a perfect map's ratio) can be
@@ -16,7 +21,7 @@ import argparse
 import json
 from pathlib import Path
 
-from common import summarise, write_table
+from common import compare, summarise, write_table
 
 from narutojax.eval.report import lookup
 
@@ -28,6 +33,7 @@ READINGS = (
     ("a perfect map's p2p ratio (%)", ("sampling_ceiling_ratio",)),
 )
 BARS = ((READINGS[0][1], READINGS[1][1]), (READINGS[2][1], READINGS[3][1]))  # (ratio, Acc) paths: p2p, p2m
+RATIOS = (READINGS[0][1], READINGS[2][1])  # the readings compared against the first setting
 
 
 def reading(metrics: dict, path: tuple[str, ...]):
@@ -56,14 +62,19 @@ def load_groups(specs: list[str]) -> dict[str, list[dict]]:
 def table_rows(groups: dict[str, list[dict]], bar: float, acc_bar: float) -> list[list]:
     """One row per group: label, n, each reading's Summary cell, and 'k of n' runs holding the bars
     (ratio >= bar and Acc <= acc_bar) by point to point and by point to mesh."""
-    rows = []
+    rows, first = [], None
     for label, runs in groups.items():
         cells = [summarise(reading(m, path) for m in runs).cell() for _, path in READINGS]
         held = []
         for ratio_path, acc_path in BARS:
             ok = [(reading(m, ratio_path) or 0.0) >= bar and (reading(m, acc_path) or float("inf")) <= acc_bar for m in runs]
             held.append(f"{sum(ok)} of {len(runs)}")
-        rows.append([label, len(runs), *cells, *held])
+        ratios = [summarise(reading(m, path) for m in runs) for path in RATIOS]
+        if first is None:
+            first, against = ratios, ["(first)"] * len(RATIOS) if len(groups) > 1 else []
+        else:
+            against = [f"{s.mean - f.mean:+.2f}, {compare(s, f)}" for s, f in zip(ratios, first)]
+        rows.append([label, len(runs), *cells, *held, *against])
     return rows
 
 
@@ -76,7 +87,10 @@ def main() -> None:
     ap.add_argument("--name", default="seeds")
     args = ap.parse_args()
     header = ["setting", "n", *(name for name, _ in READINGS), f"runs >= {args.bar:g} % and Acc <= {args.acc_bar:g} cm, p2p", "p2m"]
-    rows = table_rows(load_groups(args.groups), args.bar, args.acc_bar)
+    groups = load_groups(args.groups)
+    if len(groups) > 1:
+        header += [f"p2p ratio vs {next(iter(groups))}", "p2m ratio vs it"]
+    rows = table_rows(groups, args.bar, args.acc_bar)
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))
     for row in rows:

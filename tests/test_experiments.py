@@ -347,6 +347,16 @@ def test_seed_table_summarises_each_reading_and_counts_runs_holding_the_bar(tmp_
     assert row[2] == common.summarise([93.0, 96.0, 95.0]).cell() and row[2].startswith("94.67 ± 1.53")
     assert row[4].startswith("95.33 ± 1.26") and row[6].startswith("98.70 ± 0.00")  # p2m ratio; the same floor thrice
     assert row[7:] == ["2 of 3", "2 of 3"]  # p2p: runs 1 and 2 (run 0 below 95 %); p2m: runs 0 and 1
+    assert len(row) == 9  # one setting: nothing to compare with
+    # a second setting is compared with the first: higher only where the 95 % intervals separate
+    for name, values in (("same", [94.0, 95.5, 94.5]), ("up", [99.0, 99.2, 99.1])):
+        for i, v in enumerate(values):
+            (tmp_path / f"{name}{i}.json").write_text(json.dumps({"completion_ratio": v, "point_to_mesh": {"completion_ratio": v}}))
+    specs = ["apt=" + ",".join(files)] + [f"{n}=" + ",".join(str(tmp_path / f"{n}{i}.json") for i in range(3)) for n in ("same", "up")]
+    first, same, up = seed_table.table_rows(seed_table.load_groups(specs), bar=95.0, acc_bar=2.5)
+    assert first[9:] == ["(first)", "(first)"]
+    assert same[9:] == ["+0.00, inconclusive", "-0.67, inconclusive"]  # 94.67 against 94.67; 94.67 against p2m's 95.33
+    assert up[9] == "+4.43, higher" and up[10] == "+3.77, higher"  # [98.85, 99.35] lies above [90.87, 98.46]
     with pytest.raises(SystemExit, match="LABEL=EVAL.json"):
         seed_table.load_groups(["no-equals-sign"])
     with pytest.raises(SystemExit, match="no such eval file"):
