@@ -73,7 +73,7 @@ def table_rows(groups: dict[str, list[dict]], bar: float, acc_bar: float) -> lis
         if first is None:
             first, against = ratios, ["(first)"] * len(RATIOS) if len(groups) > 1 else []
         else:
-            against = [f"{s.mean - f.mean:+.2f}, {compare(s, f)}" for s, f in zip(ratios, first)]
+            against = ["n/a" if s.n == 0 or f.n == 0 else f"{s.mean - f.mean:+.2f}, {compare(s, f)}" for s, f in zip(ratios, first)]
         rows.append([label, len(runs), *cells, *held, *against])
     return rows
 

@@ -357,6 +357,9 @@ def test_seed_table_summarises_each_reading_and_counts_runs_holding_the_bar(tmp_
     assert first[9:] == ["(first)", "(first)"]
     assert same[9:] == ["+0.00, inconclusive", "-0.67, inconclusive"]  # 94.67 against 94.67; 94.67 against p2m's 95.33
     assert up[9] == "+4.43, higher" and up[10] == "+3.77, higher"  # [98.85, 99.35] lies above [90.87, 98.46]
+    (tmp_path / "old.json").write_text(json.dumps({"completion_ratio": 90.0}))  # a run older than point_to_mesh
+    _, newer = seed_table.table_rows(seed_table.load_groups([f"old={tmp_path / 'old.json'}", specs[2]]), bar=95.0, acc_bar=2.5)
+    assert newer[9:] == ["+9.10, inconclusive", "n/a"]  # one run has no interval; nothing to compare p2m with
     with pytest.raises(SystemExit, match="LABEL=EVAL.json"):
         seed_table.load_groups(["no-equals-sign"])
     with pytest.raises(SystemExit, match="no such eval file"):
