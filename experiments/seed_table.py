@@ -91,12 +91,13 @@ def main() -> None:
     if len(groups) > 1:
         header += [f"p2p ratio vs {next(iter(groups))}", "p2m ratio vs it"]
     rows = table_rows(groups, args.bar, args.acc_bar)
+    if args.out is not None:  # writes and prints the table
+        write_table(args.out, args.name, header, rows, notes="mean ± std [95 % t interval] over the runs of each setting")
+        return
     print("| " + " | ".join(header) + " |")
     print("|" + "---|" * len(header))
     for row in rows:
         print("| " + " | ".join(str(c) for c in row) + " |")
-    if args.out is not None:
-        write_table(args.out, args.name, header, rows, notes="mean ± std [95 % t interval] over the runs of each setting")
 
 
 if __name__ == "__main__":
