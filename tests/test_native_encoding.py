@@ -10,7 +10,7 @@ import pytest
 
 from narutojax.config import MappingConfig, debug
 from narutojax.mapping import encoding, native_encoding
-from narutojax.provenance import kernel_fallback_notice
+from narutojax.provenance import kernel_fallback_notice, warn_kernel_fallback
 
 built = pytest.mark.skipif(not native_encoding.available(), reason=f"native hash-grid kernel unavailable: {native_encoding.unavailable_reason()}; {native_encoding.build_hint()}")
 
@@ -209,7 +209,7 @@ def test_mapper_iteration_native_matches_xla():
     np.testing.assert_allclose(np.asarray(table), np.asarray(want_table), atol=1e-6)
 
 
-def test_backend_field_is_validated_and_an_unbuilt_kernel_is_explained(monkeypatch):
+def test_backend_field_is_validated_and_an_unbuilt_kernel_is_explained(monkeypatch, capsys):
     with pytest.raises(ValueError, match="MappingConfig.encoding_backend must be one of auto, native, xla, got 'gpu'"):
         encoding.make_hash_spec(dataclasses.replace(TINY, encoding_backend="gpu"), TINY_BOUND)
     monkeypatch.setattr(native_encoding, "_state", {"ok": False, "reason": "the native hash-grid extension x is not built"})
@@ -221,5 +221,7 @@ def test_backend_field_is_validated_and_an_unbuilt_kernel_is_explained(monkeypat
     notice = kernel_fallback_notice("auto")  # what a run prints at its start
     assert "encoding_backend='auto' runs the XLA" in notice and "x is not built" in notice and "make install" in notice
     assert kernel_fallback_notice("xla") == ""
+    warn_kernel_fallback("auto")
+    assert capsys.readouterr().err == notice + "\n"
     table = random_table(jax.random.PRNGKey(13), auto)
     assert encoding.hash_encode_batch(auto, table, random_points(jax.random.PRNGKey(14), TINY_BOUND, 8)).shape == (8, auto.out_dim)
