@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from common import code_match, metric_cells, paired, paired_call, parser, run_sweep, write_table
+from common import code_match, metric_cells, paired_call, paired_with, parser, run_sweep, write_table
 
 ROWS = [
     ("full", "NARUTO (full)", (1.61, 1.66, 97.20)),
@@ -31,8 +31,7 @@ def main() -> None:
     for scene in ["all scenes", *scenes] if len(scenes) > 1 else scenes:
         for variant, label, paper in ROWS:
             keys = sorted(k for k in by_key if k[1] == variant and scene in ("all scenes", k[0]))
-            pairs = [k for k in keys if (k[0], "full", k[2]) in by_key]
-            diff = paired([by_key[k].get("completion_ratio") for k in pairs], [by_key[(k[0], "full", k[2])].get("completion_ratio") for k in pairs])
+            diff, pairs = paired_with(by_key, keys, "full")
             code = code_match([by_key[k] for k in pairs], [by_key[(k[0], "full", k[2])] for k in pairs]) if pairs else ""
             versus = ("", "", "") if variant == "full" or diff.n == 0 else (diff.cell(), paired_call(diff), code)
             rows.append([scene, label, len(keys), *metric_cells([by_key[k] for k in keys]), *versus, " / ".join(f"{p:.2f}" for p in paper)])

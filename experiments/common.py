@@ -17,8 +17,9 @@ from narutojax import sweep  # noqa: E402
 RESULTS = ROOT / "results"
 
 
-def parser(name: str, default_scenes: str, default_steps: int, default_trials: int = 1) -> argparse.ArgumentParser:
-    """Arguments every experiment takes: --scenes, --trials, --steps, --workers, --ray, --preset, --set, --out."""
+def parser(name: str, default_scenes: str, default_steps: int, default_trials: int = 5) -> argparse.ArgumentParser:
+    """Arguments every experiment takes: --scenes, --trials (5 by default: the tables report 95 % intervals
+    over trials), --steps, --workers, --ray, --preset, --set, --out."""
     p = argparse.ArgumentParser(description=f"narutojax experiment: {name}")
     p.add_argument("--scenes", default=default_scenes, help="comma list of scene specs")
     p.add_argument("--trials", type=int, default=default_trials, help="trials (seeds 0 .. trials - 1) per scene and variant")
@@ -122,6 +123,16 @@ def summarise(values, level: float = 0.95) -> Summary:
 def paired(a, b, level: float = 0.95) -> Summary:
     """Summary of the per-pair differences a_i - b_i (pairs where both are finite)."""
     return summarise([x - y for x, y in zip(a, b) if x is not None and y is not None and math.isfinite(x) and math.isfinite(y)], level)
+
+
+def paired_with(by_key: dict, keys: list[tuple], baseline: str, field: str = "completion_ratio") -> tuple[Summary, list[tuple]]:
+    """A row's paired difference against a baseline variant. by_key: {(scene, variant, trial): metrics
+    dict}; keys: the row's (scene, variant, trial) keys; baseline: the variant each key is paired with
+    (same scene and trial). -> (``paired`` Summary of field(row) - field(baseline), the keys that have
+    a baseline run)."""
+    pairs = [k for k in keys if (k[0], baseline, k[2]) in by_key]
+    diff = paired([by_key[k].get(field) for k in pairs], [by_key[(k[0], baseline, k[2])].get(field) for k in pairs])
+    return diff, pairs
 
 
 def compare(a: Summary, b: Summary) -> str:

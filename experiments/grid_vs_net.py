@@ -1,5 +1,7 @@
 """The paper's Grid-vs-Net figure: log uncertainty sum and completion ratio over steps for the
-uncertainty grid (NARUTO) and the uncertainty net ablation.
+uncertainty grid (NARUTO) and the uncertainty net ablation; the table has one row per run and, per
+scene and variant, mean ± std [95 % t interval] over the trials (5 by default), with Net's paired
+per-trial difference of Comp ratio against Grid (called only where its interval excludes 0).
 
     python experiments/grid_vs_net.py --scenes procedural:room --steps 300 --set loop.snapshot_every=50
 """
@@ -9,7 +11,29 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from common import parser, run_sweep, write_table
+from common import paired_call, paired_with, parser, run_sweep, summarise, write_table
+
+HEADER = ["run", "runs", "final log uncertainty sum", "final Comp ratio (%)", "Acc (cm)", "ratio - Grid (paired)", "call"]
+VARIANTS = (("full", "Grid"), ("uncertainty-net", "Net"))
+
+
+def report_rows(runs: list[dict]) -> list[list]:
+    """Rows of ``HEADER``: one per run, then one summary per scene and variant. runs: dicts with
+    scene, variant, trial, log_unc (the final log uncertainty sum), ratio, acc."""
+    rows = [[f"{dict(VARIANTS)[r['variant']]} {r['scene']} t{r['trial']}", 1, r["log_unc"], r["ratio"], r["acc"], "", ""] for r in runs]
+    by_key = {(r["scene"], r["variant"], r["trial"]): r for r in runs}
+    for scene in sorted({r["scene"] for r in runs}):
+        for variant, label in VARIANTS:
+            keys = sorted(k for k in by_key if k[:2] == (scene, variant))
+            if not keys:
+                continue
+            cells = [summarise(by_key[k][field] for k in keys).cell() for field in ("log_unc", "ratio", "acc")]
+            versus = ["", ""]
+            if variant != "full":
+                diff, _ = paired_with(by_key, keys, "full", "ratio")
+                versus = [diff.cell(), paired_call(diff)] if diff.n else ["n/a", ""]
+            rows.append([f"{label} {scene}, all trials", len(keys), *cells, *versus])
+    return rows
 
 
 def main() -> None:
@@ -24,7 +48,7 @@ def main() -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    rows = []
+    runs = []
     for res in results:
         variant = "Grid" if res["job"]["variant"] == "full" else "Net"
         folder = Path(res["job"]["out"])
@@ -34,7 +58,8 @@ def main() -> None:
         axes[0].plot(np.arange(1, len(unc) + 1), np.log(np.maximum(unc, 1e-12)), label=label)
         curve = res["metrics"].get("completion_curve") or {"steps": [], "ratio": []}
         axes[1].plot(curve["steps"], curve["ratio"], "o-", label=label)
-        rows.append([label, float(np.log(max(unc[-1], 1e-12))), res["metrics"].get("completion_ratio"), res["metrics"].get("accuracy_cm")])
+        job = res["job"]
+        runs.append({"scene": job["scene"], "variant": job["variant"], "trial": job["trial"], "log_unc": float(np.log(max(unc[-1], 1e-12))), "ratio": res["metrics"].get("completion_ratio"), "acc": res["metrics"].get("accuracy_cm")})
     axes[0].set_xlabel("step")
     axes[0].set_ylabel("log uncertainty sum")
     axes[1].set_xlabel("step")
@@ -46,7 +71,8 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
     fig.savefig(out / "grid_vs_net.png", dpi=100)
-    write_table(out, "grid_vs_net", ["run", "final log uncertainty sum", "final Comp ratio (%)", "Acc (cm)"], rows)
+    notes = f"{args.trials} trial(s) per scene and variant; {args.steps} steps; preset {args.preset}. Summary cells: mean ± sample std [95 % t interval of the mean]."
+    write_table(out, "grid_vs_net", HEADER, report_rows(runs), notes)
 
 
 if __name__ == "__main__":

@@ -34,7 +34,7 @@ ROWS = [
 
 
 def main() -> None:
-    p = parser("slam", "procedural:room", 300, 1)
+    p = parser("slam", "procedural:room", 300)
     p.add_argument("--rows", default=",".join(r[0] for r in ROWS), help="comma list of row names")
     args = p.parse_args()
     chosen = chosen_rows(ROWS, args.rows)
