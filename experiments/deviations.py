@@ -27,6 +27,7 @@ ROWS = [
     ("coslam-rgb-no-depth", "colour weight 0.0025 on rays without depth (Co-SLAM's effective)", ["mapping.w_rgb_no_depth=0.0025"]),
     ("eq8-replaces-depth", "no plain depth loss beside Eq. 8", ["mapping.w_depth=0.0"]),
     ("reference-target-ties", "never-observed ties by index (reference)", ["planning.target_ties=index"]),
+    ("coslam-band", "band samples evenly spaced from D - tr to D + tr, not jittered (Co-SLAM)", ["mapping.jitter_band=false"]),
     ("paper-misses", "a ray without a return is no evidence (measurable only where rays escape)", ["mapping.miss_free_space=false"]),
 ]
 

@@ -74,6 +74,7 @@ class MappingConfig:
     truncation: float = 0.1  # SDF truncation in metres; network SDF is in these units
     n_stratified: int = 32  # stratified samples per ray in [0, far]
     n_importance: int = 11  # samples per ray in [D - tr, D + tr] (or extra stratified if no depth)
+    jitter_band: bool = True  # the n_importance samples jittered in their bins (spec: "jittered"); false: evenly spaced from D - tr to D + tr, ends included (no depth: from 0 to far), as Co-SLAM
     sharpness: float = 10.0  # w = sigmoid(k s) sigmoid(-k s) with k this value
     w_rgb: float = 5.0  # colour loss weight
     w_rgb_no_depth: float = 0.05  # colour loss weight on rays without valid depth

@@ -10,6 +10,19 @@ from narutojax.mapping.field import make_field
 from narutojax.mapping.frame import RayBatch
 
 
+def test_unjittered_band_samples_sit_evenly_from_d_minus_tr_to_d_plus_tr():
+    """mapping.jitter_band=False (Co-SLAM): the band group is linspace(D - tr, D + tr, n) (no depth:
+    linspace(0, far, n)), the same on every key; the stratified group still moves with the key."""
+    for depth, want in ((2.0, np.linspace(1.9, 2.1, 11)), (0.0, np.linspace(0.0, 5.0, 11))):
+        draws = [np.asarray(render.sample_depths(jax.random.PRNGKey(s), jnp.float32(depth), 5.0, 32, 11, 0.1, jitter_band=False)) for s in (1, 2)]
+        for z in draws:
+            matched = [np.min(np.abs(z - w)) for w in want]  # every linspace depth is among the samples
+            assert max(matched) < 1e-6, (depth, matched)
+        assert not np.allclose(draws[0], draws[1])  # the stratified samples differ
+    jittered = np.asarray(render.sample_depths(jax.random.PRNGKey(1), jnp.float32(2.0), 5.0, 32, 11, 0.1))
+    assert max(np.min(np.abs(jittered - w)) for w in np.linspace(1.9, 2.1, 11)) > 1e-4  # the default jitters the band
+
+
 def test_sample_depths_valid_and_invalid():
     keys = jax.random.split(jax.random.PRNGKey(0), 64)
     depth = jnp.where(jnp.arange(64) % 4 == 0, 0.0, jnp.linspace(0.05, 7.0, 64))

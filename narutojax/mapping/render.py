@@ -5,8 +5,9 @@ compared with the sensor depth D directly. Kernels are written for one ray and v
 
 Samples: ``n_stratified`` stratified in [0, far] plus ``n_importance`` stratified in
 [D - tr, D + tr] (rays without valid depth, D <= 0: ``n_importance`` more stratified in [0, far]);
-every sample is jittered uniformly inside its bin (Co-SLAM jitters only the first group; jittering
-both keeps the band samples from sitting at fixed offsets), clamped to z >= 0 and sorted.
+every sample is jittered uniformly inside its bin (Co-SLAM jitters only the first group, its band samples
+sit at fixed offsets: ``jitter_band=False``; jittering both, as the SPEC says, lets the band loss see every
+offset), clamped to z >= 0 and sorted.
 
 Weights (Co-SLAM ``sdf2weights``): w_i = sigmoid(k s_i) sigmoid(-k s_i) with k = sharpness and s
 in truncation units; samples beyond tr past the first sign change of s are dropped (with no sign
@@ -36,14 +37,19 @@ def stratified(key, n: int, lo, hi) -> jax.Array:
     return lo + (jnp.arange(n, dtype=jnp.float32) + u) * ((hi - lo) / n)
 
 
-def sample_depths(key, depth, far: float, n_stratified: int, n_importance: int, truncation: float) -> jax.Array:
-    """Sorted sample depths of one ray. depth: () observed z-depth (<= 0: invalid) -> (n_stratified + n_importance,)."""
+def sample_depths(key, depth, far: float, n_stratified: int, n_importance: int, truncation: float, jitter_band: bool = True) -> jax.Array:
+    """Sorted sample depths of one ray. depth: () observed z-depth (<= 0: invalid) -> (n_stratified + n_importance,).
+    jitter_band: the band group is stratified (jittered in its bins); False: evenly spaced over
+    [D - tr, D + tr] with both ends (no depth: [0, far]), Co-SLAM's ``linspace``."""
     k_strat, k_band = jax.random.split(key)
     z_strat = stratified(k_strat, n_stratified, 0.0, far)
     valid = depth > 0
     lo = jnp.where(valid, depth - truncation, 0.0)
     hi = jnp.where(valid, depth + truncation, far)
-    z_band = stratified(k_band, n_importance, lo, hi)
+    if jitter_band:
+        z_band = stratified(k_band, n_importance, lo, hi)
+    else:
+        z_band = lo + jnp.linspace(0.0, 1.0, n_importance, dtype=jnp.float32) * (hi - lo)
     return jnp.sort(jnp.maximum(jnp.concatenate([z_strat, z_band]), 0.0))
 
 
@@ -113,7 +119,7 @@ def render_rays(field, params, key, rays, far: float, geometry_in_sigma2: bool =
     n = rays.depth.shape[0]
     keys = jax.random.split(key, n)
     depth = jnp.where(jnp.isfinite(rays.depth), rays.depth, 0.0)
-    sample = lambda k, d: sample_depths(k, d, far, cfg.n_stratified, cfg.n_importance, cfg.truncation)
+    sample = lambda k, d: sample_depths(k, d, far, cfg.n_stratified, cfg.n_importance, cfg.truncation, cfg.jitter_band)
     z = jax.vmap(sample)(keys, depth)  # (N, M)
     m = z.shape[1]
     points = rays.origins[:, None, :] + z[:, :, None] * rays.directions[:, None, :]  # (N, M, 3)
