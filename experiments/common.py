@@ -182,10 +182,12 @@ def metric_cells(runs: list[dict], keys=("completion_ratio", "accuracy_cm", "com
     return [summarise(m.get(k) for m in runs).cell() for k in keys]
 
 
-def mean_std(values) -> tuple[float, float]:
-    """Mean and sample standard deviation (ddof 1; 0 for one value) of the finite values (``summarise``)."""
-    s = summarise(values)
-    return s.mean, (0.0 if s.n == 1 else s.std)
+def markdown_table(header: list[str], rows: list[list]) -> str:
+    """A Markdown table (floats with 2 decimals), without a trailing newline."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * len(header)) + "|"]
+    for row in rows:
+        lines.append("| " + " | ".join(f"{v:.2f}" if isinstance(v, float) else str(v) for v in row) + " |")
+    return "\n".join(lines)
 
 
 def write_table(out: Path, name: str, header: list[str], rows: list[list], notes: str = "") -> Path:
@@ -195,10 +197,7 @@ def write_table(out: Path, name: str, header: list[str], rows: list[list], notes
         writer = csv.writer(fh)
         writer.writerow(header)
         writer.writerows(rows)
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * len(header)) + "|"]
-    for row in rows:
-        lines.append("| " + " | ".join(f"{v:.2f}" if isinstance(v, float) else str(v) for v in row) + " |")
-    text = "\n".join(lines) + "\n" + (f"\n{notes}\n" if notes else "")
+    text = markdown_table(header, rows) + "\n" + (f"\n{notes}\n" if notes else "")
     (out / f"{name}.md").write_text(text)
     print(text)
     return out / f"{name}.md"

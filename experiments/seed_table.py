@@ -21,7 +21,7 @@ import argparse
 import json
 from pathlib import Path
 
-from common import compare, summarise, write_table
+from common import compare, markdown_table, summarise, write_table
 
 from narutojax.eval.report import lookup
 
@@ -64,12 +64,13 @@ def table_rows(groups: dict[str, list[dict]], bar: float, acc_bar: float) -> lis
     (ratio >= bar and Acc <= acc_bar) by point to point and by point to mesh."""
     rows, first = [], None
     for label, runs in groups.items():
-        cells = [summarise(reading(m, path) for m in runs).cell() for _, path in READINGS]
+        summaries = {path: summarise(reading(m, path) for m in runs) for _, path in READINGS}
+        cells = [summaries[path].cell() for _, path in READINGS]
         held = []
         for ratio_path, acc_path in BARS:
             ok = [(reading(m, ratio_path) or 0.0) >= bar and (reading(m, acc_path) or float("inf")) <= acc_bar for m in runs]
             held.append(f"{sum(ok)} of {len(runs)}")
-        ratios = [summarise(reading(m, path) for m in runs) for path in RATIOS]
+        ratios = [summaries[path] for path in RATIOS]
         if first is None:
             first, against = ratios, ["(first)"] * len(RATIOS) if len(groups) > 1 else []
         else:
@@ -94,10 +95,7 @@ def main() -> None:
     if args.out is not None:  # writes and prints the table
         write_table(args.out, args.name, header, rows, notes="mean ± std [95 % t interval] over the runs of each setting")
         return
-    print("| " + " | ".join(header) + " |")
-    print("|" + "---|" * len(header))
-    for row in rows:
-        print("| " + " | ".join(str(c) for c in row) + " |")
+    print(markdown_table(header, rows))
 
 
 if __name__ == "__main__":

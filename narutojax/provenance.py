@@ -53,9 +53,8 @@ def kernel_fallback_notice(encoding_backend: str) -> str:
     import jax
 
     from narutojax.mapping import native_encoding
-    from narutojax.mapping.encoding import encoding_kernel
 
-    if encoding_backend != "auto" or jax.default_backend() != "cpu" or encoding_kernel(encoding_backend) == "native":
+    if encoding_backend != "auto" or jax.default_backend() != "cpu" or native_encoding.available():
         return ""
     hint = native_encoding.build_hint()
     return (
