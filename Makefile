@@ -11,7 +11,7 @@ TRIALS ?= 1
 STEPS ?=
 OUT ?= runs
 
-.PHONY: install test test-integration test-browser lint bench clean demo replica mp3d
+.PHONY: install test test-fast test-integration test-browser lint bench clean demo replica mp3d
 
 $(STAMP): pyproject.toml setup.py narutojax/mapping/hashgrid_cpu.cc narutojax/host_call.cc
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -21,8 +21,16 @@ $(STAMP): pyproject.toml setup.py narutojax/mapping/hashgrid_cpu.cc narutojax/ho
 
 install: $(STAMP)
 
+# the test tiers (markers in pyproject.toml): make test = unit and component tests and one short run;
+# make test-fast = the same less the tests marked slow (the edit loop); make test-integration = whole-system
+# runs, notebooks, the wheel build, converged-map checks and the Ray cluster (CI runs all three)
+PYTEST := $(PY) -m pytest -q -n 2 --dist loadgroup --ignore=tests/browser
+
 test: $(STAMP)
-	$(PY) -m pytest -q -n 2 --dist loadgroup --durations=15 -m "not integration and not browser" --ignore=tests/browser tests
+	$(PYTEST) --durations=15 -m "not integration and not browser and not cluster" tests
+
+test-fast: $(STAMP)
+	$(PYTEST) --durations=5 -m "not slow and not integration and not browser and not cluster" tests
 
 # the cluster extra (Ray) on top of the dev install, then the tests that start a local Ray cluster
 $(STAMP_CLUSTER): $(STAMP) pyproject.toml
@@ -30,7 +38,8 @@ $(STAMP_CLUSTER): $(STAMP) pyproject.toml
 	@touch $(STAMP_CLUSTER)
 
 test-integration: $(STAMP_CLUSTER)
-	$(PY) -m pytest -q -m integration --durations=5 tests/integration
+	$(PYTEST) --durations=10 -m "integration and not cluster" tests
+	$(PY) -m pytest -q -m cluster --durations=5 tests/integration
 
 # the viewer extra (viser) on top of the dev install, Debian's chromium when missing, then the
 # headless-browser test of the run viewer (WebGL through SwiftShader; bounded: under 5 minutes)

@@ -63,6 +63,7 @@ def test_efficiency_report_from_finished_jobs(tmp_path):
     assert (tmp_path / "efficiency_procedural_room.png").stat().st_size > 0
 
 
+@pytest.mark.integration
 def test_passive_scan_takes_completion_snapshots(tmp_path):
     from narutojax import config as C
     from narutojax.passive import run_passive
@@ -175,6 +176,7 @@ def test_code_fingerprint_follows_the_sources_only(tmp_path, monkeypatch):
     provenance.code_fingerprint.cache_clear()
 
 
+@pytest.mark.integration
 def test_tracking_from_truth_reports_each_trackers_error(tmp_path):
     import tracking_from_truth
 
@@ -190,6 +192,7 @@ def test_tracking_from_truth_reports_each_trackers_error(tmp_path):
         tracking_from_truth.parse_tracker(":iters=3")
 
 
+@pytest.mark.integration
 def test_odometry_replay_follows_a_recorded_noisy_walk(tmp_path):
     import odometry_replay
     from scipy.spatial.transform import Rotation
@@ -227,6 +230,7 @@ def test_odometry_replay_follows_a_recorded_noisy_walk(tmp_path):
         odometry_replay.run_motion(tmp_path)
 
 
+@pytest.mark.integration
 def test_odometry_drift_tracks_a_walk_and_beats_dead_reckoning(tmp_path):
     import odometry_drift
     from scipy.spatial.transform import Rotation

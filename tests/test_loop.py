@@ -112,6 +112,7 @@ def test_uncertainty_file_holds_the_grid(uninterrupted):
         uncertainty_file.load(out / "nowhere.npz")
 
 
+@pytest.mark.integration
 def test_resume_gives_the_same_run(uninterrupted, tmp_path):
     _, full = uninterrupted
     first = run(tiny(), tmp_path, progress=False, stop_after=10)
@@ -198,6 +199,7 @@ def test_export_in_the_input_frame_inverts_the_scene_transform(tmp_path):
     np.testing.assert_allclose(read_poses(tmp_path / "trajectory_input.txt")[:, :3, 3], input_vertices[:3], atol=1e-5)
 
 
+@pytest.mark.integration
 def test_a_run_with_nothing_left_stops_early_and_says_so(tmp_path, capsys):
     cfg = tiny()  # host-side loop settings only: the module's compiled loop is reused
     cfg = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, stop_when_done=True, done_sigma2=1e6))  # every target counts as done

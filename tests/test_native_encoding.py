@@ -155,6 +155,7 @@ def test_point_gradient_matches_xla(grid):
         jax.jvp(lambda p: encoding.hash_encode_batch(native, table, p), (pts[:4],), (jnp.ones_like(pts[:4]),))
 
 
+@pytest.mark.integration
 @built
 def test_the_mapper_iteration_compiles_without_the_point_gradient():
     # nothing in a map iteration depends on the points' gradient: XLA removes its native call
@@ -190,6 +191,7 @@ def test_auto_picks_the_native_kernel_on_the_cpu():
     assert native_encoding.TARGETS["encode"] not in hlo(xla)
 
 
+@pytest.mark.integration
 @built
 def test_mapper_iteration_native_matches_xla():
     from narutojax.config import CameraConfig

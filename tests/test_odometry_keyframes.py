@@ -109,6 +109,7 @@ def test_world_system_is_the_reference_system_in_world_terms():
     assert float(cost) == 2.0 and int(n) == 7
 
 
+@pytest.mark.integration
 def test_keyframes_from_before_the_drift_pull_the_estimate_back():
     # the previous frame's estimate drifted by 12 mm / 0.6 deg; three keyframes stored at their true poses see the same corner
     previous_truth = CORNER

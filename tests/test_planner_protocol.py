@@ -97,7 +97,7 @@ def test_one_action_names_and_no_planner_internals_outside_the_planner():
     assert runner.ACTION_NAMES is protocol.ACTION_NAMES and (planner.MOVE, planner.OBSERVE, planner.STAY) == (protocol.MOVE, protocol.OBSERVE, protocol.STAY)
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 def test_a_protocol_planner_runs_through_narutojax_run(tmp_path):
     config = C.assemble(None, "debug", ["loop.eval_points=5000"], steps=STEPS, chunk=10, checkpoint_every=10)
     result = narutojax.run(config, tmp_path, progress=False, planner_factory=turning_factory)

@@ -101,6 +101,7 @@ def test_counts_frontier_and_retirement_by_hand():
     assert not np.any(np.asarray(ex.retired(counts2, first2, dropped, 2, 0.8)))
 
 
+@pytest.mark.integration
 def test_a_never_resolvable_target_retires():
     vol, bound = small_world()
     unc = np.full(vol.shape, 0.02, np.float32)  # everything resolved ...
@@ -134,6 +135,7 @@ def door_world():
     return gt_sdf_grid(vertices + np.float32(0.013), faces, bound), bound
 
 
+@pytest.mark.integration
 def test_a_frontier_behind_a_door_becomes_the_goal():
     """Two rooms joined by a door; the agent has seen only the first (its counts planted), where
     every surface is resolved: the only targets are the frontier voxels in the door, and the goal
@@ -163,6 +165,7 @@ def test_a_frontier_behind_a_door_becomes_the_goal():
     assert np.all(paper_lookat[:, 0] < 2.0)  # the paper's surface-band targets: only the resolved first room
 
 
+@pytest.mark.integration
 def test_look_while_moving_keeps_both_limits_and_sees_look_at_points_on_the_way():
     import math
 
@@ -218,6 +221,7 @@ def test_line_of_sight_on_the_map_and_facing_is_not_seeing():
     np.testing.assert_array_equal(np.asarray(unoccluded.visited), [True, False])  # no map: in view counts, range still holds
 
 
+@pytest.mark.integration
 def test_a_goal_whose_look_at_points_were_all_seen_on_the_way_is_replanned():
     vol, bound = small_world()
     planner = make_planner(CFG, bound)
@@ -232,6 +236,7 @@ def test_a_goal_whose_look_at_points_were_all_seen_on_the_way_is_replanned():
     assert int(state3.n_plans) == 2
 
 
+@pytest.mark.integration
 def test_observe_skips_look_at_points_whose_sigma2_halved():
     from narutojax.planning.motion import in_view
     from narutojax.planning.planner import OBSERVE
@@ -253,6 +258,7 @@ def test_observe_skips_look_at_points_whose_sigma2_halved():
     assert int(kept.n_plans) == int(observing.n_plans) and int(action) == OBSERVE  # ... so, unresolved, the agent turns
 
 
+@pytest.mark.integration
 def test_at_a_goal_with_every_look_at_point_in_view_the_planner_moves_on_in_the_same_step():
     from narutojax.planning.motion import observe_queue
     from narutojax.planning.planner import OBSERVE
@@ -273,6 +279,7 @@ def test_at_a_goal_with_every_look_at_point_in_view_the_planner_moves_on_in_the_
     assert int(turning.n_plans) == 1 and int(action) == OBSERVE  # a point behind the agent: it turns first
 
 
+@pytest.mark.integration
 def test_a_target_just_observed_is_pending_until_the_map_could_learn_from_it():
     vol, bound = small_world()
     unc = np.full(vol.shape, 0.02, np.float32)
@@ -308,6 +315,7 @@ def test_a_target_just_observed_is_pending_until_the_map_could_learn_from_it():
     assert any(seen_now[v] for v in lookat_voxels(later)) and all(planted[v] for v in lookat_voxels(later))
 
 
+@pytest.mark.integration
 def test_goals_near_a_goal_planned_before_are_discounted():
     vol, bound = small_world()
     known = dict(seen_count=jnp.ones(vol.shape, jnp.int32), first_sigma2=jnp.full(vol.shape, 3.0))
@@ -351,6 +359,7 @@ def test_seen_halving_discounts_observed_surface_by_its_count_and_leaves_frontie
     assert np.array_equal(halved == 0, whole == 0)  # the same voxels are targets
 
 
+@pytest.mark.integration
 def test_the_planner_scores_observed_surface_at_its_discounted_value_and_frontiers_whole():
     """The door world of the frontier test, room one's surfaces observed 20 times with sigma^2 still
     2.0 (fewer than retire_after observations: not retired). The goal looks through the door either

@@ -130,6 +130,7 @@ def test_resample_against_hand_computed_points():
     assert not bool(fits) and int(length) == 4
 
 
+@pytest.mark.integration
 def test_efficient_planner_plans_the_lattice_path_and_scores_by_geodesic_travel():
     """Two rooms and a door; the agent in the first sees every surface resolved, the second is
     unknown. Its plan is the lattice plan to the goal it chose, and every goal's travel is the

@@ -141,6 +141,7 @@ def test_planted_dip_at_the_agent_is_escaped_and_the_next_plan_succeeds(world):
     assert float(free_at(jnp.asarray(positions[-1]))) > CFG.agent_radius + CFG.collision_margin
 
 
+@pytest.mark.integration
 def test_escape_off_plans_from_the_dip_and_bans_the_goal(world):
     vol, _, _ = world
     cfg = dataclasses.replace(CFG, escape=False, goals_reachable=False)  # the paper's planner
@@ -156,6 +157,7 @@ def test_escape_off_plans_from_the_dip_and_bans_the_goal(world):
     assert int(state.n_failed_plans) == 0 and int(state.n_no_goal) == 1 and not np.any(np.asarray(state.unreachable))
 
 
+@pytest.mark.integration
 def test_failed_plan_bans_its_goal_until_the_map_changed_often_enough(world):
     vol, _, _ = world
     cfg = dataclasses.replace(CFG, rrt_max_iters=1, rrt_direct_line=False, plan_retries=0, ban_map_updates=3)  # plans fail from a free start
@@ -200,6 +202,7 @@ def test_refused_move_stays_then_replans(world):
     assert planner.goals.shape == (19 * 16 * 3, 3)
 
 
+@pytest.mark.integration
 def test_no_goal_looks_around_in_place_within_the_limits(world):
     vol, planner, step = world
     nothing = vol.replace(uncertainty=jnp.zeros_like(vol.uncertainty))  # no target anywhere: no goal scores

@@ -176,6 +176,7 @@ def test_lattice_reachability_matches_flood_fill_reference(scene):
     np.testing.assert_array_equal(got, want)
 
 
+@pytest.mark.integration
 def test_procedural_room_paths_are_free_on_the_gt_sdf_and_the_mesh():
     """20 seeded pairs (the experiment script runs 100 per preset): every segment free at 1 cm on
     the GT SDF volume, and free of the mesh for the whole agent sphere by the simulator's exact

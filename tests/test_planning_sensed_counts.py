@@ -7,6 +7,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from narutojax.geometry import look_at
 from narutojax.planning import exploration as ex
@@ -94,6 +95,7 @@ def test_the_planner_with_sensed_counts_needs_its_camera_and_the_depths():
         assert "counts_from" in str(err) and "lidar" in str(err)
 
 
+@pytest.mark.integration
 def test_the_loop_counts_what_the_simulator_measured_at_the_sensed_pixels():
     # counts_from=sensor: one step of the loop adds exactly the observations of the depths the sensor
     # returns at the planner's pixels from the start pose (recomputed here on the host)

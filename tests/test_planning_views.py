@@ -6,6 +6,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from narutojax.config import PlanningConfig
 from narutojax.planning.box_scenes import box_room
@@ -68,6 +69,7 @@ def test_turn_factors_against_a_python_cover_and_turn():
     assert not np.allclose(got, 1.0)  # the case is not trivial
 
 
+@pytest.mark.integration
 def test_a_turn_that_fits_in_the_travel_costs_nothing_and_a_turn_behind_does():
     goal = np.array([1.0, 0.0, 1.0], np.float32)
     ahead = np.array([[3.0, 0.0, 1.0], [0.0, 0.0, 0.0]], np.float32)
@@ -86,6 +88,7 @@ def test_a_turn_that_fits_in_the_travel_costs_nothing_and_a_turn_behind_does():
     np.testing.assert_allclose(f_behind, (1 + 10 / 30) / (1 + 18 / 30), rtol=2e-3)  # 180 deg: 18 steps
 
 
+@pytest.mark.integration
 def test_the_search_takes_the_best_reweighted_goal_among_its_candidates():
     furniture = [((0.4, 0.3, 0.0), (1.1, 0.9, 0.7)), ((1.9, 1.4, 0.0), (2.4, 2.1, 1.5))]
     vertices, faces, bound = box_room(size=(3.0, 2.5, 2.0), furniture=furniture)

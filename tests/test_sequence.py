@@ -161,6 +161,7 @@ def test_pose_conversion_against_a_hand_computed_case():
         sequences.replica_pose([1] * 16)
 
 
+@pytest.mark.integration
 def test_map_a_tum_sequence_end_to_end(recording, tum_dir, tmp_path, capsys):
     from narutojax import cli, trajectories
 
@@ -230,6 +231,7 @@ def _walk(recording):
     return dict(recording, poses=np.stack(poses), rgb=[f[0] for f in frames], depth=[f[1] for f in frames])
 
 
+@pytest.mark.integration
 def test_tracking_without_gt_starts_at_identity_and_follows_the_walk(recording, tmp_path):
     # the default tracker: ICP of each frame's depth grid to the previous one, from Co-SLAM's constant-velocity prior
     from narutojax import cli, trajectories

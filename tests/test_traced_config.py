@@ -71,6 +71,7 @@ def test_untraced_key_ignores_only_traced_fields():
             assert isinstance(getattr(section_cfg, name), float), f"{section}.{name}"
 
 
+@pytest.mark.integration
 def test_a_loss_weight_sweep_compiles_the_loop_once(recording):
     results = [runner.run(tiny(w), None, progress=False) for w in W_SDF]
     assert lowered("run_chunk") == 1, dict(_LOWERED)

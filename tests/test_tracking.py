@@ -212,6 +212,7 @@ def slam_debug(steps: int = 10) -> C.Config:
     return C.override(cfg, sets)
 
 
+@pytest.mark.integration
 def test_slam_run_resumes_bit_exactly_and_reports_pose_errors(tmp_path):
     import json
 

@@ -93,6 +93,7 @@ def _track_errors(converged, iters, shift, angle_deg, cases, **overrides):
     return out
 
 
+@pytest.mark.integration
 def test_adam_tracking_pulls_perturbed_poses_back(converged):
     # Co-SLAM's optimiser (Adam, lr 1e-3), default iterations (10), priors 1 cm / 0.5 deg off: the
     # rotation comes back within 0.25 deg (measured 0.14-0.23), the loss falls 4x or more; the
@@ -101,6 +102,7 @@ def test_adam_tracking_pulls_perturbed_poses_back(converged):
         assert r_err < 0.25 and loss < 0.25 * loss0 and t_err < 0.015, (t_err, r_err)
 
 
+@pytest.mark.integration
 def test_gauss_newton_tracking_meets_the_oracle_thresholds(converged):
     # issue 16's oracle with optimizer=gauss_newton: 1 cm / 0.5 deg back within 3 mm / 0.2 deg in the
     # default 10 iterations (measured 0.7-1.4 mm, 0.015-0.024 deg), 3 cm / 2 deg within 1 cm / 0.5 deg
@@ -112,6 +114,7 @@ def test_gauss_newton_tracking_meets_the_oracle_thresholds(converged):
         assert t_err < 0.01 and r_err < 0.5, (t_err, r_err)
 
 
+@pytest.mark.integration
 def test_pixels_the_map_does_not_explain_at_the_prior_are_left_out(converged):
     # a third of the frame's depths 0.4 m too far (space the map never saw): with max_depth_residual
     # they are left out and the tracked pose is as good as on the clean frame; without, it is pulled off
@@ -135,6 +138,7 @@ def test_pixels_the_map_does_not_explain_at_the_prior_are_left_out(converged):
     assert out["rejected"][0] < 0.004 and out["clean"][0] < 0.004 and out["corrupt"][0] > 2 * out["rejected"][0], out
 
 
+@pytest.mark.integration
 def test_pixels_on_surface_the_map_never_observed_are_left_out(converged):
     # a view turned 60 deg away from the keyframes: its pixels whose measured surface point (placed by
     # the prior) still has the initial sigma^2 are left out with max_sigma2, exactly those of a
@@ -164,6 +168,7 @@ def test_pixels_on_surface_the_map_never_observed_are_left_out(converged):
     assert abs(kept - count) <= 2, (kept, count)  # float32 against float64 placement at the threshold
     assert 0.1 * with_depth < kept < 0.9 * with_depth, (kept, with_depth)
 
+@pytest.mark.integration
 def test_bundle_adjustment_pulls_a_displaced_keyframe_back(converged_state):
     # keyframe 3 of the converged map stored 1 cm and 0.5 deg off its true pose: map updates with
     # bundle_adjust move it back toward the truth; keyframe 0 stays bit for bit; without it nothing moves
@@ -261,6 +266,7 @@ def test_surface_objective_config_errors_name_the_field():
         tracking.check_tracking(dataclasses.replace(C.TrackingConfig(), gn_degenerate=float("nan")), cam)
 
 
+@pytest.mark.integration
 def test_surface_tracking_meets_the_oracle_thresholds(converged):
     # objective=surface (point-to-SDF) with Gauss-Newton in the default 10 iterations: from 1 cm / 0.5 deg
     # within 3 mm / 0.2 deg (measured 0.8-1.3 mm, 0.02-0.03 deg), and from 3 cm / 2 deg already within

@@ -131,6 +131,7 @@ def _surface_coverage(sensor, poses: np.ndarray, n_points: int = 40_000) -> floa
     return 100.0 * float(np.mean(dist < 0.05))
 
 
+@pytest.mark.integration
 def test_turning_orbit_sees_the_whole_room(room_sensor):
     """The 400-frame orbit (every 8th frame rendered here, 1/8 of the pixels) sees at least 90 % of
     the room's surface (measured 96.9 %); a view fixed to the orbit does not (59 %; that was the

@@ -54,6 +54,7 @@ def used_pose_indices(cfg) -> list:
     return [0] + [t - 1 for t in steps if t % cfg.mapping.keyframe_every == 0 or t % cfg.mapping.map_every == 0]
 
 
+@pytest.mark.integration
 def test_unseen_vertices_hold_the_initial_sigma2_over_a_multi_room_run():
     import jax
     import jax.numpy as jnp

@@ -68,7 +68,7 @@ def run(cmd, cwd, timeout=120) -> subprocess.CompletedProcess:
     return proc
 
 
-@pytest.mark.slow
+@pytest.mark.integration
 def test_wheel_builds_installs_and_runs_debug(tmp_path):
     src = tmp_path / "src"
     for rel in source_files():
