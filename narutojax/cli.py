@@ -73,6 +73,12 @@ def cmd_scene(args) -> int:
     bound = np.round(np.asarray(scene.bound, np.float64), 3).tolist()
     up = describe(scene.to_world, cfg.scene.up_axis)
     print(f"{scene.name}: {len(scene.vertices)} vertices, {scene.n_faces} faces, colour {scene.color_source}, {up}, bound {bound} -> {out}")
+    if cfg.scene.up_axis == "auto":  # the evidence for the applied up, in the input's axes (metres)
+        from narutojax.scenes.gravity import estimate_up
+        from narutojax.scenes.orient import to_input_frame
+
+        scale = float(np.cbrt(np.linalg.det(np.asarray(scene.to_world, np.float64)[:3, :3])))
+        print(estimate_up(to_input_frame(scene.vertices, scene.to_world) * scale, scene.faces).describe())
     return 0
 
 

@@ -52,7 +52,8 @@ class SceneConfig:
     spec: str = "procedural:office"  # procedural:<preset>[:<seed>[:<trait>,...]], replica:<scene>, mp3d:<scene> or a mesh path
     data_root: str = ""  # dataset root; empty: $NARUTOJAX_DATA, else ./data
     unit_scale: float = 1.0  # multiply loaded vertex coordinates by this (e.g. 0.001 for mm)
-    up_axis: str = "z"  # up axis of the input mesh: x, y or z (rotated to z up), or auto (gravity from the mesh's floor plane)
+    up_axis: str = "z"  # up axis of the input mesh: x, y or z (rotated to z up), or auto (gravity from the mesh: the floor that furniture stands on, face winding not trusted; narutojax.scenes.gravity)
+    align_walls: bool = True  # with up_axis=auto: then turn about the vertical so the dominant walls line up with x and y (the axis-aligned bound fits the room); false: gravity only
     rotation: tuple = ()  # applied after up_axis: 3 Euler angles in degrees (extrinsic x, then y, then z) or a 3x3 matrix; empty: none
     bound_margin: float = 0.1  # margin in metres added to a mesh box when no preset bound exists
     bound: tuple = ()  # explicit ((xmin,xmax),(ymin,ymax),(zmin,zmax)); empty: preset or mesh box

@@ -67,6 +67,8 @@ DOCUMENTED_MODULES = [
     "narutojax.scenes.floorplan",
     "narutojax.scenes.furniture",
     "narutojax.scenes.furnishing",
+    "narutojax.scenes.gravity",
+    "narutojax.scenes.layout_traits",
     "narutojax.scenes.loaders",
     "narutojax.scenes.palette",
     "narutojax.scenes.procedural",

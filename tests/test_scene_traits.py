@@ -53,8 +53,8 @@ def angle_deg(a, b):
 
 
 def test_spec_errors_name_the_trait_and_the_known_ones():
-    assert tr.TRAITS == ("open_ceiling", "holes", "open_side", "noise", "tilt")
-    with pytest.raises(SceneError, match=r"unknown procedural trait 'wet'; known traits: open_ceiling, holes, open_side, noise, tilt"):
+    assert tr.TRAITS == ("open_ceiling", "holes", "open_side", "noise", "tilt", "wall_heavy", "random_winding", "sealed_space", "yaw")
+    with pytest.raises(SceneError, match=r"unknown procedural trait 'wet'; known traits: open_ceiling, holes, open_side, noise, tilt, wall_heavy"):
         scenes.load("procedural:room:0:holes,wet")
     with pytest.raises(SceneError, match=r"empty trait list"):
         scenes.load("procedural:room:0:")

@@ -45,11 +45,14 @@ def load(spec: str, config=None) -> Scene:
         if config.up_axis != "z" or len(config.rotation):
 
             def orient(vertices, faces):
-                return orientation(vertices, faces, 1.0, config.up_axis, config.rotation, where="scene")
+                return orientation(vertices, faces, 1.0, config.up_axis, config.rotation, where="scene", align_walls=config.align_walls)
 
         scene = make_procedural(preset, seed, traits, orient=orient)
         return scene.with_bound(bound) if bound else scene
-    options = dict(unit_scale=config.unit_scale, up_axis=config.up_axis, rotation=config.rotation, bound=bound, margin=config.bound_margin)
+    options = dict(
+        unit_scale=config.unit_scale, up_axis=config.up_axis, rotation=config.rotation, bound=bound, margin=config.bound_margin,
+        align_walls=config.align_walls,
+    )
     if kind == "replica":
         return load_replica(rest, config.data_root, **options)
     if kind == "mp3d":

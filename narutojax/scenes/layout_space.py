@@ -8,20 +8,22 @@ import numpy as np
 
 from narutojax.scenes import traits as tr
 from narutojax.scenes.base import Scene, SceneError
-from narutojax.scenes.procedural import PRESETS, ProceduralLayout, parse_spec, procedural_layout
+from narutojax.scenes.procedural import PRESETS, ProceduralLayout, parse_spec, procedural_layout, traited_layout
 
 
 def layout_frame(source) -> np.ndarray:
     """The (4, 4) map from a procedural scene's layout coordinates to its world frame.
 
-    source: a procedural Scene or spec / name string; the ``tilt`` trait's transform, then the
+    source: a procedural Scene or spec / name string; the ``yaw`` and ``tilt`` traits' transforms, then the
     scene's ``to_world`` (identity for a string). -> (4, 4) float64.
     """
     name = source.name if isinstance(source, Scene) else str(source)
     preset, seed, traits = parse_spec(name)
     out = np.eye(4)
+    if "yaw" in traits:
+        out = tr.yaw_transform(procedural_layout(preset, seed), seed, PRESETS.index(preset))
     if "tilt" in traits:
-        out = tr.tilt_transform(procedural_layout(preset, seed), seed, PRESETS.index(preset))
+        out = tr.tilt_transform(procedural_layout(preset, seed), seed, PRESETS.index(preset)) @ out
     if isinstance(source, Scene):
         out = np.asarray(source.to_world, np.float64) @ out
     return out
@@ -47,7 +49,7 @@ def layout_of(source) -> ProceduralLayout | None:
         return None
     if isinstance(source, Scene) and not np.array_equal(np.asarray(source.to_world), np.eye(4)):
         return None
-    return procedural_layout(preset, seed)
+    return traited_layout(preset, seed, traits)
 
 
 def _layout_of(source) -> ProceduralLayout:

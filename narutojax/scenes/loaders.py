@@ -51,12 +51,14 @@ def _check_ply_header(path: Path) -> dict[str, int]:
 
 
 def load_mesh_file(
-    path, name: str | None = None, unit_scale: float = 1.0, up_axis: str = "z", bound=None, margin: float = 0.1, rotation=()
+    path, name: str | None = None, unit_scale: float = 1.0, up_axis: str = "z", bound=None, margin: float = 0.1, rotation=(),
+    align_walls: bool = True,
 ) -> Scene:
     """Load a triangle mesh file as a Scene.
 
     path: .ply / .obj / .glb / .gltf; unit_scale multiplies coordinates (to metres); up_axis
-    (x, y or z, or auto: gravity from the mesh, ``orient.estimate_up``) is rotated to z, then
+    (x, y or z, or auto: gravity from the mesh, ``gravity.estimate_up``, then with ``align_walls``
+    the turn about the vertical that lines the walls up with x and y) is rotated to z, then
     ``rotation`` (``orient.rotation_matrix``: 3 extrinsic x-y-z Euler angles in degrees or a 3x3
     matrix) is applied; the transform is the Scene's ``to_world``. bound: (3, 2) in the world
     frame, or None for the mesh box plus ``margin``.
@@ -98,7 +100,7 @@ def load_mesh_file(
     raw = np.asarray(mesh.vertices, dtype=np.float64)
     if not np.all(np.isfinite(raw)):
         return make_scene(raw, faces, name=label, bound=bound, margin=margin)  # raises, naming the bad vertices
-    to_world = orientation(raw, faces, unit_scale, up_axis, rotation, where=f"{path}: scene")
+    to_world = orientation(raw, faces, unit_scale, up_axis, rotation, where=f"{path}: scene", align_walls=align_walls)
     colors = _colors_of(mesh)
     return make_scene(apply_transform(raw, to_world), faces, name=label, bound=bound, margin=margin, to_world=to_world, **colors)
 

@@ -11,24 +11,17 @@ the fixed rotations taking that axis to z, "auto": ``estimate_up``) and ``R_rot`
 records ``to_world``; ``to_input_frame`` / ``poses_to_input_frame`` undo it so that meshes and
 trajectories can be exported in the input's own frame.
 
-Gravity from the mesh (``estimate_up``): area-weighted face normals are clustered (a cube-map
-histogram seeds a mean shift on the sphere); for every cluster direction d the largest plane of
-faces facing d within 15 cm of the bottom of the mesh along d is found (a 2 cm height histogram
-of those faces, then a weighted plane fit of its faces' centroids). In a closed room the floor,
-the ceiling and each wall are all such "bottom planes" (every shell face points into the room),
-so the score of d is that plane's area plus twice the net area of the surfaces facing d minus
-those facing -d between the bottom and top planes: the tops of things that stand on the floor
-face up while their bottoms are hidden, which is what tells the floor from the ceiling and from
-a wall. All host numpy, float64.
+Gravity from the mesh (``up_axis="auto"``) is ``narutojax.scenes.gravity``: a floor estimate that
+does not trust face winding, then (``align_walls``) a turn about the vertical that lines the walls
+up with x and y, so that the axis-aligned bound fits the room.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from narutojax.scenes.base import SceneError
+from narutojax.scenes.gravity import estimate_up, up_rotation, wall_yaw, yaw_matrix
 
 UP_AXES = ("x", "y", "z", "auto")
 UP_ROTATIONS = {
@@ -39,10 +32,6 @@ UP_ROTATIONS = {
     "x": np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]),
 }
 ORTHONORMAL_TOL = 1e-3  # max |R^T R - I| accepted for a rotation given as a matrix
-SUPPORT_WEIGHT = 2.0  # weight of the net facing area in the floor score (see the module docstring)
-FACING_DEG = 20.0  # a face "faces" a direction when its normal is within this angle of it (scan noise tilts small faces)
-_SEED_BINS = 12  # cube-map histogram cells per face side for the normal clusters
-_MAX_FACES = 100_000  # larger meshes are thinned (every k-th face) for the estimate
 
 
 def euler_matrix(degrees) -> np.ndarray:
@@ -84,171 +73,12 @@ def rotation_matrix(value, where: str = "scene.rotation") -> np.ndarray:
     return u @ vt
 
 
-def rotation_between(a, b) -> np.ndarray:
-    """The smallest rotation taking unit vector a (3,) to unit vector b (3,) -> (3, 3) float64."""
-    a = np.asarray(a, np.float64) / np.linalg.norm(a)
-    b = np.asarray(b, np.float64) / np.linalg.norm(b)
-    v, c = np.cross(a, b), float(a @ b)
-    if c < -1.0 + 1e-12:  # opposite: half a turn about any axis perpendicular to a
-        axis = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-        axis /= np.linalg.norm(axis)
-        return 2.0 * np.outer(axis, axis) - np.eye(3)
-    k = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-    return np.eye(3) + k + k @ k / (1.0 + c)
-
-
-@dataclass(frozen=True)
-class GravityEstimate:
-    """Result of ``estimate_up`` in the input mesh's frame.
-
-    up: (3,) unit vector, the floor's normal (pointing into the room); floor_height: the floor
-    plane's offset along ``up`` (m, input units); floor_area: its area; score: the winning score
-    and runner_up: the best score of a direction more than 30 degrees away (0 when none);
-    directions: (K, 3) the cluster directions considered, scores: (K,) their scores.
-    """
-
-    up: np.ndarray
-    floor_height: float
-    floor_area: float
-    score: float
-    runner_up: float
-    directions: np.ndarray
-    scores: np.ndarray
-
-    @property
-    def tilt_deg(self) -> float:
-        """Angle between the input's +z and the estimated up, degrees."""
-        return float(np.degrees(np.arccos(np.clip(self.up[2], -1.0, 1.0))))
-
-
-def _face_data(vertices, faces):
-    """Centroids (F, 3), unit normals (F, 3) and areas (F,) of non-degenerate faces, float64.
-
-    Meshes over ``_MAX_FACES`` faces are thinned to every k-th face, areas scaled by k."""
-    vertices = np.asarray(vertices, np.float64)
-    faces = np.asarray(faces)
-    stride = int(np.ceil(len(faces) / _MAX_FACES)) if len(faces) > _MAX_FACES else 1
-    faces = faces[::stride]
-    tri = vertices[faces]
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    norm = np.linalg.norm(cross, axis=1)
-    ok = norm > 1e-12
-    return tri[ok].mean(axis=1), cross[ok] / norm[ok, None], 0.5 * stride * norm[ok]
-
-
-def _seed_directions(normals, areas, count: int = 24) -> np.ndarray:
-    """Area-weighted mean normal of the ``count`` heaviest cube-map histogram cells -> (<=count, 3)."""
-    axis = np.abs(normals).argmax(axis=1)
-    sign = np.take_along_axis(normals, axis[:, None], 1)[:, 0] > 0
-    rows = np.arange(len(normals))
-    major = np.abs(normals[rows, axis])
-    u = normals[rows, (axis + 1) % 3] / major
-    v = normals[rows, (axis + 2) % 3] / major
-    iu = np.clip(((u + 1) * 0.5 * _SEED_BINS).astype(np.int64), 0, _SEED_BINS - 1)
-    iv = np.clip(((v + 1) * 0.5 * _SEED_BINS).astype(np.int64), 0, _SEED_BINS - 1)
-    cell = ((axis * 2 + sign) * _SEED_BINS + iu) * _SEED_BINS + iv
-    n_cells = 6 * _SEED_BINS * _SEED_BINS
-    weight = np.bincount(cell, weights=areas, minlength=n_cells)
-    summed = np.stack([np.bincount(cell, weights=areas * normals[:, k], minlength=n_cells) for k in range(3)], axis=1)
-    order = np.argsort(-weight, kind="stable")[:count]
-    order = order[weight[order] > 0]
-    seeds = summed[order]
-    return seeds / np.maximum(np.linalg.norm(seeds, axis=1, keepdims=True), 1e-12)
-
-
-def _mean_shift(d, normals, areas) -> np.ndarray:
-    """Refine a direction (3,) to the area-weighted mean of the normals around it (15 then 5 degrees)."""
-    for cos_window, steps in ((np.cos(np.radians(15.0)), 4), (np.cos(np.radians(5.0)), 4)):
-        for _ in range(steps):
-            near = normals @ d > cos_window
-            if not near.any():
-                return d
-            mean = (areas[near, None] * normals[near]).sum(axis=0)
-            d = mean / np.linalg.norm(mean)
-    return d
-
-
-def _weighted_quantile(values, weights, q: float) -> float:
-    order = np.argsort(values, kind="stable")
-    cum = np.cumsum(weights[order])
-    return float(values[order][min(np.searchsorted(cum, q * cum[-1]), len(order) - 1)])
-
-
-def _bottom_plane(d, centres, normals, areas, window: float = 0.15, bin_size: float = 0.02, half: float = 0.03, tight: float = 0.01):
-    """The largest plane facing d near the bottom of the mesh along d.
-
-    The plane is the peak of a ``bin_size`` height histogram of the faces facing d within
-    ``window`` of the bottom (a 0.2 % area quantile of all face heights); its direction is
-    refitted twice to the centroids of its faces within ``tight`` of the plane (area-weighted
-    principal axes). Returns (refined direction (3,), plane offset along it, plane area (faces
-    within ``half``), net facing area between the bottom and top planes).
-    """
-    cos_facing = np.cos(np.radians(FACING_DEG))
-    height, facing = centres @ d, normals @ d
-    lo = _weighted_quantile(height, areas, 0.002)
-    near = (facing > cos_facing) & (height < lo + window)
-    if not near.any():
-        return d, lo, 0.0, 0.0
-    k = np.floor((height[near] - lo) / bin_size).astype(np.int64)
-    hist = np.bincount(np.clip(k, 0, None), weights=areas[near])
-    level = lo + (int(hist.argmax()) + 0.5) * bin_size
-    band = half
-    for _ in range(3):  # fit the plane, then refit to the faces close to it
-        plane = (facing > cos_facing) & (np.abs(height - level) < band)
-        weight = areas[plane]
-        centre = (weight[:, None] * centres[plane]).sum(axis=0) / weight.sum()
-        offset = centres[plane] - centre
-        cov = (weight[:, None, None] * offset[:, :, None] * offset[:, None, :]).sum(axis=0)
-        evals, evecs = np.linalg.eigh(cov)
-        if evals[1] > 1e-4 * max(evals[2], 1e-12) and weight.sum() > 0.05:  # spans two directions
-            fitted = evecs[:, 0] * np.sign(evecs[:, 0] @ d)
-            if fitted @ d > np.cos(np.radians(5.0)):
-                d = fitted
-        height, facing = centres @ d, normals @ d
-        level, band = float(centre @ d), tight
-    plane = (facing > cos_facing) & (np.abs(height - level) < half)
-    top = _weighted_quantile(height, areas, 0.998)
-    inner = (height > level + half) & (height < top - half)
-    net = float(areas[inner & (facing > cos_facing)].sum() - areas[inner & (facing < -cos_facing)].sum())
-    return d, level, float(areas[plane].sum()), net
-
-
-def estimate_up(vertices, faces, where: str = "scene.up_axis=auto") -> GravityEstimate:
-    """Gravity from the mesh: the up direction (floor normal) in the mesh's own frame.
-
-    vertices: (V, 3), faces: (F, 3) with normals pointing into the free space (counter-clockwise
-    seen from it, as the procedural scenes, Replica and habitat meshes are). See the module
-    docstring for the method. Raises SceneError naming ``where`` when no plane is found.
-    """
-    centres, normals, areas = _face_data(vertices, faces)
-    if len(areas) == 0:
-        raise SceneError(f"{where}: the mesh has no non-degenerate faces to estimate gravity from")
-    chosen: list[np.ndarray] = []
-    for seed in _seed_directions(normals, areas):
-        d = _mean_shift(seed, normals, areas)
-        if all(d @ c < np.cos(np.radians(10.0)) for c in chosen):
-            chosen.append(d)
-        if len(chosen) >= 10:
-            break
-    results = [_bottom_plane(d, centres, normals, areas) for d in chosen]
-    scores = np.array([area + SUPPORT_WEIGHT * net for _, _, area, net in results])
-    directions = np.array([r[0] for r in results])
-    best = int(scores.argmax())
-    if results[best][2] <= 0:
-        raise SceneError(f"{where}: found no floor plane (no large plane at the bottom of the mesh along its normal)")
-    far = directions @ directions[best] < np.cos(np.radians(30.0))
-    runner = float(scores[far].max()) if far.any() else 0.0
-    d, height, area, _ = results[best]
-    return GravityEstimate(
-        up=d, floor_height=height, floor_area=area, score=float(scores[best]), runner_up=runner, directions=directions, scores=scores
-    )
-
-
-def orientation(vertices, faces, unit_scale: float = 1.0, up_axis: str = "z", rotation=(), where: str = "scene") -> np.ndarray:
+def orientation(vertices, faces, unit_scale: float = 1.0, up_axis: str = "z", rotation=(), where: str = "scene", align_walls: bool = True) -> np.ndarray:
     """The (4, 4) float64 ``to_world`` transform of an input mesh (see the module docstring).
 
     vertices: (V, 3) in the input's frame and units; faces: (F, 3) (used for up_axis "auto");
-    unit_scale > 0; up_axis: x, y, z or auto; rotation: see ``rotation_matrix``. Raises
+    unit_scale > 0; up_axis: x, y, z or auto; rotation: see ``rotation_matrix``; align_walls: with
+    up_axis auto, also turn about the vertical so the walls line up with x and y. Raises
     SceneError naming ``<where>.up_axis`` / ``.unit_scale`` / ``.rotation``.
     """
     if up_axis not in UP_AXES:
@@ -257,7 +87,9 @@ def orientation(vertices, faces, unit_scale: float = 1.0, up_axis: str = "z", ro
         raise SceneError(f"{where}.unit_scale must be a positive number, got {unit_scale!r}")
     rot = rotation_matrix(rotation, f"{where}.rotation")
     if up_axis == "auto":
-        up = rotation_between(estimate_up(vertices, faces, f"{where}.up_axis=auto").up, [0.0, 0.0, 1.0])
+        up = up_rotation(estimate_up(vertices, faces, f"{where}.up_axis=auto").up)
+        if align_walls:
+            up = yaw_matrix(wall_yaw(np.asarray(vertices, np.float64) @ up.T, faces)) @ up
     else:
         up = UP_ROTATIONS[up_axis]
     out = np.eye(4)

@@ -34,6 +34,7 @@ import numpy as np
 
 from narutojax.scenes import furnishing
 from narutojax.scenes import furniture as fu
+from narutojax.scenes import layout_traits as lt
 from narutojax.scenes import traits as tr
 from narutojax.scenes.base import Scene, SceneError, make_scene
 from narutojax.scenes.boxmesh import paint_quads, visible_quads
@@ -200,6 +201,18 @@ def procedural_layout(preset: str, seed: int = 0) -> ProceduralLayout:
     )
 
 
+def traited_layout(preset: str, seed: int = 0, traits=()) -> ProceduralLayout:
+    """``procedural_layout`` with the boxes of the layout traits (``wall_heavy``, ``sealed_space``:
+    ``narutojax.scenes.layout_traits``) added; the other traits act on the mesh (``mesh_layout``)."""
+    layout = procedural_layout(preset, seed)
+    index = PRESETS.index(layout.preset)
+    if "wall_heavy" in traits:
+        layout = lt.wall_heavy(layout, tr._rng(layout.seed, index, "wall_heavy"))
+    if "sealed_space" in traits:
+        layout = lt.sealed_space(layout, tr._rng(layout.seed, index, "sealed_space"), tr.open_side_wall(layout.seed, index))
+    return layout
+
+
 def scene_name(preset: str, seed: int, traits=()) -> str:
     """``procedural:<preset>:<seed>`` plus ``:<trait>,<trait>...`` when there are traits."""
     base = f"procedural:{preset}:{int(seed)}"
@@ -270,12 +283,16 @@ def mesh_layout(layout: ProceduralLayout, traits=(), orient=None) -> Scene:
     points = corners.reshape(-1, 3)
     if "noise" in traits:
         points = points + tr.noise_offsets(points, layout.seed, index)
+    if "yaw" in traits:
+        points = tr.transform_exact(points, tr.yaw_transform(layout, layout.seed, index))
     if "tilt" in traits:
         points = tr.transform_exact(points, tr.tilt_transform(layout, layout.seed, index))
     keep = np.repeat(~drop, 4)
     vertices = points[keep]
     quad = np.arange(len(vertices), dtype=np.int64).reshape(-1, 4)
     faces = quad[:, [0, 1, 2, 0, 2, 3]].reshape(-1, 3)
+    if "random_winding" in traits:
+        faces = tr.random_winding(faces, layout.seed, index)
     name = scene_name(layout.preset, layout.seed, traits)
     to_world = None
     if orient is not None:
@@ -292,7 +309,7 @@ def make_procedural_with_layout(preset: str, seed: int = 0, traits=(), orient=No
 
     The layout is in the generator's frame; ``layout_of(scene)`` says whether it describes the mesh.
     """
-    layout = procedural_layout(preset, seed)
+    layout = traited_layout(preset, seed, traits)
     return mesh_layout(layout, traits, orient), layout
 
 

@@ -1,4 +1,4 @@
-"""Real-scan traits of procedural scenes: openings, a tilted frame, vertex noise.
+"""Real-scan traits of procedural scenes: openings, a tilted or turned frame, vertex noise, random winding.
 
 ``procedural:<preset>[:<seed>[:<trait>,<trait>...]]`` builds the closed scene and then applies
 its traits, always in the order of ``TRAITS`` (so the order in the spec does not matter):
@@ -11,7 +11,16 @@ its traits, always in the order of ``TRAITS`` (so the order in the spec does not
   is a function of the vertex position, so corners shared by neighbouring quads stay together;
 - ``tilt``: the whole mesh is expressed in a "first camera" frame: origin at a point 1.5 m above
   the first room's floor centre, rotated by a seeded 10-25 degree tilt about a horizontal axis
-  after any yaw (``tilt_transform``).
+  after any yaw (``tilt_transform``);
+- ``wall_heavy``, ``sealed_space``: boxes added to the layout before meshing
+  (``narutojax.scenes.layout_traits``: tall cabinets along the walls; a sealed strip behind a
+  partition wall);
+- ``random_winding``: each triangle's winding (and so its normal) flipped with probability 1/2;
+- ``yaw``: the whole mesh turned about the vertical through the first room's floor centre by a
+  seeded 15-75 degree angle (never a right angle: the walls no longer line up with x and y),
+  before any ``tilt``.
+
+New traits are appended to ``TRAITS`` (a trait's random stream follows its position there).
 
 Openings remove whole quads (both triangles of a 5-10 cm cell) by their centres. Each trait draws
 from its own stream ``np.random.default_rng([seed, preset index, trait index + 1])``, so adding a
@@ -26,12 +35,13 @@ import numpy as np
 from narutojax.scenes.base import SceneError
 from narutojax.scenes.boxmesh import _hash_unit
 
-TRAITS = ("open_ceiling", "holes", "open_side", "noise", "tilt")
-ALIGNED_TRAITS = ("open_ceiling", "holes", "open_side", "noise")  # the axis-aligned layout still describes the mesh
+TRAITS = ("open_ceiling", "holes", "open_side", "noise", "tilt", "wall_heavy", "random_winding", "sealed_space", "yaw")
+ALIGNED_TRAITS = ("open_ceiling", "holes", "open_side", "noise", "wall_heavy", "random_winding", "sealed_space")  # the axis-aligned layout still describes the mesh
 NOISE_STD = 0.003  # std of the ``noise`` vertex jitter per axis, metres
 TILT_RANGE_DEG = (10.0, 25.0)  # range of the ``tilt`` angle about a horizontal axis
 # tan of half the tilt range's ends (the rotation is built from a quaternion without trigonometry)
 _TAN_HALF_TILT = (0.08748866352592401, 0.22169466264293988)  # tan(5 deg), tan(12.5 deg)
+_TAN_HALF_YAW = (0.13165249758739583, 0.7673269879789604)  # tan(7.5 deg), tan(37.5 deg): a 15-75 degree yaw
 HOLE_SIZE = (0.3, 0.8)  # side lengths of the ``holes`` rectangles, metres
 CAMERA_HEIGHT = 1.5  # height of the ``tilt`` frame's origin above the floor, metres
 
@@ -76,11 +86,15 @@ def open_ceiling(corners, owner, layout) -> np.ndarray:
     return np.isin(kinds[owner], ("ceiling", "light"))
 
 
+def open_side_wall(seed: int, preset_index: int) -> tuple[int, bool]:
+    """The outer wall ``open_side`` removes: (axis, at the low end)."""
+    side = int(_rng(seed, preset_index, "open_side").integers(0, 4))
+    return side % 2, side < 2
+
+
 def open_side(corners, layout, seed: int, preset_index: int) -> tuple[np.ndarray, tuple[int, bool]]:
     """Quads to drop for ``open_side``: one whole outer wall. -> ((Q,) bool, (axis, at the low end))."""
-    rng = _rng(seed, preset_index, "open_side")
-    side = int(rng.integers(0, 4))
-    side_axis, side_lo = side % 2, side < 2
+    side_axis, side_lo = open_side_wall(seed, preset_index)
     centre, axis, sign = _quad_frame(corners)
     return _shell_side(centre, axis, sign, layout.interior, side_axis, side_lo), (side_axis, side_lo)
 
@@ -199,4 +213,28 @@ def transform_exact(points: np.ndarray, transform: np.ndarray) -> np.ndarray:
     out = np.empty_like(points)
     for i in range(3):
         out[:, i] = points[:, 0] * transform[i, 0] + points[:, 1] * transform[i, 1] + points[:, 2] * transform[i, 2] + transform[i, 3]
+    return out
+
+
+def yaw_transform(layout, seed: int, preset_index: int) -> np.ndarray:
+    """The ``yaw`` trait's (4, 4) float64 map: a seeded 15-75 degree turn about the vertical through
+    the first room's floor centre (built from a quaternion without trigonometry, as ``tilt``)."""
+    rng = _rng(seed, preset_index, "yaw")
+    t = float(rng.uniform(*_TAN_HALF_YAW)) * (1.0 if rng.uniform() < 0.5 else -1.0)  # tan(angle / 2)
+    c = 1.0 / (1.0 + t * t) ** 0.5
+    rot = _quat_matrix((c, 0.0, 0.0, t * c))
+    room = layout.rooms[0]
+    centre = np.array([(room[0, 0] + room[1, 0]) / 2, (room[0, 1] + room[1, 1]) / 2, room[0, 2]])
+    out = np.eye(4)
+    out[:3, :3] = rot
+    out[:3, 3] = centre - (rot * centre[None, :]).sum(axis=1)
+    return out
+
+
+def random_winding(faces: np.ndarray, seed: int, preset_index: int) -> np.ndarray:
+    """The ``random_winding`` trait: faces (F, 3) with each triangle's last two corners swapped with
+    probability 1/2 (its normal flipped). -> (F, 3)."""
+    flip = _rng(seed, preset_index, "random_winding").random(len(faces)) < 0.5
+    out = np.array(faces, copy=True)
+    out[flip] = out[flip][:, [0, 2, 1]]
     return out
