@@ -24,7 +24,6 @@ from narutojax.config_sections import (  # noqa: F401  (the sections are part of
     PlanningConfig,
     SceneConfig,
     TrackingConfig,
-    check_std,
 )
 
 
@@ -40,7 +39,6 @@ class Config:
     noise: NoiseConfig = field(default_factory=NoiseConfig)  # actuation and depth noise of the simulator
 
     def __post_init__(self):
-        check_std("camera.depth_noise_std", self.camera.depth_noise_std)
         if _positive(self.camera.depth_noise_std) and _positive(self.noise.depth_std):
             raise ValueError(
                 f"config fields camera.depth_noise_std ({self.camera.depth_noise_std}) and noise.depth_std ({self.noise.depth_std}) are both set; "

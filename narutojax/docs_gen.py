@@ -27,12 +27,22 @@ CONFIG_MD = Path(__file__).resolve().parent.parent / "docs" / "CONFIG.md"
 
 @dataclass(frozen=True)
 class FieldDoc:
-    """One documented config field: name, annotation as written, default (repr), comment."""
+    """One documented config field: name, annotation as written, default (repr), comment, and what it
+    accepts (its declared interval, or its choices joined by " / "; "" when it declares neither)."""
 
     name: str
     type: str
     default: str
     comment: str
+    accepts: str = ""
+
+
+def _accepts(f: dataclasses.Field) -> str:
+    if "range" in f.metadata:
+        return f.metadata["range"].text
+    if "choices" in f.metadata:
+        return " / ".join(repr(c) for c in f.metadata["choices"])
+    return ""
 
 
 def _line_comments(source: str) -> dict[int, str]:
@@ -71,7 +81,7 @@ def field_docs(cls) -> list[FieldDoc]:
     docs = []
     for f in dataclasses.fields(cls):
         annotation, comment = written.get(f.name, (str(f.type), ""))
-        docs.append(FieldDoc(name=f.name, type=annotation, default=_default_repr(f), comment=comment))
+        docs.append(FieldDoc(name=f.name, type=annotation, default=_default_repr(f), comment=comment, accepts=_accepts(f)))
     return docs
 
 
@@ -138,6 +148,10 @@ def config_markdown() -> str:
         "- in Python: `narutojax.config.override(cfg, [\"mapping.n_rays=1024\"])` or `dataclasses.replace`;",
         "- from JSON: each run folder holds its `config.json` (`config.save` / `config.load`; unknown keys are errors).",
         "",
+        "Each numeric field declares the interval it accepts and each string field with fixed options its choices (the",
+        "range column; `[` / `]` closed, `(` / `)` open). A section checks them whenever it is built, `dataclasses.replace`",
+        "and `--set` included, and refuses a value outside with one line naming the field, the value and the range.",
+        "",
         "Components receive only their section (`make_mapper(cfg.mapping, cfg.camera, bound)`, the planner",
         "`cfg.planning`); nothing reads a global config. Configs are hashable, so a whole section can be a static",
         "argument of a jitted function. The fields marked *(traced)* (`config.TRACED_FIELDS`) enter the compiled",
@@ -156,9 +170,12 @@ def config_markdown() -> str:
         lines += [f"| `{d.name}` | {_code(d.type)} | {_code(d.default)} | {_cell(d.comment)} |" for d in top]
     for name, cls, comment in sections():
         lines += ["", f"## {name} ({cls.__name__})", "", f"{comment[:1].upper()}{comment[1:]}.", ""]
-        lines += ["| field | type | default | meaning |", "| --- | --- | --- | --- |"]
+        lines += ["| field | type | default | range | meaning |", "| --- | --- | --- | --- | --- |"]
         traced = set(C.TRACED_FIELDS.get(name, ()))
-        lines += [f"| `{d.name}` | {_code(d.type)} | {_code(d.default)} | {'*(traced)* ' if d.name in traced else ''}{_cell(d.comment)} |" for d in field_docs(cls)]
+        lines += [
+            f"| `{d.name}` | {_code(d.type)} | {_code(d.default)} | {_code(_cell(d.accepts))} | {'*(traced)* ' if d.name in traced else ''}{_cell(d.comment)} |"
+            for d in field_docs(cls)
+        ]
     lines += [
         "",
         "## Presets",

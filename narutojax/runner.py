@@ -115,10 +115,11 @@ def _snapshot(loop, state, mapping_cfg, scene, voxel: float, n_points: int, seed
 _LOOPS: dict = {}
 
 
-# loop settings the host loop reads but the compiled loop does not (a run differing only in them reuses it)
+# loop settings the host loop reads but the compiled loop does not (a run differing only in them reuses it);
+# the fixed values they take in the cache key (each inside its field's range)
 _HOST_ONLY_LOOP_FIELDS = dict(
-    seed=0, trials=1, start=(), checkpoint_every=0, snapshot_every=0, eval_points=0, stop_when_done=False,
-    done_sigma2=0.0, start_clearance=0.0, start_hit_ratio=0.0,
+    seed=0, trials=1, start=(), checkpoint_every=0, snapshot_every=0, eval_points=1, stop_when_done=False,
+    done_sigma2=1.0, start_clearance=0.0, start_hit_ratio=0.0,
 )
 
 

@@ -38,7 +38,7 @@ def test_bad_inputs_name_the_problem():
         C.assemble("procedural:room", "debug", stepz=3)
     with pytest.raises(ValueError, match="unknown config field 'loop.nope'"):
         C.assemble("procedural:room", "debug", ["loop.nope=1"])
-    with pytest.raises(ValueError, match="unknown ablation"):
+    with pytest.raises(ValueError, match="config field loop.ablation must be one of '', 'no-active-rays', 'uncertainty-net', got 'other'"):
         C.assemble("procedural:room", "debug", ablation="other")
     with pytest.raises(ValueError, match="mp3d preset needs a scene"):
         C.assemble(None, "mp3d")

@@ -212,7 +212,7 @@ def test_mapper_iteration_native_matches_xla():
 
 
 def test_backend_field_is_validated_and_an_unbuilt_kernel_is_explained(monkeypatch, capsys):
-    with pytest.raises(ValueError, match="MappingConfig.encoding_backend must be one of auto, native, xla, got 'gpu'"):
+    with pytest.raises(ValueError, match="config field mapping.encoding_backend must be one of 'auto', 'native', 'xla', got 'gpu'"):
         encoding.make_hash_spec(dataclasses.replace(TINY, encoding_backend="gpu"), TINY_BOUND)
     monkeypatch.setattr(native_encoding, "_state", {"ok": False, "reason": "the native hash-grid extension x is not built"})
     with pytest.raises(RuntimeError, match=r"encoding_backend='native'.*not built.*make install"):

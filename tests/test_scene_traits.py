@@ -287,8 +287,10 @@ def test_bad_rotation_is_a_clear_error(tmp_path, rotation, message):
 
 def test_bad_up_axis_is_a_clear_error(tmp_path):
     path, _ = box_file(tmp_path)
+    with pytest.raises(ValueError, match=r"config field scene.up_axis must be one of 'x', 'y', 'z', 'auto', got 'w'"):
+        SceneConfig(up_axis="w")
     with pytest.raises(SceneError, match=r"scene.up_axis must be one of x, y, z, auto, got 'w'"):
-        scenes.load(str(path), SceneConfig(up_axis="w"))
+        scenes.load_mesh_file(str(path), up_axis="w")
 
 
 def test_export_in_the_input_frame_round_trips(tmp_path):
