@@ -297,12 +297,22 @@ def _set_path(obj, parts: list[str], raw: str, full: str):
 # ----------------------------------------------------------------------------- assembly
 
 
+BUILT_IN_KINDS = ("procedural", "replica", "mp3d")  # scene spec kinds that are not a mesh file path
+
+
+def is_mesh_file_spec(spec: str) -> bool:
+    """Whether a scene spec names a mesh file (not ``procedural:`` / ``replica:`` / ``mp3d:``), as
+    ``scenes.load`` reads it."""
+    return bool(spec) and spec.split(":", 1)[0] not in BUILT_IN_KINDS
+
+
 def assemble(spec: str | None, preset: str | None = None, overrides: typing.Iterable[str] = (), ablation: str | None = None, **loop_fields) -> Config:
     """The one way a run's Config is put together (CLI, sweep, experiments, notebooks).
 
     In this order: the preset (None: ``replica`` / ``mp3d`` for ``replica:`` / ``mp3d:`` specs, else
     ``demo``; ``replica`` and ``mp3d`` take the scene name after the colon), the scene ``spec``
-    (None or "": the preset's own scene), ``loop_fields`` (``LoopConfig`` fields, e.g. ``steps=50``,
+    (None or "": the preset's own scene; a mesh file also sets ``loop.stop_when_done``: a run on a
+    user's scan stops when done, whatever the preset), ``loop_fields`` (``LoopConfig`` fields, e.g. ``steps=50``,
     ``seed=1``; None values are skipped, so absent command-line flags can be passed through),
     ``ablation`` (None: keep ``loop.ablation``), then the ``--set`` ``overrides``
     (``section.field=value``; they come last, so they win), and ``apply_ablation`` folds
@@ -321,6 +331,8 @@ def assemble(spec: str | None, preset: str | None = None, overrides: typing.Iter
         config = PRESETS[preset]()
     if spec:
         config = dataclasses.replace(config, scene=dataclasses.replace(config.scene, spec=spec))
+    if is_mesh_file_spec(config.scene.spec):  # a user's scan: a budget, not a protocol (issue 37)
+        config = dataclasses.replace(config, loop=dataclasses.replace(config.loop, stop_when_done=True))
     known = {f.name for f in dataclasses.fields(LoopConfig)}
     unknown = sorted(set(loop_fields) - known)
     if unknown:

@@ -200,6 +200,7 @@ class MappingConfig:
     n_active: int = ranged(500, "[1, inf)")  # most uncertain rays kept
     mesh_voxel: float = ranged(0.02, "(0, inf)")  # marching-cubes lattice spacing in metres (final mesh)
     mesh_sdf_clip: float = ranged(3.0, "(0, inf)")  # cells with |s| >= this (truncation units) are left empty
+    mesh_observed_only: bool = True  # the final mesh keeps only faces in space the run's rays observed (narutojax.eval.observed: crossed by a ray, or within truncation of a return); false: the whole extraction (before the second real-scans round)
 
 
 @section("planning")
@@ -285,8 +286,10 @@ class LoopConfig:
     start: tuple = ()  # start pose (x, y, z) or (x, y, z, yaw_deg) in metres / degrees (yaw about +z from +x; level view); empty: sampled from the seed
     start_clearance: float = ranged(0.3, "[0, inf)")  # a sampled start keeps this far from every face (metres)
     start_hit_ratio: float = ranged(0.9, "[0, 1]")  # a sampled start needs this share of its horizontal panorama's rays (+-30 deg) to hit (open scans: lower it)
-    stop_when_done: bool = False  # end the run early, saying so, when no target is left above done_sigma2 (checked after each chunk)
+    stop_when_done: bool = False  # end the run early, saying so, when it is done (checked after each chunk): its observed surface grew by less than done_growth over done_window steps, or no target is left above done_sigma2 (narutojax.stop_rule); true by default for a mesh file scene (config.assemble)
     done_sigma2: float = ranged(0.05, "(0, inf)")  # with stop_when_done: the largest target sigma^2 (planner's targets_left) below which the scene counts as done
+    done_window: int = ranged(100, "[1, inf)")  # steps over which the observed surface's growth is measured (narutojax.stop_rule; reported whether or not the run stops)
+    done_growth: float = ranged(0.01, "[0, 1]")  # a run is done when its observed surface (20 cm cells with a return) grew by less than this share of itself over done_window steps
     egress_max_escape: float = ranged(0.5, "[0, 1]")  # GT egress guard: a move may not end where more than this share of the horizontal panorama's rays escape, or outside the bound (1: bound only)
 
 

@@ -31,6 +31,7 @@ import numpy as np
 from narutojax import actuation, scenes, trajectories
 from narutojax import config as config_module
 from narutojax.config import Config
+from narutojax.eval import observed as obs
 from narutojax.mapping.frame import MISS_DEPTH, Frame
 from narutojax.mapping.mapper import check_finite, make_mapper
 from narutojax.mapping.tracking import make_tracker, motion_prior
@@ -234,11 +235,14 @@ def run_passive(config: Config, trajectory: str, steps: int, out_dir, active_ray
         trajectories.write_tum(out / name, values)
     map_seconds = time.perf_counter() - start - sum(snapshots["seconds"])
     mesh, volumes = extract_outputs(mapper, state, config)
+    space = obs.observed_space(SensorFrames(sensor), config.camera, est, mapper.bound, config.mapping.truncation, MISS_DEPTH if config.mapping.miss_free_space else 0.0, sensor_poses=gt)
+    mesh, observed_metrics = obs.observed_mesh(mesh, space, config.mapping.mesh_observed_only, scene)
     mesh.export(out / "mesh.ply")
     uncertainty_file.save(out / "uncertainty.npz", mapper.field, state.params)
     save_slices(out / "slices.png", np.asarray(volumes.sdf), np.asarray(volumes.uncertainty), scene.bound, title=f"{scene.name} passive {trajectory}")
     _, sdf_m = map_queries(mapper.field, state.params, config.mapping.truncation)
     metrics = evaluate(mesh, scene, est, config.camera, cull=True, sdf_fn=sdf_m, n_points=config.loop.eval_points, seed=config.loop.seed)
+    metrics.update(observed_metrics)
     from narutojax.eval.trajectory_error import trajectory_metrics
 
     metrics.update(trajectory_metrics(est, gt))
@@ -325,7 +329,8 @@ def run_sequence(config: Config, sequence_dir, out_dir, steps: int | None = None
     C.save(config, out / "config.json", derived={"sequence": record})
     start = time.perf_counter()
     slam: dict = {}
-    mapper, state, losses = map_frames(config, sequences.SequenceFrames(sequence, bound), poses, jax.random.PRNGKey(config.loop.seed), trajectory=slam)
+    frames = sequences.SequenceFrames(sequence, bound)
+    mapper, state, losses = map_frames(config, frames, poses, jax.random.PRNGKey(config.loop.seed), trajectory=slam)
     map_seconds = time.perf_counter() - start
     est, stamps = slam["est"], sequence.timestamps[:steps]
     for name in ("trajectory.txt", "trajectory_est.txt"):
@@ -333,10 +338,13 @@ def run_sequence(config: Config, sequence_dir, out_dir, steps: int | None = None
     if has_gt:
         trajectories.write_tum(out / "trajectory_gt.txt", poses, stamps)
     mesh, volumes = extract_outputs(mapper, state, config)
+    space = obs.observed_space(frames, config.camera, est, bound, config.mapping.truncation, MISS_DEPTH if config.mapping.miss_free_space else 0.0)
+    mesh, observed_metrics = obs.observed_mesh(mesh, space, config.mapping.mesh_observed_only)
     mesh.export(out / "mesh.ply")
     uncertainty_file.save(out / "uncertainty.npz", mapper.field, state.params)
     save_slices(out / "slices.png", np.asarray(volumes.sdf), np.asarray(volumes.uncertainty), bound, title=f"{sequence.root.name} ({sequence.layout} sequence)")
     metrics = dict(trajectory_metrics(est, poses)) if has_gt else {"pose_metrics": "absent: the sequence has no GT poses"}
+    metrics.update(observed_metrics)
     metrics.update(
         mesh_metrics="absent: a recorded sequence has no GT mesh, so Acc / Comp / Comp ratio / MAD are not computed",
         mesh_faces=int(len(mesh.faces)),

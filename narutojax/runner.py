@@ -23,14 +23,18 @@ import numpy as np
 
 from narutojax import config as C
 from narutojax import scenes, trajectories
+from narutojax.eval.observed import observed_mesh
 from narutojax.eval.snapshots import save_snapshot_mesh
 from narutojax.ground_truth import backface_share, given_start_pose, gt_collisions, outside_poses, start_pose  # noqa: F401  (re-exported)
 from narutojax.loop import loop_knobs, make_loop
+from narutojax.mapping.frame import MISS_DEPTH
 from narutojax.mapping.mapper import check_finite
+from narutojax.passive import SensorFrames
 from narutojax.planning.protocol import ACTION_NAMES, action_name
 from narutojax.provenance import run_provenance, warn_kernel_fallback
 from narutojax.run_timing import module_timing
 from narutojax.scenes import orient
+from narutojax.stop_rule import SurfaceProgress
 from narutojax.viz.run_data import planner_sample
 
 
@@ -119,7 +123,7 @@ _LOOPS: dict = {}
 # the fixed values they take in the cache key (each inside its field's range)
 _HOST_ONLY_LOOP_FIELDS = dict(
     seed=0, trials=1, start=(), checkpoint_every=0, snapshot_every=0, eval_points=1, stop_when_done=False,
-    done_sigma2=1.0, start_clearance=0.0, start_hit_ratio=0.0,
+    done_sigma2=1.0, done_window=1, done_growth=0.0, start_clearance=0.0, start_hit_ratio=0.0,
 )
 
 
@@ -196,6 +200,9 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
     if parts:  # resumed: the steps done so far
         viewer_seconds += _timed(viewer, "update", int(state.step) - 1, parts[0], state)
     done = int(state.step) - 1
+    progress_rule = SurfaceProgress(SensorFrames(sensor), config, loop.mapper.bound, first_pose, MISS_DEPTH if config.mapping.miss_free_space else 0.0)
+    if parts:
+        progress_rule.add(parts[0], 1)
     bar = tqdm(total=steps, initial=done, disable=not progress, unit="step", dynamic_ncols=True)
     loop_seconds = compile_seconds = 0.0
     interrupted = False
@@ -235,12 +242,16 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
             if ckpt is not None and config.loop.checkpoint_every and done % config.loop.checkpoint_every < chunk and done < steps:
                 ckpt.save(done, state, _concat_records(parts))
                 (ckpt.dir / "snapshots.json").write_text(json.dumps(snapshots))
-            left = getattr(loop.planner, "targets_left", None)
-            if config.loop.stop_when_done and left is not None and done < steps:
-                value = left(state.planner, state.volumes)
-                if value < config.loop.done_sigma2:
-                    stopped = {"step": done, "max_target_sigma2": value}
-                    bar.write(f"narutojax: stopping at step {done} of {steps}: no target left above sigma^2 {config.loop.done_sigma2} (largest {value:.4g}; loop.stop_when_done)")
+            stalled_before = progress_rule.stalled_at
+            surface_done = progress_rule.add(host, done - chunk + 1)
+            if surface_done and stalled_before is None and done < steps:
+                then = "stopping" if config.loop.stop_when_done else "going on: the budget is --steps (loop.stop_when_done=true stops here)"
+                bar.write(f"narutojax: done at step {done} of {steps}: the observed surface grew {100 * progress_rule.growth():.2f} % in the last {config.loop.done_window} steps (below loop.done_growth {100 * config.loop.done_growth:g} %); {then}")
+            if config.loop.stop_when_done and done < steps:
+                stopped = _stop_reason(loop, state, config, done, surface_done, progress_rule)
+                if stopped is not None:
+                    if stopped["rule"] == "targets":
+                        bar.write(f"narutojax: stopping at step {done} of {steps}: no target left above sigma^2 {config.loop.done_sigma2} (largest {stopped['max_target_sigma2']:.4g}; loop.stop_when_done)")
                     break
     except KeyboardInterrupt:
         interrupted = True
@@ -254,7 +265,7 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
     poses, gt_poses = run_poses(first_pose, records)
     if interrupted:
         return RunResult(out, {"steps_done": done, "interrupted": True}, {}, poses, records, gt_poses)
-    metrics, timing = finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped, compile_seconds, gt_poses)
+    metrics, timing = finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped, compile_seconds, gt_poses, progress_rule)
     if out is not None and goals and goals[0][1] is not None:  # the viewer shows them (older folders lack them)
         np.savez(out / "goals.npz", step=np.array([g[0] for g in goals]), **{k: np.stack([g[1][k] for g in goals]) for k in goals[0][1]})
     if viewer is not None:
@@ -265,6 +276,20 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
 
             (out / "timing.json").write_text(json.dumps(to_json_ready(timing), indent=2) + "\n")
     return RunResult(out, metrics, timing, poses, records, gt_poses)
+
+
+def _stop_reason(loop, state, config, done: int, surface_done: bool, progress_rule) -> dict | None:
+    """Why ``loop.stop_when_done`` ends the run after step ``done``, or None: the observed surface
+    stopped growing ({"rule": "surface", "growth"}) or the planner has no target above
+    ``loop.done_sigma2`` ({"rule": "targets", "max_target_sigma2"}; a planner with ``targets_left``)."""
+    if surface_done:
+        return {"step": done, "rule": "surface", "growth": progress_rule.growth(), "window": config.loop.done_window}
+    left = getattr(loop.planner, "targets_left", None)
+    if left is not None:
+        value = left(state.planner, state.volumes)
+        if value < config.loop.done_sigma2:
+            return {"step": done, "rule": "targets", "max_target_sigma2": value}
+    return None
 
 
 def run_poses(first_pose: np.ndarray, records: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -298,12 +323,14 @@ def compiled_chunk(loop, state, n_steps: int):
     return compiled, time.perf_counter() - t0
 
 
-def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped=None, compile_seconds=0.0, gt_poses=None):
+def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped=None, compile_seconds=0.0, gt_poses=None, progress_rule=None):
     """Final mesh, metrics, timing and figures of a finished run of ``config`` (stopped: where
     ``loop.stop_when_done`` ended it early, recorded as ``stopped_early``; loop_seconds: the chunks'
     run time, compile_seconds: their ahead-of-time compile, 0 for a reused loop). poses: the agent's
     (T + 1, 4, 4), the culling's cameras; gt_poses: the true ones (None: the same), on which path
-    length, collisions and exploration are measured. -> (metrics, timing)."""
+    length, collisions and exploration are measured; progress_rule: the run's ``stop_rule.SurfaceProgress``
+    (its marks are the mesh's observed space; required).
+    -> (metrics, timing)."""
     from narutojax.eval.evaluate import evaluate
     from narutojax.eval.exploration import exploration_stats
     from narutojax.eval.report import to_json_ready
@@ -317,8 +344,12 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
     t0 = time.perf_counter()
     mesh = extract_mesh(query, loop.mapper.bound, voxel=config.mapping.mesh_voxel, sdf_clip=config.mapping.mesh_sdf_clip)
     mesh_seconds = time.perf_counter() - t0
+    mesh, observed_metrics = observed_mesh(mesh, progress_rule.marks.space(), config.mapping.mesh_observed_only, scene)
+    observed_metrics.update(done_at_step=progress_rule.stalled_at, observed_surface_curve=progress_rule.curve())
+    observed_seconds = time.perf_counter() - t0 - mesh_seconds
     t0 = time.perf_counter()
     metrics = evaluate(mesh, scene, poses, config.camera, cull=True, sdf_fn=sdf_m, n_points=config.loop.eval_points, seed=config.loop.seed)
+    metrics.update(observed_metrics)
     eval_seconds = time.perf_counter() - t0
     steps = len(records["pose"])
     gt_poses = poses if gt_poses is None else gt_poses
@@ -351,6 +382,7 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
         loop_s=loop_seconds,
         loop_ms_per_step=1e3 * loop_seconds / max(steps, 1),  # compile excluded (loop_compile_s)
         mesh_extract_s=mesh_seconds,
+        mesh_observed_s=observed_seconds,  # casting the run's frames again for mapping.mesh_observed_only
         evaluate_s=eval_seconds,
     )
     if snapshots.get("seconds"):

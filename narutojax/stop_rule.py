@@ -1,0 +1,89 @@
+"""When a run is done: its observed surface has stopped growing (``loop.stop_when_done``).
+
+A run cannot see its completion ratio (that needs the GT), but it can see what completion measures:
+the surface its rays returned from. ``SurfaceProgress`` marks, on the host after each chunk, the
+returns of the frames the map used (``narutojax.eval.observed.SurfaceMarks``; the frames of keyframe
+and map-update steps, at the true pose, laid out from the map's pose) and keeps the count of 20 cm
+cells holding one after each chunk. The run is done when that count grew by less than
+``loop.done_growth`` of itself over the last ``loop.done_window`` steps (``surface_stalled``). The
+rule needs no target to fall below a threshold, so it holds on open, holey and large scenes, where
+some sigma^2 never falls (space beyond an opening, surface the sensor cannot resolve). The planner's
+``targets_left`` below ``loop.done_sigma2`` also ends a run (the first rule, kept).
+
+The marks are also the final mesh's observed space (``mapping.mesh_observed_only``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from narutojax.eval.observed import SurfaceMarks
+
+
+def surface_stalled(steps, counts, window: int, min_growth: float) -> bool:
+    """Whether the observed surface grew by less than ``min_growth`` of its last count over the last
+    ``window`` steps.
+
+    steps: (K,) increasing step numbers at which counts (K,) were taken. False until the history spans
+    ``window`` steps, and while nothing is observed. The reference count is the last one taken at or
+    before ``steps[-1] - window``."""
+    steps, counts = np.asarray(steps), np.asarray(counts, np.float64)
+    if len(steps) == 0 or counts[-1] <= 0 or steps[-1] - steps[0] < window:
+        return False
+    before = counts[np.searchsorted(steps, steps[-1] - window, side="right") - 1]
+    return bool(counts[-1] - before < min_growth * counts[-1])
+
+
+def frame_used(step, keyframe_every: int, map_every: int):
+    """Whether step ``step`` (>= 1; array or int) casts frames that the map takes in (a keyframe or a
+    map update step, as ``loop.make_loop``)."""
+    step = np.asarray(step)
+    return (step % keyframe_every == 0) | (step % map_every == 0)
+
+
+class SurfaceProgress:
+    """The observed surface of an active run, chunk by chunk (host side; see the module docstring).
+
+    source: the run's frame source (``passive.SensorFrames``); config: the run's Config; bound: (3, 2)
+    the mapping bound; first_pose: (4, 4) the start, whose frame the map's first update used."""
+
+    def __init__(self, source, config, bound, first_pose, miss_depth: float):
+        self.source, self.camera, self.miss_depth = source, config.camera, miss_depth
+        self.keyframe_every, self.map_every = config.mapping.keyframe_every, config.mapping.map_every
+        self.window, self.min_growth = config.loop.done_window, config.loop.done_growth
+        self.marks = SurfaceMarks(bound, config.mapping.truncation)
+        self.marks.mark(source, self.camera, np.asarray(first_pose)[None], miss_depth=miss_depth)
+        self.steps, self.counts = [0], [self.marks.count]
+        self.last_true = np.asarray(first_pose, np.float64)
+        self.stalled_at: int | None = None  # the first step after which the rule held
+
+    def add(self, records: dict, first_step: int) -> bool:
+        """Mark a chunk's frames. records: its host records (``tracked_pose`` and ``gt_pose`` (n, 4, 4));
+        first_step: the step number of its first record (steps count from 1). -> whether the run is done
+        by the surface rule (also kept as ``stalled_at``, the first step it held)."""
+        n = len(records["gt_pose"])
+        steps = first_step + np.arange(n)
+        true_before = np.concatenate([self.last_true[None], np.asarray(records["gt_pose"][:-1], np.float64)])  # a step's frames: the true pose before its move
+        used = frame_used(steps, self.keyframe_every, self.map_every)
+        for index in np.flatnonzero(used):
+            self.marks.mark(self.source, self.camera, records["tracked_pose"][index][None], true_before[index][None], int(steps[index]), self.miss_depth)
+        self.last_true = np.asarray(records["gt_pose"][-1], np.float64)
+        self.steps.append(int(steps[-1]))
+        self.counts.append(self.marks.count)
+        done = surface_stalled(self.steps, self.counts, self.window, self.min_growth)
+        if done and self.stalled_at is None:
+            self.stalled_at = int(steps[-1])
+        return done
+
+    def growth(self) -> float:
+        """Share by which the count grew over the last ``window`` steps (of the last count; 0 when empty)."""
+        steps, counts = np.asarray(self.steps), np.asarray(self.counts, np.float64)
+        before = counts[max(np.searchsorted(steps, steps[-1] - self.window, side="right") - 1, 0)]
+        return float((counts[-1] - before) / counts[-1]) if counts[-1] > 0 else 0.0
+
+    def curve(self) -> dict:
+        """{"steps", "cells"}: the count after each chunk (metrics.json ``observed_surface_curve``)."""
+        return {"steps": list(self.steps), "cells": list(self.counts)}
+
+
+__all__ = ["SurfaceProgress", "frame_used", "surface_stalled"]

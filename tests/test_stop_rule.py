@@ -1,0 +1,72 @@
+"""The done rule (narutojax.stop_rule) against hand-made histories, and the host-side progress of a
+run's frames against marking the used frames directly; mesh files stop by default, built-in scenes not."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from narutojax import geometry
+from narutojax.config import CameraConfig, assemble
+from narutojax.eval import observed as obs
+from narutojax.mapping.frame import MISS_DEPTH
+from narutojax.passive import SensorFrames
+from narutojax.planning.box_scenes import box_room
+from narutojax.scenes.base import make_scene
+from narutojax.sim import Sensor
+from narutojax.stop_rule import SurfaceProgress, frame_used, surface_stalled
+
+
+def test_stalled_only_when_the_window_is_spanned_and_growth_is_below_the_share():
+    steps, counts = [0, 50, 100, 150], [100, 180, 195, 196]
+    assert not surface_stalled(steps[:2], counts[:2], window=100, min_growth=0.05)  # history spans 50 < 100 steps
+    assert not surface_stalled(steps[:3], counts[:3], window=100, min_growth=0.05)  # 195 - 100 = 95 >= 9.75
+    assert surface_stalled(steps, counts, window=100, min_growth=0.1)  # 196 - 180 = 16 < 19.6
+    assert not surface_stalled(steps, counts, window=100, min_growth=0.05)  # 16 >= 9.8
+    assert surface_stalled(steps, counts, window=50, min_growth=0.01)  # 196 - 195 = 1 < 1.96
+    assert not surface_stalled([0, 200], [0, 0], window=100, min_growth=0.5)  # nothing observed: not done
+    # the reference is the last count at or before steps[-1] - window (here step 50 for 160 - 100 = 60)
+    assert surface_stalled([0, 50, 70, 160], [10, 100, 150, 105], window=100, min_growth=0.1)
+
+
+def test_frames_used_are_the_keyframe_and_map_update_steps():
+    steps = np.arange(1, 13)
+    assert np.array_equal(np.flatnonzero(frame_used(steps, 4, 6)) + 1, [4, 6, 8, 12])
+
+
+@pytest.fixture(scope="module")
+def room():
+    vertices, faces, bound = box_room(size=(4.0, 3.0, 2.5), furniture=[((2.5, 1.0, 0.0), (3.5, 2.0, 1.0))])
+    sensor = Sensor(make_scene(vertices, faces, "room", bound=bound), CameraConfig(downsample=10))
+    yield sensor, bound
+    sensor.close()
+
+
+def test_progress_marks_each_used_frame_at_the_true_pose_before_its_move(room):
+    sensor, bound = room
+    config = assemble(None, "debug")
+    config = dataclasses.replace(config, camera=CameraConfig(downsample=10), mapping=dataclasses.replace(config.mapping, keyframe_every=2, map_every=2), loop=dataclasses.replace(config.loop, done_window=2, done_growth=0.5))
+    views = [geometry.look_at([1.0, 1.5, 1.2], [3.0, y, 1.0]) for y in (1.5, 0.5, 2.5, -1.0, 1.5)]
+    true = np.stack(views).astype(np.float64)  # gt_pose after steps 1..5
+    records = {"gt_pose": true, "tracked_pose": np.concatenate([true[:1], true[:-1]])}
+    first = true[0]
+    progress = SurfaceProgress(SensorFrames(sensor), config, bound, first, MISS_DEPTH)
+    done = progress.add(records, 1)
+    expected = obs.SurfaceMarks(bound, config.mapping.truncation)
+    source = SensorFrames(sensor)
+    expected.mark(source, config.camera, first[None], miss_depth=MISS_DEPTH)
+    for step in (2, 4):  # used steps; step s observes at the true pose after step s - 1
+        expected.mark(source, config.camera, true[step - 2][None], first_frame=step, miss_depth=MISS_DEPTH)
+    assert np.array_equal(progress.marks.mask, expected.mask)
+    assert progress.curve() == {"steps": [0, 5], "cells": [progress.counts[0], expected.count]}
+    assert done == (expected.count - progress.counts[0] < 0.5 * expected.count)
+    # a chunk that sees nothing new: the count stays, so the run is done (growth 0 < 50 %)
+    assert progress.add({"gt_pose": true[:2], "tracked_pose": true[:2]}, 6) and progress.stalled_at == (5 if done else 7) and progress.growth() < 0.5
+
+
+def test_a_mesh_file_stops_when_done_by_default_and_built_in_scenes_keep_their_budget():
+    assert assemble("/data/scan.ply").loop.stop_when_done
+    assert assemble("/data/scan.ply", "replica").loop.stop_when_done
+    assert not assemble("/data/scan.ply", overrides=["loop.stop_when_done=false"]).loop.stop_when_done
+    for spec in ("procedural:room", "replica:office0", "mp3d:abc", None):
+        assert not assemble(spec, "debug" if spec is None else None).loop.stop_when_done
