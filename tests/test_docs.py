@@ -211,6 +211,7 @@ def test_version_matches_pyproject():
     assert narutojax.__version__ == tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
 
 
+@pytest.mark.slow
 def test_docs_gen_check_mode_detects_staleness(tmp_path, monkeypatch):
     monkeypatch.setattr(docs_gen, "CONFIG_MD", tmp_path / "CONFIG.md")
     assert docs_gen.main(["--check"]) == 1

@@ -47,6 +47,7 @@ def _plant(jobs, curves):
         (out / "metrics.json").write_text(json.dumps({"completion_curve": {"steps": steps, "ratio": ratio}, "completion_ratio": ratio[-1]}))
 
 
+@pytest.mark.slow
 def test_efficiency_report_from_finished_jobs(tmp_path):
     scene, steps = "procedural:room", 100
     for name, variant, overrides in efficiency.METHODS[:2]:
@@ -98,6 +99,7 @@ def test_ray_flag_runs_the_job_list_on_ray(monkeypatch):
     assert common.parser("x", "procedural:room", 10).parse_args([]).ray is None  # default: local processes
 
 
+@pytest.mark.slow
 def test_ablation_report_pairs_each_variant_with_full(tmp_path):
     scene = "procedural:room"
     for variant, offset in (("full", 0.0), ("no-active-rays", -1.0)):
@@ -129,6 +131,7 @@ def test_code_match_names_pairs_across_other_sources():
     assert common.code_match([], []) == "same"
 
 
+@pytest.mark.slow
 def test_slam_report_lists_each_row_with_its_pose_error(tmp_path):
     sys.path.insert(0, str(ROOT / "experiments"))
     import slam
@@ -289,6 +292,7 @@ def _planted_missed_run(tmp_path, targets):
     return run
 
 
+@pytest.mark.slow
 def test_missed_surface_splits_never_seen_culled_and_mapping_by_region(tmp_path):
     import missed_surface
 
@@ -309,6 +313,7 @@ def test_missed_surface_splits_never_seen_culled_and_mapping_by_region(tmp_path)
     assert summary["seen_by_run_cameras"] < 50.0
 
 
+@pytest.mark.slow
 def test_missed_surface_at_a_snapshot_uses_the_poses_up_to_its_step_and_no_culling(tmp_path):
     import missed_surface
 

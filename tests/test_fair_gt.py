@@ -34,6 +34,7 @@ def closet(tmp_path_factory):
     return scenes.load(str(path)), inside
 
 
+@pytest.mark.slow
 def test_the_sealed_closet_is_never_counted(closet):
     scene, inside = closet
     lattice = fair_gt.free_lattice(scene, (-1.0, 0.0, 0.0))
@@ -69,6 +70,7 @@ def test_observed_by_matches_a_brute_force_ray_test(closet):
     assert 0 < want.sum() < len(points)
 
 
+@pytest.mark.slow
 def test_share_converges_at_the_default_viewpoint_count():
     scene = scenes.load("procedural:room:0")
     start = np.mean(np.asarray(scene.bound), axis=1)  # the room's centre is free
@@ -82,6 +84,7 @@ def test_share_converges_at_the_default_viewpoint_count():
     assert curve[n // 4] <= curve[n] <= curve[4 * n] and curve[4 * n] > 97.0
 
 
+@pytest.mark.slow
 def test_evaluate_with_the_fair_gt_says_so(closet):
     scene, _ = closet
     gt = trimesh.Trimesh(scene.vertices, scene.faces, process=False)

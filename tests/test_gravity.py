@@ -69,6 +69,7 @@ def oriented_errors(preset, seed, traits, turn):
 
 
 @pytest.mark.parametrize("preset,seed,traits,turn", FAST_CASES)
+@pytest.mark.slow
 def test_up_axis_auto_on_turned_randomly_wound_variants(preset, seed, traits, turn):
     floor, walls = oriented_errors(preset, seed, traits, turn)
     assert floor < 2.0 and walls < 2.0, f"{preset}:{seed}:{traits} {turn}: floor off by {floor:.2f} deg, walls by {walls:.2f} deg"
@@ -97,6 +98,7 @@ def test_the_tilt_and_yaw_traits_are_undone_by_auto():
     assert abs((yaw + 45.0) % 90.0 - 45.0) < 0.5
 
 
+@pytest.mark.slow
 def test_an_upright_aligned_scene_is_left_as_it_is():
     assert np.allclose(scenes.load("procedural:office:0", SceneConfig(up_axis="auto")).to_world, np.eye(4), atol=1e-9)
     vertices, faces = upright_mesh("room", 0, ())
@@ -169,6 +171,7 @@ def test_plane_axes_are_the_room_axes_whatever_the_winding():
         assert np.degrees(np.arccos(np.abs(axes @ np.eye(3)[k]).max())) < 0.01
 
 
+@pytest.mark.slow
 def test_scene_command_words_name_the_applied_up():
     scene = scenes.load("procedural:room:1:tilt", SceneConfig(up_axis="auto"))
     assert "deg from input +z" in orient.describe(scene.to_world, "auto")

@@ -96,6 +96,7 @@ def test_an_exception_on_the_host_reaches_the_caller_with_its_message():
         np.asarray(g(jnp.zeros(3, jnp.float32), channel.handle_array()))
 
 
+@pytest.mark.slow
 def test_a_program_that_calls_the_host_is_written_to_the_persistent_cache(tmp_path):
     # io_callback programs are refused by JAX's cache; the FFI host call's program is written, and a
     # second process with another handle loads it and gets its own channel's values

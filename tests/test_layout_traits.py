@@ -30,6 +30,7 @@ def test_random_winding_flips_about_half_the_faces_and_keeps_every_triangle():
     assert layout_of(wound) is not None  # the layout still describes the mesh
 
 
+@pytest.mark.slow
 def test_yaw_turns_the_mesh_about_the_vertical_by_a_non_right_angle():
     plain, turned = make_procedural("office", 1), scenes.load("procedural:office:1:yaw")
     frame = layout_frame(turned)
@@ -43,6 +44,7 @@ def test_yaw_turns_the_mesh_about_the_vertical_by_a_non_right_angle():
 
 
 @pytest.mark.parametrize("preset", ["room", "apartment"])
+@pytest.mark.slow
 def test_wall_heavy_cabinets_stand_against_walls_clear_of_doors_and_furniture(preset):
     base, heavy = traited_layout(preset, 0), traited_layout(preset, 0, ("wall_heavy",))
     added = np.arange(len(base.box_kind), len(heavy.box_kind))

@@ -45,6 +45,7 @@ def uninterrupted(tmp_path_factory):
     return out, run(tiny(), out, progress=False, viewer=HOOK)
 
 
+@pytest.mark.slow
 def test_run_writes_every_output(uninterrupted):
     out, result = uninterrupted
     for name in ("config.json", "mesh.ply", "trajectory.txt", "trajectory.png", "curves.png", "slices.png", "metrics.json", "timing.json", "records.npz", "uncertainty.npz"):
@@ -74,6 +75,7 @@ def test_run_writes_every_output(uninterrupted):
     assert ex["observe_share"] == pytest.approx(metrics["actions"]["observe"] / 20) and ex["stops"] >= 0
 
 
+@pytest.mark.slow
 def test_the_viewer_hook_runs_after_each_chunk_and_is_timed(uninterrupted):
     out, result = uninterrupted
     assert HOOK.calls == [("begin", (4, 4)), ("update", 10, 10), ("update", 20, 10), ("end",)]
@@ -88,6 +90,7 @@ def test_the_viewer_hook_runs_after_each_chunk_and_is_timed(uninterrupted):
     assert data.goal_at(20)["step"] == 20
 
 
+@pytest.mark.slow
 def test_uncertainty_file_holds_the_grid(uninterrupted):
     from narutojax.mapping import uncertainty_file
 
@@ -113,6 +116,7 @@ def test_uncertainty_file_holds_the_grid(uninterrupted):
 
 
 @pytest.mark.integration
+@pytest.mark.slow
 def test_resume_gives_the_same_run(uninterrupted, tmp_path):
     _, full = uninterrupted
     first = run(tiny(), tmp_path, progress=False, stop_after=10)
@@ -123,6 +127,7 @@ def test_resume_gives_the_same_run(uninterrupted, tmp_path):
         assert resumed.metrics[key] == pytest.approx(full.metrics[key], rel=1e-6), key
 
 
+@pytest.mark.slow
 def test_resume_refuses_a_different_config(uninterrupted):
     out, _ = uninterrupted
     other = dataclasses.replace(tiny(), loop=dataclasses.replace(tiny().loop, seed=5))
@@ -130,6 +135,7 @@ def test_resume_refuses_a_different_config(uninterrupted):
         run(other, out, resume=True, progress=False)
 
 
+@pytest.mark.slow
 def test_seeds_change_the_start_pose():
     from narutojax import scenes
     from narutojax.sim import Sensor
@@ -141,6 +147,7 @@ def test_seeds_change_the_start_pose():
     assert sensor.distance_to_surface(a[None, :3, 3], 0.3)[0] > 0.3
 
 
+@pytest.mark.slow
 def test_a_given_start_is_used_and_checked():
     from narutojax import scenes
     from narutojax.runner import given_start_pose
@@ -212,6 +219,7 @@ def test_a_run_with_nothing_left_stops_early_and_says_so(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("spec", ["procedural:room:0:open_side", "procedural:room:0:open_ceiling,holes", "procedural:apartment:0:open_ceiling"])
+@pytest.mark.slow
 def test_open_variants_get_a_sampled_start_inside_the_scene(spec):
     """The horizontal-band enclosure rule finds starts in open scans (the whole-sphere 95 % rule found none)."""
     from narutojax import scenes

@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from narutojax.config import MappingConfig
 from narutojax.mapping import encoding, losses
@@ -139,6 +140,7 @@ def _eq8_setup(kendall_geometry):
     return params.decoders["geo"], term
 
 
+@pytest.mark.slow
 def test_eq8_trains_the_geometry_and_matches_finite_differences():
     geo, term = _eq8_setup(True)
     grads = jax.jit(jax.grad(term))(geo)

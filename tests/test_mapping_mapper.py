@@ -23,6 +23,8 @@ CFG = MappingConfig(
     n_active=32, smooth_lattice=4, keyframe_pixel_ratio=0.5, first_frame_iters=60,
 )
 
+pytestmark = pytest.mark.xdist_group("mapper")  # the module fixture is built once, on one worker
+
 
 def wall_frame(key, mapper, noise=NOISE):
     """The camera at the origin looks along +y at the wall y = 2; left half (x < 0) has noisy depth."""
@@ -55,6 +57,7 @@ def trained():
     return mapper, state0, state, metrics
 
 
+@pytest.mark.slow
 def test_update_runs_and_counts(trained):
     mapper, _, state, metrics = trained
     assert int(state.iteration) == 60 + 5 * 10
@@ -65,6 +68,7 @@ def test_update_runs_and_counts(trained):
     assert float(s[0]) > 0.3 and float(s[1]) < 0.0
 
 
+@pytest.mark.slow
 def test_untouched_voxels_keep_their_initial_value_and_observed_ones_drop(trained):
     mapper, state0, state, _ = trained
     spec = mapper.field.grid_spec
@@ -95,6 +99,7 @@ def _never_observed(spec, slack: float):
     return behind | outside
 
 
+@pytest.mark.slow
 def test_uncertainty_changes_only_where_a_ray_observed_from_the_first_iteration_on():
     """Paper section 3.2: a clean wall, first frame, 1 then 200 iterations: every vertex that no sample in
     [0, D + tr] can touch (one voxel diagonal of trilinear support) holds exactly its initial value."""
@@ -120,6 +125,7 @@ def test_uncertainty_changes_only_where_a_ray_observed_from_the_first_iteration_
     assert np.all(sigma2 < 0.2)  # observed: down from softplus(3) + 0.01 = 3.06
 
 
+@pytest.mark.slow
 def test_noisy_region_is_more_uncertain(trained):
     mapper, _, state, _ = trained
     frame = wall_frame(jax.random.PRNGKey(123), mapper, noise=0.0)
@@ -134,6 +140,7 @@ def test_noisy_region_is_more_uncertain(trained):
     assert sigma2[clean].mean() < 0.2  # from softplus(3) + 0.01 = 3.06
 
 
+@pytest.mark.slow
 def test_nan_depth_is_reported(trained):
     mapper, _, state, _ = trained
     frame = wall_frame(jax.random.PRNGKey(7), mapper)
@@ -144,6 +151,7 @@ def test_nan_depth_is_reported(trained):
         mapper_lib.check_finite(metrics, 42)
 
 
+@pytest.mark.slow
 def test_nan_loss_skips_the_iteration(trained):
     mapper, _, state, _ = trained
     frame = wall_frame(jax.random.PRNGKey(9), mapper)

@@ -90,6 +90,7 @@ def test_identical_meshes_give_zero_and_full_completion():
     assert out["n_points"] == 200_000 and not out["recon_empty"]
 
 
+@pytest.mark.slow
 def test_three_centimetre_offset():
     gt = plane()
     out = evaluate_meshes(shifted(gt, [0, 0, 0.03]), gt, n_points=50_000, seed=1)
@@ -111,6 +112,7 @@ def test_ten_centimetre_offset_gives_no_completion():
     assert out["accuracy_cm"] == pytest.approx(10.0, abs=0.2)
 
 
+@pytest.mark.slow
 def test_half_reconstruction():
     gt = sphere()
     keep = gt.triangles_center[:, 0] > 0

@@ -19,6 +19,8 @@ TINY_BOUND = [[-0.3, 0.7], [0.1, 1.1], [-1.0, 0.0]]
 OFFICE0 = [[-2.2, 2.6], [-3.4, 2.1], [-1.4, 2.0]]
 # (config, bound): tiny, the debug preset's grid (T = 2^12) and the replica preset's (T = 2^16, 16 levels)
 GRIDS = {"tiny": (TINY, TINY_BOUND), "debug": (debug().mapping, OFFICE0), "replica": (MappingConfig(), OFFICE0)}
+# the two ends in make test; the debug preset's grid, between them, in the integration tier
+GRID_PARAMS = ["tiny", pytest.param("debug", marks=pytest.mark.integration), "replica"]
 
 
 def specs(name):
@@ -53,7 +55,7 @@ def xla_rows(spec, points):
 
 
 @built
-@pytest.mark.parametrize("grid", list(GRIDS))
+@pytest.mark.parametrize("grid", GRID_PARAMS)
 def test_corner_rows_are_bit_identical_to_xla(grid):
     native, xla = specs(grid)
     assert any(native.dense) and not all(native.dense)
@@ -67,7 +69,8 @@ def test_corner_rows_are_bit_identical_to_xla(grid):
 
 
 @built
-@pytest.mark.parametrize("grid", list(GRIDS))
+@pytest.mark.parametrize("grid", GRID_PARAMS)
+@pytest.mark.slow
 def test_features_and_table_gradient_match_xla(grid):
     native, xla, pts, table, probe = gradient_case(grid, 2, 30_000)
 
@@ -88,6 +91,7 @@ def test_features_and_table_gradient_match_xla(grid):
 
 
 @built
+@pytest.mark.slow
 def test_one_and_two_threads_and_reruns_are_bit_identical():
     native, _ = specs("replica")
     pts = random_points(jax.random.PRNGKey(3), OFFICE0, 50_000)
@@ -106,6 +110,7 @@ def test_one_and_two_threads_and_reruns_are_bit_identical():
 
 
 @built
+@pytest.mark.slow
 def test_composes_with_jit_grad_scan_cond_and_vmap():
     native, xla = specs("tiny")
     pts = random_points(jax.random.PRNGKey(6), TINY_BOUND, 3 * 500).reshape(3, 500, 3)
@@ -137,6 +142,7 @@ def test_composes_with_jit_grad_scan_cond_and_vmap():
 
 @built
 @pytest.mark.parametrize("grid", ["tiny", "replica"])
+@pytest.mark.slow
 def test_point_gradient_matches_xla(grid):
     # reverse mode through the points (bundle adjustment, tracking): the native pass against XLA's
     # autodiff of the same interpolation, on points inside and outside the bound

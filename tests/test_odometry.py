@@ -83,6 +83,7 @@ def test_smooth_points_matches_a_per_pixel_loop():
 
 
 @pytest.mark.parametrize("interpolate", [False, True])
+@pytest.mark.slow
 def test_point_to_plane_system_matches_a_brute_force_linearisation(interpolate):
     rng = np.random.default_rng(1)
     index, shape = odometry_grid(CAMERA, 2)
@@ -149,6 +150,7 @@ def _errors(pose, truth):
 
 
 @pytest.mark.parametrize("offset", [([0.01, -0.005, 0.008], [0.006, -0.004, 0.005]), ([-0.015, 0.01, 0.012], [-0.01, 0.008, 0.0])])
+@pytest.mark.slow
 def test_icp_recovers_the_motion_from_a_perturbed_prior(offset):
     odo = make_odometry(_cfg(), CAMERA)
     ref_pose = _looking([0.9, 0.7, 1.5], [3.5, 2.6, 0.3])  # a corner with the obstacle: every direction is fixed
@@ -161,6 +163,7 @@ def test_icp_recovers_the_motion_from_a_perturbed_prior(offset):
     assert bool(metrics["odometry_ok"]) and float(metrics["matched"]) > 0.6 and float(metrics["rms"]) < 1e-3
 
 
+@pytest.mark.slow
 def test_a_view_of_one_wall_keeps_the_prior_along_the_wall():
     odo = make_odometry(_cfg(), CAMERA)
     ref_pose = _looking([2.0, 2.0, 1.25], [2.0, 0.0, 1.25])  # facing the y = 0 wall, nothing else in view
@@ -173,6 +176,7 @@ def test_a_view_of_one_wall_keeps_the_prior_along_the_wall():
     np.testing.assert_allclose(pose[:3, 3] - true_pose[:3, 3], slide, atol=5e-4)
 
 
+@pytest.mark.slow
 def test_a_correction_far_beyond_the_prior_is_refused():
     # the prior 6 cm off (6 prior stds): ICP would find the motion, but a correction that long is taken for a wrong minimum
     ref_pose = _looking([0.9, 0.7, 1.5], [3.5, 2.6, 0.3])

@@ -49,6 +49,7 @@ def test_store_keeps_novel_tracked_frames_in_order_until_full():
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
+@pytest.mark.slow
 def test_overlap_matches_a_per_point_loop():
     odo = make_odometry(_cfg(), CAMERA)
     h, w = odo.shape
@@ -137,6 +138,7 @@ def test_keyframes_from_before_the_drift_pull_the_estimate_back():
     assert errors[4][0] < 0.4 * drift_mm and errors[4][1] < 0.4 * drift_deg, (errors, drift_mm, drift_deg)
 
 
+@pytest.mark.slow
 def test_a_bank_without_overlap_changes_nothing_but_the_reference():
     odo0, odo = make_odometry(_cfg(icp_keyframes=0), CAMERA), make_odometry(_cfg(), CAMERA)
     far_view = looking([3.0, 2.0, 1.5], [0.5, 0.5, 1.0])  # the keyframe looks the other way

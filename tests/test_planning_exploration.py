@@ -35,6 +35,7 @@ def reference_ray_voxels(vol, origin, direction, far, n):
     return out
 
 
+@pytest.mark.slow
 def test_ray_voxels_match_a_python_march():
     vol, _ = small_world()
     rng = np.random.default_rng(0)
@@ -46,6 +47,7 @@ def test_ray_voxels_match_a_python_march():
         assert got == reference_ray_voxels(vol, origin, direction, 5.0, 100)
 
 
+@pytest.mark.slow
 def test_one_frame_of_the_default_ray_grid_observes_the_free_space_it_sees():
     # a voxel the camera sees but no count ray crosses stays "unknown" and becomes a frontier target
     # the agent goes back for (an office run: two thirds of its frontier voxels lay in some frame's view)
@@ -53,14 +55,14 @@ def test_one_frame_of_the_default_ray_grid_observes_the_free_space_it_sees():
     pose = look_at(jnp.array([0.3, 1.0, 1.2]), jnp.array([2.9, 1.0, 0.8]))
     cfg = dataclasses.replace(CFG, lookat_view_share=0.9)
     centres = np.asarray(vol.origin) + 0.1 * np.stack(np.meshgrid(*[np.arange(n) for n in vol.shape], indexing="ij"), -1).reshape(-1, 3)
-    inner = np.asarray(in_view(pose, jnp.asarray(centres, jnp.float32), cfg))
-    sight = np.asarray(line_of_sight(vol, pose[:3, 3], jnp.asarray(centres, jnp.float32), cfg))
+    inner = np.asarray(jax.jit(in_view, static_argnums=2)(pose, jnp.asarray(centres, jnp.float32), cfg))
+    sight = np.asarray(jax.jit(line_of_sight, static_argnums=3)(vol, pose[:3, 3], jnp.asarray(centres, jnp.float32), cfg))
     near = np.linalg.norm(centres - np.asarray(pose[:3, 3]), axis=1) < 3.0
     seen_free = inner & sight & near & (np.asarray(vol.sdf).reshape(-1) > 0.1)
 
     def missed(n_u, n_v):
         dirs = ex.count_ray_directions(cfg.view_hfov_deg, cfg.view_vfov_deg, n_u, n_v)
-        counts, _ = ex.observe_counts(jnp.zeros(vol.shape, jnp.int32), jnp.zeros(vol.shape), vol, pose, dirs, cfg.view_range, 100)
+        counts, _ = jax.jit(ex.observe_counts, static_argnums=(5, 6))(jnp.zeros(vol.shape, jnp.int32), jnp.zeros(vol.shape), vol, pose, dirs, cfg.view_range, 100)
         return np.mean(np.asarray(counts).reshape(-1)[seen_free] == 0)
 
     assert seen_free.sum() > 3000
@@ -68,6 +70,7 @@ def test_one_frame_of_the_default_ray_grid_observes_the_free_space_it_sees():
     assert missed(24, 14) > 0.3  # the old 24 x 14 grid left a third of it unknown
 
 
+@pytest.mark.slow
 def test_counts_frontier_and_retirement_by_hand():
     vol, _ = small_world()
     counts = jnp.zeros(vol.shape, jnp.int32)
@@ -201,6 +204,7 @@ def test_look_while_moving_keeps_both_limits_and_sees_look_at_points_on_the_way(
     assert left_at_arrival and any(left < planned for left, planned in left_at_arrival), left_at_arrival
 
 
+@pytest.mark.slow
 def test_line_of_sight_on_the_map_and_facing_is_not_seeing():
     from narutojax.planning.goal_search import line_of_sight
     from narutojax.planning.motion import look_while_moving, observe_queue
@@ -208,16 +212,17 @@ def test_line_of_sight_on_the_map_and_facing_is_not_seeing():
     vol, _ = small_world()  # a 3 x 2 x 2 m room with a box at x 1.8-2.4, y 0.6-1.2, z 0-1
     eye = jnp.array([0.8, 0.9, 0.5])
     points = jnp.array([[2.8, 0.9, 0.5], [0.8, 0.9, 1.8], [1.8, 0.9, 0.5], [2.4, 0.9, 1.5]])
-    sight = np.asarray(line_of_sight(vol, eye, points, CFG))
+    sight = np.asarray(jax.jit(lambda e, p: line_of_sight(vol, e, p, CFG))(eye, points))
     # behind the box: hidden; straight up: clear; on the box's front face: seen (one voxel short);
     # above the box's far edge: the line clears the box top (z 1.125 over its near edge, x 1.8)
     np.testing.assert_array_equal(sight, [False, True, True, True])
     # facing a point does not see it: behind the box, or beyond view_range, it stays pending
     pose = look_at(eye, jnp.array([2.8, 0.9, 0.5]))
     queue = observe_queue(jnp.array([[2.8, 0.9, 0.5], [0.8 + CFG.view_range + 1.0, 0.9, 0.5]]), jnp.ones(2, bool))
-    _, after = look_while_moving(pose, eye + jnp.array([0.05, 0.0, 0.0]), queue, CFG, lambda p: line_of_sight(vol, p, queue.points, CFG))
+    ahead = eye + jnp.array([0.05, 0.0, 0.0])
+    _, after = jax.jit(lambda q: look_while_moving(pose, ahead, q, CFG, lambda p: line_of_sight(vol, p, q.points, CFG)))(queue)
     assert not np.any(np.asarray(after.visited))
-    _, unoccluded = look_while_moving(pose, eye + jnp.array([0.05, 0.0, 0.0]), queue, CFG)
+    _, unoccluded = jax.jit(lambda q: look_while_moving(pose, ahead, q, CFG))(queue)
     np.testing.assert_array_equal(np.asarray(unoccluded.visited), [True, False])  # no map: in view counts, range still holds
 
 

@@ -16,6 +16,8 @@ from narutojax.planning.rrt import clearance
 from narutojax.planning.volumes import segment_free, volumes_from_arrays
 from tests.path_checks import path_ends_and_steps
 
+pytestmark = pytest.mark.xdist_group("geodesic")  # the module fixture is built once, on one worker
+
 CFG = dataclasses.replace(PlanningConfig(), max_path_len=256)
 WALL = ((1.95, 0.0, 0.0), (2.05, 2.2, 2.0))  # splits the room, a door at y in [2.2, 3.0]
 CHAMBER = ((0.4, 2.0, 0.3), (1.2, 2.8, 1.3), 0.1)  # hollow box: free inside, walled off
@@ -48,6 +50,7 @@ def bfs_reference(vol, start, cfg):
     return dist
 
 
+@pytest.mark.slow
 def test_lattice_distance_equals_breadth_first_search(vol):
     start = np.array([1.0, 0.5, 1.0], np.float32)
     got = np.asarray(jax.jit(lambda s: reachability.lattice_distance(vol, s, CFG))(jnp.asarray(start)))
@@ -73,6 +76,7 @@ def _all_segments_free(vol, path, radius):
     return jnp.all(jax.vmap(lambda a, b: segment_free(vol, a, b, radius, 8))(path[:-1], path[1:]))
 
 
+@pytest.mark.slow
 def test_path_through_the_door_is_near_the_shortest(vol):
     start, goal = np.array([1.0, 0.5, 1.0], np.float32), np.array([3.0, 0.5, 1.0], np.float32)
     res = geodesic.plan_on_lattice(vol, jnp.asarray(start), jnp.asarray(goal), CFG)
@@ -88,6 +92,7 @@ def test_path_through_the_door_is_near_the_shortest(vol):
     assert int(res.iterations) <= 6 < int(res.n_nodes)
 
 
+@pytest.mark.slow
 def test_random_pairs_give_free_paths_no_longer_than_the_lattice_path(vol):
     rng = np.random.default_rng(0)
     dist_fn = jax.jit(lambda s: reachability.lattice_distance(vol, s, CFG))
@@ -119,6 +124,7 @@ def test_a_path_longer_than_the_buffer_is_an_overflow(vol):
     assert not bool(res.success) and bool(res.overflow)
 
 
+@pytest.mark.slow
 def test_resample_against_hand_computed_points():
     corners = jnp.array([[0.0, 0.0, 0.0], [0.25, 0.0, 0.0], [0.25, 0.1, 0.0], [9.0, 9.0, 9.0]])
     path, length, fits = geodesic.resample(corners, jnp.int32(3), 0.1, 8)
@@ -189,6 +195,7 @@ def test_open_to_outside_by_hand():
     assert not np.any(np.asarray(open_to_outside(jnp.asarray(counts), vol, 0)))
 
 
+@pytest.mark.slow
 def test_no_ceiling_the_fill_does_not_fly_over_the_walls():
     """Two rooms, a door, walls 2 m high and no ceiling under a 2.5 m bound: over the wall is
     shorter than through the door, but up there the map is free out to the bound's sides (the

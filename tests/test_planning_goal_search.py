@@ -105,6 +105,7 @@ def _reference(sdf, unc, reachable, bound, goals, allowed, cfg, region_size=0.0)
         dict(visibility_lookup="trilinear", goal_z_offsets=(1.0,), top_k=15),
     ],
 )
+@pytest.mark.slow
 def test_goal_search_matches_nested_loops(small_volume, overrides):
     sdf, unc, reachable, bound = small_volume
     cfg = dataclasses.replace(BASE, **overrides)
@@ -136,6 +137,7 @@ def test_targets_are_true_top_k_of_reachable_surface(small_volume):
 
 
 @pytest.mark.parametrize("per_cell_k", [1, 3])
+@pytest.mark.slow
 def test_spread_targets_are_top_k_with_a_cap_per_cell(small_volume, per_cell_k):
     """target_cell: the k best eligible voxels when each 0.5 m cube gives at most per_cell_k (brute force)."""
     sdf, unc, reachable, bound = small_volume
@@ -210,16 +212,13 @@ def test_no_target_means_not_found(small_volume):
     assert not bool(res.found) and not bool(np.any(res.target_valid)) and not bool(np.any(res.lookat_valid))
 
 
-def test_bad_visibility_lookup_raises(small_volume):
-    sdf, unc, reachable, bound = small_volume
-    cfg = dataclasses.replace(PlanningConfig(), visibility_lookup="cubic")
-    vol = volumes_from_arrays(sdf, unc, bound, 0.1)
-    goals = jnp.asarray(goal_space(bound, cfg))
-    with pytest.raises(ValueError, match="visibility_lookup"):
-        goal_search(vol, goals, jnp.asarray(reachable), jnp.ones(goals.shape[0], bool), cfg)
+def test_bad_visibility_lookup_is_refused_before_any_goal_search():
+    with pytest.raises(ValueError, match="planning.visibility_lookup must be one of 'nearest', 'trilinear', got 'cubic'"):
+        dataclasses.replace(PlanningConfig(), visibility_lookup="cubic")
 
 
 @pytest.mark.parametrize("pair_capacity", [0.25, 0.02])  # compact and dense paths
+@pytest.mark.slow
 def test_goal_search_with_diminishing_returns_matches_nested_loops(small_volume, pair_capacity):
     sdf, unc, reachable, bound = small_volume
     cfg = dataclasses.replace(BASE, pair_capacity=pair_capacity)
@@ -234,6 +233,7 @@ def test_goal_search_with_diminishing_returns_matches_nested_loops(small_volume,
     assert not np.allclose(np.asarray(res.scores), np.asarray(plain.scores))
 
 
+@pytest.mark.slow
 def test_view_cover_against_a_python_greedy_cover():
     import dataclasses
     import math
@@ -323,6 +323,7 @@ def test_the_efficient_planner_takes_its_own_goal_layers():
     assert sorted(set(np.round(goal_space(bound, same)[:, 2], 3))) == [0.9, 1.9, 2.9]
 
 
+@pytest.mark.slow
 def test_the_efficient_goal_range_replaces_max_goal_dist_for_the_efficient_planner_only(small_volume):
     from narutojax.planning.goal_search import search_config
 

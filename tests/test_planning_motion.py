@@ -6,6 +6,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from narutojax.config import PlanningConfig
 from narutojax.geometry import look_at
@@ -124,17 +125,19 @@ def test_in_view_against_hand_computed_angles():
     assert np.asarray(in_view(pose, jnp.asarray(points), cfg)).tolist() == [True, False, True, False, False, False]
 
 
+@pytest.mark.slow
 def test_observe_in_view_turns_only_until_each_point_is_in_view():
     cfg = dataclasses.replace(CFG, max_rotation_deg=10.0, view_hfov_deg=90.0, view_vfov_deg=60.0, lookat_view_share=0.7)
     pose0 = look_at(jnp.array([0.0, 0.0, 1.0]), jnp.array([1.0, 0.0, 1.0]))
     yaws = np.radians([60.0, 120.0, -90.0])
     points = np.stack([np.cos(yaws), np.sin(yaws), np.ones(3)], axis=-1).astype(np.float32)
     counts = {}
+    step = jax.jit(observe_step, static_argnames=("cfg", "in_view_counts"))
     for in_view_counts in (False, True):
         pose, queue, n = pose0, observe_queue(points, np.ones(3, bool)), 0
         done = False
         while not done and n < 200:
-            pose, queue, done = observe_step(pose, queue, cfg, in_view_counts=in_view_counts)
+            pose, queue, done = step(pose, queue, cfg, in_view_counts=in_view_counts)
             n += 1
         assert bool(done) and bool(np.all(np.asarray(queue.visited)))
         counts[in_view_counts] = n

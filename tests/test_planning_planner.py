@@ -16,6 +16,8 @@ from narutojax.planning.gt_sdf import gt_sdf_grid
 from narutojax.planning.planner import MOVE, OBSERVE, STAY, make_planner, with_blocked
 from narutojax.planning.volumes import sdf_at, volumes_from_arrays
 
+pytestmark = pytest.mark.xdist_group("planner")  # the module fixture is built once, on one worker
+
 CFG = dataclasses.replace(PlanningConfig(), top_k=64, rrt_max_nodes=1024, rrt_max_iters=400, max_path_len=256)
 
 
@@ -45,6 +47,7 @@ def _free_pose(vol, rng):
             return look_at(jnp.asarray(ok[0]), jnp.asarray(ok[0] + rng.normal(size=3).astype(np.float32)))
 
 
+@pytest.mark.slow
 def test_planner_cycle_and_step_limits_over_random_plans(world):
     vol, planner, step = world
     min_sdf = jax.jit(lambda a, b: jnp.min(jax.vmap(lambda t: sdf_at(vol, a + t * (b - a)))(jnp.linspace(0.0, 1.0, 11))))
@@ -87,6 +90,7 @@ def test_planner_cycle_and_step_limits_over_random_plans(world):
         assert summary["goals"] == len(planned_goals) and summary["goals_revisited_share"] == pytest.approx(brute / len(planned_goals))
 
 
+@pytest.mark.slow
 def test_collision_on_the_map_stays_and_replans(world):
     vol, planner, step = world
     pose = _free_pose(vol, np.random.default_rng(7))
@@ -118,6 +122,7 @@ def _plant_dip(vol, pose, half: int = 2, value: float = 0.03):
     return vol.replace(sdf=jnp.asarray(sdf))
 
 
+@pytest.mark.slow
 def test_planted_dip_at_the_agent_is_escaped_and_the_next_plan_succeeds(world):
     vol, planner, step = world
     pose = _free_pose(vol, np.random.default_rng(3))
@@ -184,6 +189,7 @@ def test_failed_plan_bans_its_goal_until_the_map_changed_often_enough(world):
     assert not bool(forever.allowed_goals(state.replace(map_updates=jnp.int32(10**6)))[first])
 
 
+@pytest.mark.slow
 def test_refused_move_stays_then_replans(world):
     vol, planner, step = world
     pose = _free_pose(vol, np.random.default_rng(11))

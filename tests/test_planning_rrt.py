@@ -105,6 +105,7 @@ def test_plan_does_not_recompile_for_new_start_goal(scene):
         (dict(rrt_fast_tree=False), 10, 8),
     ],
 )
+@pytest.mark.slow
 def test_paths_are_collision_free(scene, overrides, n_pairs, min_success):
     cfg = dataclasses.replace(CFG, **overrides)
     pts = _free_points(scene, 2 * n_pairs, seed=1)
@@ -126,6 +127,7 @@ def test_direct_line_in_open_space_takes_one_iteration(scene):
     assert len(path) == int(np.ceil(np.linalg.norm(goal - start) / 0.1)) + 1
 
 
+@pytest.mark.slow
 def test_walled_off_goal_is_unreachable(scene):
     start = jnp.array([1.5, 0.6, 1.0])
     goal = jnp.array([2.2, 1.7, 0.8])  # inside the hollow chamber: free, but sealed
@@ -142,6 +144,7 @@ def test_walled_off_goal_is_unreachable(scene):
         assert mask[tuple(np.round((np.asarray(start) + 0.1) / 0.1).astype(int))], mode
 
 
+@pytest.mark.slow
 def test_lattice_reachability_matches_flood_fill_reference(scene):
     start = np.array([1.5, 0.6, 1.0], np.float32)
     got = np.asarray(reachability.reachability_mask(jax.random.PRNGKey(0), scene, jnp.asarray(start), CFG))

@@ -48,6 +48,7 @@ def test_sensed_ray_voxels_match_a_python_march():
     assert not np.any(np.asarray(march(jnp.array([1.0, 1.0, 1.0]), jnp.array([0.0, 0.0, 1.0]), jnp.float32(0.0))[1]))
 
 
+@pytest.mark.slow
 def test_sensed_counts_stop_at_real_geometry_the_map_does_not_know():
     # the map is free everywhere (young), the sensor sees a wall 0.8 m ahead: the map's rays count
     # the space behind the wall as observed, the sensed ones count only up to the wall

@@ -53,6 +53,7 @@ def _reference_factor(rotation, goal, counted, targets, value, travel, n_views, 
     return share * (1 + travel / 0.1 / scale) / (1 + steps / scale)
 
 
+@pytest.mark.slow
 def test_turn_factors_against_a_python_cover_and_turn():
     rng = np.random.default_rng(7)
     goals = np.array([[1.0, 1.0, 1.2], [2.0, 0.5, 1.0], [0.5, 2.0, 1.5]], np.float32)
@@ -61,8 +62,9 @@ def test_turn_factors_against_a_python_cover_and_turn():
     value = rng.uniform(0.1, 3.0, 36).astype(np.float32)
     travel = np.array([0.4, 2.5, 6.0], np.float32)
     rotation = _facing(np.zeros(3), np.array([1.0, 0.2, -0.1])).astype(np.float32)
+    factors = jax.jit(turn_factors, static_argnums=(6, 7, 8))
     for n_views in (1, 2):
-        got = np.asarray(turn_factors(jnp.asarray(rotation), jnp.asarray(goals), jnp.asarray(counted), jnp.asarray(targets), jnp.asarray(value), jnp.asarray(travel), CFG, n_views, 3.0))
+        got = np.asarray(factors(jnp.asarray(rotation), jnp.asarray(goals), jnp.asarray(counted), jnp.asarray(targets), jnp.asarray(value), jnp.asarray(travel), CFG, n_views, 3.0))
         want = [_reference_factor(rotation, goals[g], counted[g], targets, value, float(travel[g]), n_views, 3.0) for g in range(3)]
         np.testing.assert_allclose(got, want, rtol=2e-3, atol=1e-4)
         assert np.all((got > 0) & (got <= 1 + 1e-6))

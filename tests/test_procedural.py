@@ -88,6 +88,7 @@ def test_different_seeds_give_different_layouts(preset):
 @pytest.mark.parametrize(
     "preset,size,area", [("room", (7.0, 4.0, 3.0), 28), ("office", (7.0, 6.0, 3.0), 42), ("apartment", (12.0, 8.5, 2.8), 100)]
 )
+@pytest.mark.slow
 def test_extent_bound_and_floor_area(preset, size, area):
     scene, layout = built(preset)
     inside = layout.interior[1] - layout.interior[0]
@@ -125,6 +126,7 @@ def test_thin_parts_exist_and_are_meshed(preset):
 
 
 @pytest.mark.parametrize("preset", PRESETS)
+@pytest.mark.slow
 def test_no_ray_escapes_from_free_points(preset):
     scene, layout = built(preset)
     sensor = sensor_of(preset)
@@ -145,6 +147,7 @@ def test_no_ray_escapes_from_free_points(preset):
 
 
 @pytest.mark.parametrize("preset", PRESETS)
+@pytest.mark.slow
 def test_every_face_faces_free_space_and_backs_onto_solid(preset):
     scene, layout = built(preset)
     tri = scene.triangles().astype(np.float64)
@@ -182,6 +185,7 @@ def test_no_slits_between_boxes(preset):
 
 
 @pytest.mark.parametrize("preset", PRESETS)
+@pytest.mark.slow
 def test_no_coplanar_overlapping_faces(preset):
     tri = built(preset)[0].triangles().astype(np.float64)
     normal = unit_normals(tri.astype(np.float32))
@@ -242,6 +246,7 @@ def test_colour_patterns_vary_across_surfaces(preset):
 
 
 @pytest.mark.parametrize("preset", PRESETS)
+@pytest.mark.slow
 def test_free_points_and_connected_free_space(preset):
     scene, layout = built(preset)
     points = sample_free_points(scene, 50, seed=1)

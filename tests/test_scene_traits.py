@@ -64,6 +64,7 @@ def test_spec_errors_name_the_trait_and_the_known_ones():
         scenes.load("procedural:castle:0:holes")
 
 
+@pytest.mark.slow
 def test_same_spec_same_bytes_and_the_name_keeps_the_traits():
     a = load("procedural:room:2:tilt,noise,holes")
     b = scenes.load("procedural:room:2:holes,noise,tilt")  # order in the spec does not matter
@@ -124,6 +125,7 @@ def test_open_side_removes_one_whole_outer_wall():
 
 
 @pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.slow
 def test_holes_let_outward_rays_escape_and_keep_free_points(seed):
     layout = procedural_layout("room", seed)
     closed, holed = load(f"procedural:room:{seed}"), load(f"procedural:room:{seed}:holes")
@@ -149,6 +151,7 @@ def test_holes_let_outward_rays_escape_and_keep_free_points(seed):
     np.testing.assert_array_equal(points, sample_free_points(layout, 20, seed=1))
 
 
+@pytest.mark.slow
 def test_holes_keep_the_generic_free_point_sampler_working():
     from narutojax.config import CameraConfig
     from narutojax.sim import Sensor
@@ -179,6 +182,7 @@ def test_noise_moves_vertices_by_a_few_millimetres_and_keeps_shared_corners_toge
 
 
 @pytest.mark.parametrize("preset,seed", [("room", 0), ("room", 1), ("office", 0)])
+@pytest.mark.slow
 def test_tilt_rotates_the_mesh_10_to_25_degrees_and_hides_the_layout(preset, seed):
     base, tilted = load(f"procedural:{preset}:{seed}"), load(f"procedural:{preset}:{seed}:tilt")
     frame = layout_frame(tilted)
@@ -200,6 +204,7 @@ GRAVITY_CASES += [("apartment", 0, "tilt"), ("room", 3, "open_ceiling,holes,tilt
 
 
 @pytest.mark.parametrize("preset,seed,traits", GRAVITY_CASES)
+@pytest.mark.slow
 def test_up_axis_auto_recovers_gravity_of_a_tilted_scene(preset, seed, traits):
     spec = f"procedural:{preset}:{seed}:{traits}"
     tilted, upright = load(spec), load(spec, up_axis="auto")
@@ -216,6 +221,7 @@ def test_up_axis_auto_recovers_gravity_of_a_tilted_scene(preset, seed, traits):
     assert upright.name == tilted.name and layout_of(upright) is None
 
 
+@pytest.mark.slow
 def test_up_axis_auto_keeps_an_upright_scene_and_finds_y_up():
     upright = load("procedural:office:0", up_axis="auto")
     np.testing.assert_allclose(upright.to_world, np.eye(4), atol=1e-6)

@@ -43,7 +43,7 @@ def test_depth_matches_reference_on_loaded_mesh(tmp_path):
     assert np.mean(hits.face_id == face_ref) >= 0.99  # faces may differ only on shared edges
 
 
-@pytest.mark.parametrize("preset", ["room", "office", "apartment"])
+@pytest.mark.parametrize("preset", ["room", pytest.param("office", marks=pytest.mark.slow), pytest.param("apartment", marks=pytest.mark.integration)])  # the largest mesh: integration
 def test_depth_matches_reference_on_procedural_presets(preset):
     from narutojax.scenes.layout_space import sample_free_points
     from narutojax.scenes.procedural import make_procedural_with_layout

@@ -16,6 +16,8 @@ from narutojax.config import CameraConfig
 from narutojax.passive import passive_poses
 from narutojax.sim import Sensor
 
+pytestmark = pytest.mark.xdist_group("sequence")  # the module fixture is built once, on one worker
+
 N_FRAMES = 6
 
 
@@ -77,6 +79,7 @@ def _write_replica(root, recording):
     return root
 
 
+@pytest.mark.slow
 def test_tum_reader_returns_what_was_written(recording, tum_dir):
     root, stamps = tum_dir
     seq = sequences.read_sequence(root, CameraConfig())
@@ -90,6 +93,7 @@ def test_tum_reader_returns_what_was_written(recording, tum_dir):
         np.testing.assert_allclose(depth, recording["depth"][t], atol=0.5 / 5000 + 1e-6)
 
 
+@pytest.mark.slow
 def test_replica_reader_with_the_config_camera(recording, replica_dir):
     fx, fy, cx, cy = (recording["intrinsics"][k] for k in ("fx", "fy", "cx", "cy"))
     camera = CameraConfig(width=120, height=68, fx=fx, fy=fy, cx=cx, cy=cy)

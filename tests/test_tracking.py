@@ -32,6 +32,7 @@ def test_so3_exp_and_log_match_scipy(omega):
     np.testing.assert_allclose(np.asarray(geometry.so3_log(jnp.asarray(rot))), omega, atol=2e-5)
 
 
+@pytest.mark.slow
 def test_so3_exp_gradient_at_zero_is_the_hat_map():
     # d/d omega of Exp(omega) v at 0 is -[v]x: the Jacobian of omega x v
     v = jnp.array([0.3, -1.2, 2.0])
@@ -114,6 +115,7 @@ def test_depth_noise_alias():
         C.override(C.debug(), ["camera.depth_noise_std=-1"])
 
 
+@pytest.mark.slow
 def test_depth_noise_is_drawn_from_the_seed_and_grows_with_depth():
     from narutojax import scenes
     from narutojax.sim import Sensor
@@ -177,6 +179,7 @@ def test_tracking_summary_reports_untracked_frames_and_the_usable_share():
 
 
 
+@pytest.mark.slow
 def test_bundle_adjustment_is_refused_by_the_active_loop():
     from narutojax import runner
 

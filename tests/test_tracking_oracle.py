@@ -213,6 +213,7 @@ def test_well_constrained_solve_against_numpy():
     np.testing.assert_allclose(full, np.linalg.solve(hess + np.eye(6), grad), rtol=1e-3, atol=1e-4)
 
 
+@pytest.mark.slow
 def test_a_view_of_one_plane_gets_no_step_along_it():
     # points on the plane z = 2 (camera frame = world), the pose 1 cm too far along z: the residual (the
     # points' z minus 2) fixes z, and the turns about x and y; sliding along x / y and turning about z
@@ -233,6 +234,7 @@ def test_a_view_of_one_plane_gets_no_step_along_it():
     np.testing.assert_allclose(step[:2], 0.0, atol=1e-5)  # the tilt was right already
 
 
+@pytest.mark.slow
 def test_surface_residuals_against_a_per_point_reference():
     from narutojax.mapping.field import make_field
 
@@ -245,10 +247,10 @@ def test_surface_residuals_against_a_per_point_reference():
     pose = _pose([0.1, -0.2, 0.3], [0.5, 0.7, 0.4]).astype(np.float32)
     huber = 0.002  # below many of the random field's SDF values, so both branches of the weight are used
     got = np.asarray(tracking.surface_residuals(field, params, jnp.asarray(pose), jnp.asarray(cam_points), jnp.asarray(valid), huber))
-    expected = []
+    expected, sdf_at = [], jax.jit(field.sdf)  # one point at a time, the field's own per-point kernel
     for p, ok in zip(cam_points.astype(np.float64), valid):
         world = pose[:3, :3].astype(np.float64) @ p + pose[:3, 3]
-        sdf = float(field.sdf(params, jnp.asarray(world, jnp.float32))) * cfg.mapping.truncation
+        sdf = float(sdf_at(params, jnp.asarray(world, jnp.float32))) * cfg.mapping.truncation
         weight = 1.0 if abs(sdf) <= huber else huber / abs(sdf)
         expected.append(sdf * np.sqrt(weight) / np.sqrt(valid.sum()) if ok else 0.0)
     expected = np.asarray(expected)

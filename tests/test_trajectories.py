@@ -99,6 +99,7 @@ def test_limit_motion_keeps_the_limits_and_catches_up():
 
 
 @pytest.mark.parametrize("scan", [trajectories.orbit, trajectories.lawn_mower])
+@pytest.mark.slow
 def test_scans_are_rigid_within_the_motion_limits_and_clear_of_the_geometry(room_sensor, scan):
     poses = scan(room_sensor, 120)
     step, turn = _step_sizes(poses)
