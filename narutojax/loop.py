@@ -139,7 +139,9 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
     mapper = make_mapper(cfg, config.camera, bound, capacity=capacity)
     planner = planner_factory(config.planning, bound) if planner_factory else make_planner(config.planning, bound, camera=config.camera)
     sensed_pixels = getattr(planner, "sensed_pixels", None)  # pixels the planner wants measured every step
-    refused = getattr(planner, "refused", None) or _replan_after_refusal
+    refused = getattr(planner, "refused", None)
+    if not callable(refused):  # the planner protocol requires it: the loop cannot know another planner's state
+        raise TypeError(f"the planner from {getattr(planner_factory, '__name__', planner_factory)!r} has no refused(state) -> state (narutojax.planning.protocol.Planner): the loop calls it when the simulator refuses a move")
     n_total = mapper.camera.width * mapper.camera.height
     tracking_on = config.tracking.enabled
     tracker = make_tracker(config.tracking, config.camera, mapper.field, config.camera.far) if tracking_on else None
@@ -310,13 +312,6 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
         step=step,
         run_chunk=BoundToChannel(jax.jit(run_chunk, static_argnums=2), channel),
     )
-
-
-def _replan_after_refusal(planner_state):
-    """Default reaction to a move the simulator refused: Stay and plan again next step."""
-    from narutojax.planning.planner import STAY
-
-    return planner_state.replace(mode=jnp.int32(STAY), plan_required=jnp.bool_(True))
 
 
 __all__ = ["METRIC_KEYS", "ActiveLoop", "LoopState", "StepRecord", "loop_knobs", "make_loop"]

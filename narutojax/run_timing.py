@@ -59,7 +59,7 @@ def _odometry_input(loop, state):
     odometry = loop.tracker.odometry
     if odometry is None:
         return None
-    _, depth = loop.host.sensor.render_pixels(np.asarray(state.gt_pose), odometry.pixel_index, miss_depth=loop.host.miss_depth)
+    _, depth = _observe(loop, state.gt_pose, odometry.pixel_index)
     return jnp.asarray(np.asarray(depth, np.float32).reshape(odometry.shape)), state.odometry
 
 
@@ -68,12 +68,24 @@ def _tracking_frame(loop, state):
     if not tracker.casts_pool:
         return tracker.blank_frame()
     stencil = np.asarray(tracker.pixels(jax.random.PRNGKey(2)))
-    rgb, depth = loop.host.sensor.render_pixels(np.asarray(state.gt_pose), stencil, miss_depth=loop.host.miss_depth)
+    rgb, depth = _observe(loop, state.gt_pose, stencil)
     return tracker.frame_from(jnp.asarray(stencil), jnp.asarray(rgb), jnp.asarray(depth))
 
 
 def _last_frame(loop, state):
     n = loop.mapper.n_pixels
     idx = np.arange(n, dtype=np.int32) * (loop.mapper.camera.width * loop.mapper.camera.height // n)
-    rgb, depth = loop.host.sensor.render_pixels(np.asarray(state.pose), idx)
+    rgb, depth = _observe(loop, state.pose, idx)
     return Frame(c2w=state.pose, pixel_index=jnp.asarray(idx), rgb=jnp.asarray(rgb), depth=jnp.asarray(depth))
+
+
+def _observe(loop, pose, pixel_index):
+    """A frame's pixels through the simulator protocol (``observe``), outside the run: its time is not
+    one of the run's frames. -> (rgb (P, 3), depth (P,))."""
+    seconds = getattr(loop.host, "seconds", None)
+    kept = {name: list(times) for name, times in seconds.items()} if seconds else None
+    rgb, depth = loop.host.observe(np.asarray(pose), np.asarray(pixel_index), np.zeros(2, np.uint32))
+    if kept is not None:
+        seconds.clear()
+        seconds.update(kept)
+    return rgb, depth

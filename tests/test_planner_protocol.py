@@ -75,6 +75,27 @@ def test_the_test_planner_and_the_naruto_planner_implement_the_protocol():
     assert ACTION_NAMES[OBSERVE] == "observe" and protocol.action_name(2) == "stay" and protocol.action_name(7) == "7"
 
 
+class NoRefusalPlanner(TurningPlanner):
+    """A planner that leaves ``refused`` out: the protocol requires it."""
+
+    refused = None
+
+
+def test_a_planner_without_refused_is_refused_by_name():
+    from narutojax import scenes
+    from narutojax.loop import make_loop
+    from narutojax.sim import Sensor
+
+    cfg = C.debug()
+    sensor = Sensor(scenes.load("procedural:room"), cfg.camera)
+
+    def no_refusal_factory(planning_cfg, bound):
+        return NoRefusalPlanner(planning_cfg, bound)
+
+    with pytest.raises(TypeError, match=r"no_refusal_factory.*has no refused\(state\) -> state"):
+        make_loop(cfg, sensor, no_refusal_factory)
+
+
 def test_one_action_names_and_no_planner_internals_outside_the_planner():
     """ACTION_NAMES is assigned once in the package; the NARUTO planner's own fields (goal space,
     bans, allowed goals) are read only in planning/planner.py and its state module planner_state.py."""
@@ -86,10 +107,9 @@ def test_one_action_names_and_no_planner_internals_outside_the_planner():
         for node in ast.walk(tree):
             if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "ACTION_NAMES" for t in node.targets):
                 definitions.append(rel)
-            if rel not in ("narutojax/planning/planner.py", "narutojax/planning/planner_state.py", "narutojax/loop.py") and isinstance(node, ast.Attribute) and node.attr in internals:
+            if rel not in ("narutojax/planning/planner.py", "narutojax/planning/planner_state.py") and isinstance(node, ast.Attribute) and node.attr in internals:
                 reads.append(f"{rel}:{node.lineno} .{node.attr}")
     assert definitions == ["narutojax/planning/protocol.py"]
-    # loop.py's default refusal handler (for planners without ``refused``) sets mode / plan_required
     assert not reads, reads
     from narutojax import runner
     from narutojax.planning import planner
