@@ -61,8 +61,8 @@ def control(config: C.Config, out: Path, poses) -> dict:
 
     from narutojax.eval import observed as obs
     from narutojax.eval.evaluate import evaluate
+    from narutojax.ground_truth.distance import MeshDistance
     from narutojax.mapping.mesh import extract_mesh, map_queries
-    from narutojax.planning.gt_sdf import MeshDistance
 
     loop = runner._cached_loop(config, None)
     sensor = loop.host.sensor

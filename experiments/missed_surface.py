@@ -40,7 +40,7 @@ from narutojax import scenes, trajectories
 from narutojax.eval.cull import cull_mesh, observe_vertices, sensor_caster
 from narutojax.eval.metrics import faces_with_area, nearest_distances, sample_surface
 from narutojax.eval.snapshots import snapshot_mesh_path
-from narutojax.planning.gt_sdf import MeshDistance
+from narutojax.ground_truth.distance import MeshDistance
 
 DISTANCES = ("p2m", "p2p")
 

@@ -27,9 +27,9 @@ from narutojax import actuation, scenes
 from narutojax import config as C
 from narutojax.eval.trajectory_error import trajectory_metrics
 from narutojax.mapping.frame import make_camera
-from narutojax.mapping.odometry import make_odometry
 from narutojax.passive import passive_poses
 from narutojax.sim import Sensor
+from narutojax.tracking.odometry import make_odometry
 
 
 def parse_noise(text: str) -> tuple[float, float, float]:

@@ -25,8 +25,8 @@ import numpy as np
 from narutojax import config as C
 from narutojax import scenes
 from narutojax.mapping.frame import make_camera
-from narutojax.mapping.odometry import make_odometry
 from narutojax.sim import Sensor
+from narutojax.tracking.odometry import make_odometry
 
 
 def run_motion(run_dir: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -32,8 +32,8 @@ from common import RESULTS, write_table  # noqa: E402
 
 from narutojax import scenes  # noqa: E402
 from narutojax.config import PlanningConfig  # noqa: E402
+from narutojax.ground_truth.distance import MeshSDF, gt_volumes  # noqa: E402
 from narutojax.planning import rrt  # noqa: E402
-from narutojax.planning.gt_sdf import MeshSDF, gt_volumes  # noqa: E402
 from narutojax.planning.volumes import sdf_at  # noqa: E402
 from narutojax.scenes.layout_space import sample_free_points  # noqa: E402
 from narutojax.sim import Sensor  # noqa: E402

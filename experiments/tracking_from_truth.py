@@ -25,9 +25,9 @@ from scipy.spatial.transform import Rotation
 
 from narutojax import config as C
 from narutojax import scenes
-from narutojax.mapping.tracking import make_tracker
 from narutojax.passive import map_frames, passive_poses
 from narutojax.sim import Sensor
+from narutojax.tracking.tracker import make_tracker
 
 
 def parse_tracker(text: str) -> tuple[str, list[str]]:

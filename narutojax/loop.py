@@ -40,10 +40,10 @@ from narutojax.config import Config, depth_noise, traced_values
 from narutojax.host_call import BoundToChannel, HostChannel
 from narutojax.mapping.frame import Frame
 from narutojax.mapping.mapper import METRIC_KEYS, Mapper, MapperState, make_mapper
-from narutojax.mapping.odometry import OdometryReference
-from narutojax.mapping.tracking import make_tracker, motion_prior
 from narutojax.observation import HostSimulator, Simulator, gt_move_free, observe_frame, stratified_pixels
 from narutojax.planning.volumes import Volumes, make_volumes, target_uncertainty
+from narutojax.tracking.odometry import OdometryReference
+from narutojax.tracking.tracker import make_tracker, motion_prior
 
 
 @struct.dataclass

@@ -34,11 +34,11 @@ from narutojax.config import Config
 from narutojax.eval import observed as obs
 from narutojax.mapping.frame import MISS_DEPTH, Frame
 from narutojax.mapping.mapper import check_finite, make_mapper
-from narutojax.mapping.tracking import make_tracker, motion_prior
 from narutojax.observation import stratified_pixels
 from narutojax.provenance import run_provenance, warn_kernel_fallback
 from narutojax.scenes import orient
 from narutojax.sim import Sensor
+from narutojax.tracking.tracker import make_tracker, motion_prior
 
 TRAJECTORIES = ("orbit", "lawnmower")
 

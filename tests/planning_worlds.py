@@ -6,8 +6,8 @@ import dataclasses
 import numpy as np
 
 from narutojax.config import PlanningConfig
+from narutojax.ground_truth.distance import gt_sdf_grid
 from narutojax.planning.box_scenes import box_room
-from narutojax.planning.gt_sdf import gt_sdf_grid
 from narutojax.planning.volumes import volumes_from_arrays
 
 # the layers these cases were laid out for (1, 2, 3 m above the floor; the efficient default is 1, 1.5, 2)

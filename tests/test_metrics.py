@@ -15,7 +15,7 @@ from narutojax.eval.metrics import (
     sampling_floor_cm,
     sampling_reference,
 )
-from narutojax.planning.gt_sdf import point_triangle_distance
+from narutojax.ground_truth.distance import point_triangle_distance
 
 
 def plane(size=2.0, n=4, z=0.0):

@@ -8,10 +8,10 @@ import trimesh
 from narutojax import geometry
 from narutojax.config import CameraConfig
 from narutojax.eval import observed as obs
+from narutojax.ground_truth.distance import MeshDistance
 from narutojax.mapping.frame import MISS_DEPTH
 from narutojax.passive import SensorFrames
 from narutojax.planning.box_scenes import box, box_room, merge
-from narutojax.planning.gt_sdf import MeshDistance
 from narutojax.scenes.base import make_scene
 from narutojax.sim import Sensor
 

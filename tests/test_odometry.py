@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from narutojax import config as C
 from narutojax.mapping.frame import CameraModel
-from narutojax.mapping.odometry import (
+from narutojax.tracking.odometry import (
     OdometryReference,
     make_odometry,
     odometry_grid,
@@ -224,7 +224,7 @@ def test_a_noisy_sequence_drifts_less_than_dead_reckoning():
 
 
 def test_icp_config_errors_name_the_field():
-    from narutojax.mapping import tracking
+    from narutojax.tracking import tracker as tracking
 
     cam = C.debug().camera
     with pytest.raises(ValueError, match="tracking.frontend"):

@@ -10,9 +10,9 @@ from scipy.spatial.transform import Rotation
 
 from narutojax import config as C
 from narutojax import geometry
-from narutojax.mapping import tracking
-from narutojax.mapping.odometry import OdometryReference, make_odometry
-from narutojax.mapping.odometry_keyframes import OVERLAP_STRIDE, empty_bank, overlap, store, world_system
+from narutojax.tracking import tracker as tracking
+from narutojax.tracking.keyframe_bank import OVERLAP_STRIDE, empty_bank, overlap, store, world_system
+from narutojax.tracking.odometry import OdometryReference, make_odometry
 from tests.box_room import CAMERA, box_room_depth, looking, pose
 
 CORNER = looking([0.9, 0.7, 1.5], [3.5, 2.6, 0.3])  # a corner with the obstacle: every direction is fixed

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from narutojax.geometry import look_at
+from narutojax.ground_truth.distance import gt_sdf_grid
 from narutojax.planning import exploration as ex
 from narutojax.planning.box_scenes import box_room
 from narutojax.planning.goal_search import line_of_sight
-from narutojax.planning.gt_sdf import gt_sdf_grid
 from narutojax.planning.motion import in_view
 from narutojax.planning.planner import MOVE, make_planner
 from narutojax.planning.volumes import volumes_from_arrays

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from narutojax.config import PlanningConfig
+from narutojax.ground_truth.distance import gt_sdf_grid
 from narutojax.planning import geodesic, reachability
 from narutojax.planning.box_scenes import box_room
-from narutojax.planning.gt_sdf import gt_sdf_grid
 from narutojax.planning.rrt import clearance
 from narutojax.planning.volumes import segment_free, volumes_from_arrays
 from tests.path_checks import path_ends_and_steps

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from narutojax.config import PlanningConfig
+from narutojax.ground_truth.distance import gt_sdf_grid
 from narutojax.planning.box_scenes import box_room
 from narutojax.planning.goal_search import goal_search, goal_space, select_targets, spread_capacity
-from narutojax.planning.gt_sdf import gt_sdf_grid
 from narutojax.planning.volumes import volumes_from_arrays
 
 

@@ -11,8 +11,8 @@ import pytest
 
 from narutojax.config import PlanningConfig
 from narutojax.geometry import look_at
+from narutojax.ground_truth.distance import gt_sdf_grid
 from narutojax.planning.box_scenes import box_room
-from narutojax.planning.gt_sdf import gt_sdf_grid
 from narutojax.planning.planner import MOVE, OBSERVE, STAY, make_planner, with_blocked
 from narutojax.planning.volumes import sdf_at, volumes_from_arrays
 

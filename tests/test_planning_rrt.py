@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from narutojax.config import PlanningConfig
+from narutojax.ground_truth.distance import gt_sdf_grid
 from narutojax.planning import reachability, rrt
 from narutojax.planning.box_scenes import box_room
-from narutojax.planning.gt_sdf import gt_sdf_grid
 from narutojax.planning.volumes import sdf_at, volumes_from_arrays
 from tests.path_checks import path_ends_and_steps
 
@@ -186,7 +186,7 @@ def test_procedural_room_paths_are_free_on_the_gt_sdf_and_the_mesh():
     check (the planning margin covers the trilinear overestimate of a 0.1 m SDF lattice near
     convex edges and thin legs)."""
     from narutojax import scenes
-    from narutojax.planning.gt_sdf import gt_volumes
+    from narutojax.ground_truth.distance import gt_volumes
     from narutojax.scenes.layout_space import sample_free_points
     from narutojax.sim import Sensor
 

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from narutojax.config import PlanningConfig
+from narutojax.ground_truth.distance import gt_sdf_grid
 from narutojax.planning.box_scenes import box_room
 from narutojax.planning.goal_search import goal_is_free, goal_search, goal_space, pair_counts, select_targets
-from narutojax.planning.gt_sdf import gt_sdf_grid
 from narutojax.planning.views import turn_factors, view_turn
 from narutojax.planning.volumes import volumes_from_arrays
 

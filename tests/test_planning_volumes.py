@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from narutojax.planning import gt_sdf
+from narutojax.ground_truth import distance as gt_sdf
 from narutojax.planning.box_scenes import box, box_room, merge
 from narutojax.planning.volumes import (
     grid_shape,

@@ -11,7 +11,7 @@ from scipy.spatial.transform import Rotation
 from narutojax import actuation, geometry
 from narutojax import config as C
 from narutojax.eval.trajectory_error import align_se3, ate_rmse, relative_pose_error, trajectory_metrics
-from narutojax.mapping import tracking
+from narutojax.tracking import tracker as tracking
 
 
 def _pose(rotvec, t):

@@ -12,7 +12,7 @@ from test_tracking import _pose
 
 from narutojax import config as C
 from narutojax import geometry
-from narutojax.mapping import tracking
+from narutojax.tracking import tracker as tracking
 
 pytestmark = pytest.mark.xdist_group("oracle")  # one worker builds the converged map (about 40 s of map iterations), not both
 

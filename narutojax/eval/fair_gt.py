@@ -37,7 +37,7 @@ class FreeLattice:
 
 def free_lattice(scene, start, spacing: float = 0.1, radius: float = 0.05) -> FreeLattice:
     """The free lattice of a Scene (``vertices``, ``faces``, ``bound``) and the part reachable from ``start`` (3,)."""
-    from narutojax.planning.gt_sdf import MeshDistance
+    from narutojax.ground_truth.distance import MeshDistance
 
     if not 0 < spacing <= 2 * radius + 1e-9:
         raise ValueError(f"fair GT: lattice spacing {spacing} m must be in (0, 2 x agent radius = {2 * radius} m], or edges could cross surfaces")

@@ -145,7 +145,7 @@ def point_to_mesh_metrics(recon, gt, recon_points: np.ndarray, gt_points: np.nda
     of it. Distances are exact below 0.5 m and upper bounds >= 0.5 m beyond (``MeshDistance``).
     -> {"accuracy_cm", "completion_cm", "completion_ratio"}; an empty reconstruction gives inf and 0 %.
     """
-    from narutojax.planning.gt_sdf import MeshDistance
+    from narutojax.ground_truth.distance import MeshDistance
 
     gt_points = np.asarray(gt_points, np.float64).reshape(-1, 3)
     recon_points = np.asarray(recon_points, np.float64).reshape(-1, 3)

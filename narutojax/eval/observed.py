@@ -157,7 +157,7 @@ def observed_mesh(mesh: trimesh.Trimesh, space: ObservedSpace, observed_only_on:
     out = kept if observed_only_on else mesh
     metrics = {"unobserved_surface_share": share, "mesh_observed_only": bool(observed_only_on)}
     if scene is not None:
-        from narutojax.planning.gt_sdf import MeshDistance
+        from narutojax.ground_truth.distance import MeshDistance
 
         metrics["phantom_area_share"] = phantom_area_share(out, MeshDistance(scene.vertices, scene.faces).distance)
     return out, metrics

@@ -145,10 +145,10 @@ def bench_odometry(repeats: int = 7) -> dict:
     from narutojax import config as C
     from narutojax import scenes
     from narutojax.mapping.frame import make_camera
-    from narutojax.mapping.odometry import make_odometry
     from narutojax.passive import passive_poses
     from narutojax.sim import Sensor
     from narutojax.timing import median_ms
+    from narutojax.tracking.odometry import make_odometry
 
     base = C.assemble("procedural:room", "demo", ["tracking.enabled=true"])
     sensor = Sensor(scenes.load(base.scene.spec, base.scene), base.camera)

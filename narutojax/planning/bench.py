@@ -17,11 +17,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from narutojax.config import PlanningConfig
+from narutojax.ground_truth.distance import gt_sdf_grid, gt_volumes
 from narutojax.timing import median_ms
 
 from .box_scenes import office_like_room
 from .goal_search import goal_search, goal_space
-from .gt_sdf import gt_sdf_grid, gt_volumes
 from .reachability import reachability_mask
 from .rrt import plan
 from .volumes import volumes_from_arrays

@@ -26,14 +26,14 @@ from flax import struct
 
 from narutojax import geometry
 from narutojax.mapping.frame import CameraModel
-from narutojax.mapping.odometry_keyframes import KeyframeBank, empty_bank, overlap, store, world_system
+from narutojax.tracking.keyframe_bank import KeyframeBank, empty_bank, overlap, store, world_system
 
 
 @struct.dataclass
 class OdometryReference:
     """What the odometry aligns a frame to: depth: (h, w) the previous frame's grid depths (0 or
     negative: no return), pose: (4, 4) its estimated camera-to-world pose, keyframes: the stored
-    keyframes (``odometry_keyframes.KeyframeBank``; None: tracking.icp_keyframes = 0)."""
+    keyframes (``keyframe_bank.KeyframeBank``; None: tracking.icp_keyframes = 0)."""
 
     depth: jax.Array
     pose: jax.Array
@@ -258,7 +258,7 @@ def make_odometry(cfg, camera: CameraModel) -> Odometry:
         return rel, metrics
 
     def refine(pose0, offset0, grid_src, previous_maps, reference: OdometryReference):
-        """Frame-to-keyframe refinement (``odometry_keyframes``): the previous frame (its maps
+        """Frame-to-keyframe refinement (``keyframe_bank``): the previous frame (its maps
         ``previous_maps``) and the ``icp_keyframe_refs`` oldest stored keyframes that overlap the frame
         by at least ``icp_keyframe_min_overlap``, one joint Gauss-Newton system in the world
         parameterisation, from pose0 (the frame-to-frame estimate, ``offset0`` (6,) from the prior in
@@ -304,7 +304,7 @@ def make_odometry(cfg, camera: CameraModel) -> Odometry:
 
     def next_reference(reference: OdometryReference, depth, pose, ok) -> OdometryReference:
         """The reference the next frame aligns to: this frame's grid at its estimated pose, and the
-        keyframe bank with this frame stored if ``ok`` and novel (``odometry_keyframes.store``)."""
+        keyframe bank with this frame stored if ``ok`` and novel (``keyframe_bank.store``)."""
         bank = reference.keyframes
         if bank is not None:
             bank = store(bank, depth, pose, ok, cfg.icp_keyframe_translation, cfg.icp_keyframe_rotation_deg)

@@ -28,9 +28,8 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
+from narutojax.planning.volumes import Volumes, grid_shape, volumes_from_arrays, voxel_centres
 from narutojax.sim.surface import closest_point_on_triangles
-
-from .volumes import Volumes, grid_shape, volumes_from_arrays, voxel_centres
 
 _RAY_ROTATION_ANGLES = (0.3179, 0.2113, 0.4271)  # radians about x, y, z: a generic ray direction
 _ROW_OFFSET = (1.377e-4, 2.719e-4)  # metres in y, z: lattice-row rays miss the edges of axis-aligned meshes

@@ -59,8 +59,8 @@ from narutojax.config import CameraConfig, TrackingConfig
 from narutojax.mapping import losses
 from narutojax.mapping.field import Field
 from narutojax.mapping.frame import Frame, RayBatch, make_camera
-from narutojax.mapping.odometry import Odometry, make_odometry
 from narutojax.mapping.render import render_rays
+from narutojax.tracking.odometry import Odometry, make_odometry
 
 STENCIL = ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1))  # (du, dv) of a pixel's depth-edge stencil, centre first
 MOTION_PRIORS = ("command", "velocity", "previous")
