@@ -11,7 +11,7 @@ TRIALS ?= 1
 STEPS ?=
 OUT ?= runs
 
-.PHONY: install test test-fast test-integration test-browser lint bench clean demo replica mp3d
+.PHONY: install test test-fast test-integration test-browser lint bench clean demo replica mp3d results
 
 $(STAMP): pyproject.toml setup.py narutojax/mapping/hashgrid_cpu.cc narutojax/host_call.cc
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -68,3 +68,7 @@ mp3d: $(STAMP)
 
 clean:
 	rm -rf $(VENV) build dist *.egg-info .pytest_cache .ruff_cache narutojax/mapping/_hashgrid_cpu*.so narutojax/_host_call*.so
+
+# docs/RESULTS.md from the committed job folders under experiments/results (report-only: no run)
+results: $(STAMP)
+	$(PY) experiments/results_page.py

@@ -119,12 +119,15 @@ def mp3d(scene: str) -> Config:
 
 
 def demo() -> Config:
-    """A CPU-sized run of the full method on a built-in procedural scene."""
+    """A CPU-sized run of the full method on a built-in procedural scene, with the best planner where
+    the paper's protocol does not apply (``planning.variant=efficient``; also the default preset of a
+    mesh file). ``replica``, ``mp3d`` and ``debug`` keep the paper's planner."""
     return Config(
         name="demo",
         camera=CameraConfig(downsample=4),
         scene=SceneConfig(spec="procedural:room"),
         mapping=MappingConfig(first_frame_iters=100, mesh_voxel=0.03),
+        planning=PlanningConfig(variant="efficient"),
         loop=LoopConfig(steps=300, chunk=25, checkpoint_every=100, snapshot_every=100),
     )
 

@@ -213,7 +213,7 @@ class PlanningConfig:
     top_k: int = ranged(300, "[1, inf)")  # most uncertain reachable targets
     target_cell: float = ranged(1.0, "[0, inf)")  # efficient: the top_k targets spread out, each cube of this size (metres) on the lattice gives at most targets_per_cell of them (0: the plain top_k; the paper variant always takes the plain top_k)
     targets_per_cell: int = ranged(2, "[1, inf)")  # efficient, with target_cell > 0: the most targets one cube gives
-    efficient_top_k: int = ranged(0, "[-1, inf)")  # efficient, with target_cell > 0: how many targets it keeps: 0 = top_k; -1 = targets_per_cell for each target_cell cube's worth of the lattice's volume, never fewer than top_k (the open-ceiling apartment: 647; the room: 300); on the apartment, 1000 steps, -1 against 0 was inconclusive (docs/RESULTS.md, session 20)
+    efficient_top_k: int = ranged(0, "[-1, inf)")  # efficient, with target_cell > 0: how many targets it keeps: 0 = top_k; -1 = targets_per_cell for each target_cell cube's worth of the lattice's volume, never fewer than top_k (the open-ceiling apartment: 647; the room: 300); on the apartment, 1000 steps, -1 against 0 was inconclusive (docs/HISTORY.md, session 20)
     spread_targets: str = choice("all", "all|frontier")  # efficient, with target_cell > 0: which targets the cap per cube applies to, all or frontier (unexplored space spreads; surface targets keep the plain top_k ranking)
     min_goal_dist: float = ranged(0.5, "[0, inf)")  # a goal-target pair counts beyond this distance
     max_goal_dist: float = ranged(2.0, "(0, inf)")  # and below this distance

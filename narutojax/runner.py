@@ -398,7 +398,8 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
         title = f"{scene.name}: {steps} steps, {metrics['trajectory_length_m']:.1f} m, ATE {metrics['ate_rmse_cm']:.1f} cm"
         save_floor_plan(out / "trajectory.png", image, extent, title=title, trajectory=gt_poses[:, :3, 3], estimate=poses[:, :3, 3])
         completion = snapshots if snapshots["steps"] else None
-        save_curves(out / "curves.png", np.arange(1, steps + 1), records["uncertainty_sum"], completion, title=scene.name)
+        final = (steps, float(metrics["completion_ratio"])) if completion else None  # the summary's figure beside the snapshots'
+        save_curves(out / "curves.png", np.arange(1, steps + 1), records["uncertainty_sum"], completion, title=scene.name, final=final)
         save_slices(out / "slices.png", np.asarray(state.volumes.sdf), np.asarray(state.volumes.uncertainty), scene.bound, title=scene.name)
         metrics["completion_curve"] = snapshots
         (out / "metrics.json").write_text(json.dumps(to_json_ready(metrics), indent=2) + "\n")

@@ -126,3 +126,11 @@ def test_eval_applies_its_overrides_to_the_run_folders_config(tmp_path):
     assert cfg.loop.eval_points == 1234 and cfg.scene.data_root == "/scans" and cfg.scene.spec == "procedural:room"
     with pytest.raises(ValueError, match="loop.no_such_field"):
         run_folder_config(_args(["eval", str(tmp_path), "--set", "loop.no_such_field=1"]), tmp_path)
+
+
+def test_the_demo_preset_and_a_mesh_file_fly_the_efficient_planner_and_the_protocols_the_papers():
+    assert C.assemble(None).planning.variant == "efficient"  # make demo
+    assert C.assemble("/data/scan.ply").planning.variant == "efficient"  # a user's scan: the demo preset
+    for spec, preset in (("replica:office0", None), ("mp3d:gZ6f7yhEvPG", None), (None, "debug"), ("/data/scan.ply", "debug")):
+        assert C.assemble(spec, preset).planning.variant == "paper", (spec, preset)
+    assert C.assemble(None, overrides=["planning.variant=paper"]).planning.variant == "paper"

@@ -10,7 +10,7 @@ weight (``icp_huber``), and ``icp_iters`` Gauss-Newton steps in the pose's tange
 (``geometry.tangent_update``). The step is degeneracy-aware (``tracking.well_constrained_solve``,
 ``icp_degenerate``): a view of a wall and the floor fixes neither the slide along both, and there the
 step keeps the motion prior instead of fitting noise. Depth alone never walks off an exact prior, as
-the young neural map does (docs/RESULTS.md, session 11), so the map tracker can refine from here or
+the young neural map does (docs/HISTORY.md, session 11), so the map tracker can refine from here or
 be left out (``tracking.iters = 0``).
 """
 

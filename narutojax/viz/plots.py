@@ -16,10 +16,13 @@ def new_figure(figsize):
     return Figure(figsize=figsize)
 
 
-def save_curves(path, steps: np.ndarray, uncertainty_sum: np.ndarray, completion: dict | None = None, title: str = "") -> None:
+def save_curves(path, steps: np.ndarray, uncertainty_sum: np.ndarray, completion: dict | None = None, title: str = "", final: tuple | None = None) -> None:
     """Uncertainty sum (log scale) over steps, and completion ratio over steps when given.
 
-    steps: (T,); uncertainty_sum: (T,); completion: {"steps": (K,), "ratio": (K,) in %} or None.
+    steps: (T,); uncertainty_sum: (T,); completion: {"steps": (K,), "ratio": (K,) in %} or None: the
+    snapshot meshes' ratios (5 cm marching cubes of the whole map against the uncropped GT, no
+    culling); final: (step, ratio %) of the run's own evaluation (metrics.json: the output mesh,
+    culled by the run's cameras), drawn apart and labelled so the two are not read as one curve.
     """
     ncols = 2 if completion else 1
     fig = new_figure((5.5 * ncols, 3.8))
@@ -31,7 +34,10 @@ def save_curves(path, steps: np.ndarray, uncertainty_sum: np.ndarray, completion
     ax.grid(True, alpha=0.3)
     if completion:
         ax = axes[0, 1]
-        ax.plot(completion["steps"], completion["ratio"], "o-", color="tab:green")
+        ax.plot(completion["steps"], completion["ratio"], "o-", color="tab:green", label="snapshot mesh (5 cm, whole map, not culled)")
+        if final is not None:
+            ax.plot([final[0]], [final[1]], "D", color="black", label=f"metrics.json: {final[1]:.2f} % (output mesh, culled)")
+        ax.legend(loc="lower right", fontsize=8)
         ax.set_xlabel("step")
         ax.set_ylabel("completion ratio @5 cm (%)")
         ax.set_ylim(0, 100)
