@@ -148,6 +148,68 @@ def _cached_loop(config: C.Config, planner_factory):
     return loop
 
 
+def _start_state(loop, config: C.Config, resume_from, first_pose):
+    """The state a run starts from: the latest checkpoint of ``resume_from`` (a ``_Checkpoints``; None
+    or empty: a new run), with its records and snapshots so far, else the first frame's map.
+    -> (LoopState, [records] or [], snapshots {"steps", "ratio"})."""
+    key = jax.random.PRNGKey(config.loop.seed)
+    snapshots = {"steps": [], "ratio": []}
+    if resume_from is not None and resume_from.latest() is not None:
+        state, records = resume_from.restore(resume_from.latest(), loop.state_template(key, jnp.asarray(first_pose)))
+        saved = resume_from.dir / "snapshots.json"
+        return state, [records], json.loads(saved.read_text()) if saved.is_file() else snapshots
+    state, first_metrics = loop.init(key, jnp.asarray(first_pose), loop_knobs(config))
+    check_finite(first_metrics, 0)
+    return state, [], snapshots
+
+
+def _save_checkpoint(ckpt, done: int, state, parts: list, snapshots: dict) -> None:
+    """A checkpoint of the state and records after step ``done``, with the snapshots so far."""
+    ckpt.save(done, state, _concat_records(parts))
+    (ckpt.dir / "snapshots.json").write_text(json.dumps(snapshots))
+
+
+def _check_resume(config: C.Config, out: Path | None) -> None:
+    """--resume: the folder must hold an earlier run's config.json, equal to ``config``."""
+    if out is None or not (out / "config.json").is_file():
+        raise FileNotFoundError(f"--resume: {out} holds no config.json of an earlier run")
+    if C.load(out / "config.json") != config:
+        raise ValueError(f"--resume: the config in {out / 'config.json'} differs from the one given; resume with the saved one")
+
+
+def _bar_postfix(loop, state, host: dict) -> dict:
+    """The progress bar's counters after a chunk: keyframes, uncertainty, last action, refusals and,
+    for a planner with a ``summary`` hook, plans without a goal and look-arounds (an idle planner)."""
+    postfix = dict(kf=int(state.mapper.keyframes.count), unc=f"{float(host['uncertainty_sum'][-1]):.3g}", act=action_name(host["action"][-1]), refused=int(state.gt_refusals))
+    summary = getattr(loop.planner, "summary", None)
+    if summary is not None:
+        counts = summary(state.planner)
+        postfix.update(nogoal=counts.get("no_goal_plans", 0), look=counts.get("look_arounds", 0))
+    return postfix
+
+
+def _take_snapshot(loop, state, config: C.Config, scene, out: Path, done: int, snapshots: dict) -> None:
+    """A completion snapshot at step ``done``: its mesh under ``out/snapshots``, its ratio and time in ``snapshots``."""
+    mesh, ratio, seconds = _snapshot(loop, state, config.mapping, scene, 0.05, config.loop.eval_points, config.loop.seed)
+    snapshots.setdefault("seconds", []).append(seconds)
+    save_snapshot_mesh(mesh, out, done)
+    snapshots["steps"].append(done)
+    snapshots["ratio"].append(ratio)
+
+
+def _done_message(config: C.Config, progress_rule, done: int) -> str:
+    """What the progress bar says when the done rule first holds (``narutojax.stop_rule``)."""
+    then = "stopping" if config.loop.stop_when_done else "going on: the budget is --steps (loop.stop_when_done=true stops here)"
+    return (f"narutojax: done at step {done} of {config.loop.steps}: the observed surface grew {100 * progress_rule.growth():.2f} % in the last "
+            f"{config.loop.done_window} steps (below loop.done_growth {100 * config.loop.done_growth:g} %); {then}")
+
+
+def _save_goals(out: Path | None, goals: list) -> None:
+    """goals.npz: the planner's goal sample after each chunk (step, then one stacked array per key), for the viewer."""
+    if out is not None and goals and goals[0][1] is not None:  # a planner without the sample writes none
+        np.savez(out / "goals.npz", step=np.array([g[0] for g in goals]), **{k: np.stack([g[1][k] for g in goals]) for k in goals[0][1]})
+
+
 def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = True, stop_after: int | None = None, planner_factory=None, viewer=None) -> RunResult:
     """Run NARUTO active reconstruction with ``config``.
 
@@ -164,11 +226,7 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
     config = C.apply_ablation(config)
     out = Path(out_dir) if out_dir is not None else None
     if resume:
-        if out is None or not (out / "config.json").is_file():
-            raise FileNotFoundError(f"--resume: {out} holds no config.json of an earlier run")
-        saved = C.load(out / "config.json")
-        if saved != config:
-            raise ValueError(f"--resume: the config in {out / 'config.json'} differs from the one given; resume with the saved one")
+        _check_resume(config, out)
     steps = config.loop.steps
     if steps < 1:
         raise ValueError(f"loop.steps must be >= 1, got {steps}")
@@ -182,26 +240,15 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
     ckpt = _Checkpoints(out) if out is not None else None
 
     first_pose = start_pose(sensor, config.loop.seed, config.loop, config.planning.agent_radius)
-    key = jax.random.PRNGKey(config.loop.seed)
     compile_start = time.perf_counter()
-    parts: list[dict] = []
-    snapshots = {"steps": [], "ratio": []}
-    if resume and ckpt is not None and ckpt.latest() is not None:
-        template = loop.state_template(key, jnp.asarray(first_pose))
-        state, records = ckpt.restore(ckpt.latest(), template)
-        parts = [records]
-        snapshots = json.loads((ckpt.dir / "snapshots.json").read_text()) if (ckpt.dir / "snapshots.json").is_file() else snapshots
-    else:
-        state, first_metrics = loop.init(key, jnp.asarray(first_pose), loop_knobs(config))
-        check_finite(first_metrics, 0)
+    state, parts, snapshots = _start_state(loop, config, ckpt if resume else None, first_pose)
     init_seconds = time.perf_counter() - compile_start
     goals = []  # (step, viz.run_data.planner_sample) after each chunk run here: goals.npz
     viewer_seconds = _timed(viewer, "begin", out, first_pose, config)
-    if parts:  # resumed: the steps done so far
-        viewer_seconds += _timed(viewer, "update", int(state.step) - 1, parts[0], state)
     done = int(state.step) - 1
     progress_rule = SurfaceProgress(SensorFrames(sensor), config, loop.mapper.bound, first_pose, MISS_DEPTH if config.mapping.miss_free_space else 0.0)
-    if parts:
+    if parts:  # resumed: the steps done so far
+        viewer_seconds += _timed(viewer, "update", done, parts[0], state)
         progress_rule.add(parts[0], 1)
     bar = tqdm(total=steps, initial=done, disable=not progress, unit="step", dynamic_ncols=True)
     loop_seconds = compile_seconds = 0.0
@@ -223,30 +270,19 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
             if not np.all(host["finite"]):
                 bad = int(np.nonzero(~host["finite"])[0][0]) + done - chunk + 1
                 raise FloatingPointError(f"map update at step {bad} produced a non-finite loss or parameter")
-            postfix = dict(kf=int(state.mapper.keyframes.count), unc=f"{float(host['uncertainty_sum'][-1]):.3g}", act=action_name(host["action"][-1]), refused=int(state.gt_refusals))
-            summary = getattr(loop.planner, "summary", None)
-            if summary is not None:  # a planner that idles says so: plans without a goal, look-arounds
-                counts = summary(state.planner)
-                postfix.update(nogoal=counts.get("no_goal_plans", 0), look=counts.get("look_arounds", 0))
-            bar.set_postfix(**postfix)
+            bar.set_postfix(**_bar_postfix(loop, state, host))
             bar.update(chunk)
             every = config.loop.snapshot_every
             if out is not None and every and done % every < chunk:
-                mesh, ratio, seconds = _snapshot(loop, state, config.mapping, scene, 0.05, config.loop.eval_points, config.loop.seed)
-                snapshots.setdefault("seconds", []).append(seconds)
-                save_snapshot_mesh(mesh, out, done)
-                snapshots["steps"].append(done)
-                snapshots["ratio"].append(ratio)
+                _take_snapshot(loop, state, config, scene, out, done, snapshots)
             goals.append((done, planner_sample(state.planner)))
             viewer_seconds += _timed(viewer, "update", done, host, state)
             if ckpt is not None and config.loop.checkpoint_every and done % config.loop.checkpoint_every < chunk and done < steps:
-                ckpt.save(done, state, _concat_records(parts))
-                (ckpt.dir / "snapshots.json").write_text(json.dumps(snapshots))
+                _save_checkpoint(ckpt, done, state, parts, snapshots)
             stalled_before = progress_rule.stalled_at
             surface_done = progress_rule.add(host, done - chunk + 1)
             if surface_done and stalled_before is None and done < steps:
-                then = "stopping" if config.loop.stop_when_done else "going on: the budget is --steps (loop.stop_when_done=true stops here)"
-                bar.write(f"narutojax: done at step {done} of {steps}: the observed surface grew {100 * progress_rule.growth():.2f} % in the last {config.loop.done_window} steps (below loop.done_growth {100 * config.loop.done_growth:g} %); {then}")
+                bar.write(_done_message(config, progress_rule, done))
             if config.loop.stop_when_done and done < steps:
                 stopped = _stop_reason(loop, state, config, done, surface_done, progress_rule)
                 if stopped is not None:
@@ -259,15 +295,13 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
     finally:
         bar.close()
         if ckpt is not None and parts and (interrupted or done >= steps or stopped is not None):
-            ckpt.save(done, state, _concat_records(parts))
-            (ckpt.dir / "snapshots.json").write_text(json.dumps(snapshots))
+            _save_checkpoint(ckpt, done, state, parts, snapshots)
     records = _concat_records(parts)
     poses, gt_poses = run_poses(first_pose, records)
     if interrupted:
         return RunResult(out, {"steps_done": done, "interrupted": True}, {}, poses, records, gt_poses)
     metrics, timing = finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped, compile_seconds, gt_poses, progress_rule)
-    if out is not None and goals and goals[0][1] is not None:  # the viewer shows them (older folders lack them)
-        np.savez(out / "goals.npz", step=np.array([g[0] for g in goals]), **{k: np.stack([g[1][k] for g in goals]) for k in goals[0][1]})
+    _save_goals(out, goals)
     if viewer is not None:
         viewer_seconds += _timed(viewer, "end", out)
         timing.update(viewer_s=viewer_seconds, viewer_share=viewer_seconds / (time.perf_counter() - wall_start))

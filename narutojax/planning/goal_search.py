@@ -245,38 +245,13 @@ def view_cover(goal, targets, counted, value, cfg: PlanningConfig, n_views: int)
     return cover_views(goal, targets, counted, value, cfg, n_views)[0]
 
 
-@functools.partial(jax.jit, static_argnames=("cfg", "travel_scale", "region_size", "lookat_views", "min_travel", "target_cell", "turn_goals"))
-def goal_search(
-    vol: Volumes, goals, reachable, goal_allowed, cfg: PlanningConfig, agent=None, values=None,
-    travel_scale: float = 0.0, region_size: float = 0.0, lookat_views: int = 0, min_travel: float = 0.0, travel=None,
-    goal_weight=None, target_cell: float = 0.0, spread_mask=None, heading=None, turn_goals: int = 0,
-) -> GoalSearchResult:
-    """One goal search (fixed shapes, jitted).
-
-    vol: Volumes; goals: (G, 3) from ``goal_space``; reachable: (X, Y, Z) bool; goal_allowed:
-    (G,) bool (False: e.g. marked unreachable); agent: (3,) agent position for the target
-    tie-break (see ``select_targets``) or None; values: (X, Y, Z) target values instead of the
-    surface band's sigma^2 (the efficient planner), or None; travel_scale: metres (0: none), the
-    score is divided by 1 + travel / travel_scale (information per step of travel; needs agent); travel:
-    (G,) metres from the agent to each goal (inf: unreachable, the goal scores 0), or None: |g - agent|;
-    goal_weight: (G,) factors the scores are multiplied by (the efficient planner's revisit discount), or None;
-    region_size: metres (0: the paper's plain sum), the score sums sqrt(sum of the counted values) per
-    region (the targets' region_size cells), so one large cluster does not outweigh several rooms;
-    lookat_views: 0 (the paper): the look-at points are the goal's n_lookat most uncertain counted
-    targets; > 0: they are chosen among the targets that this many views from the goal see (``view_cover``).
-    target_cell: metres, the targets' spread, spread_mask: (X, Y, Z) bool the voxels it caps or None
-    (all) (``select_targets``; target_cell 0: the paper's plain top-k).
-    heading: (3, 3) the agent's rotation, turn_goals: with both (and lookat_views > 0, travel_scale
-    > 0), the best turn_goals goals are re-weighted by ``views.turn_factors`` (the steps of turning
-    to their look-at views, the share of their value those views cover) and the goal is the best
-    of them after that.
-    -> GoalSearchResult.
-    """
-    _check_config(cfg)
-    targets, target_unc, target_valid = select_targets(vol, reachable, cfg, agent, values, target_cell, spread_mask)
-    free = jax.vmap(lambda g: goal_is_free(vol, g, cfg))(goals)
-    goal_ok = free & goal_allowed
-
+def visible_value_scores(vol: Volumes, goals, goal_ok, targets, target_unc, target_valid, cfg: PlanningConfig, region_size: float = 0.0):
+    """Each goal's summed value of the targets it sees (paper Eq. 10 before travel and weights), in
+    batches of ``cfg.goal_batch`` goals. goals: (G, 3), goal_ok: (G,) bool (False: scores 0);
+    targets: (K, 3), target_unc: (K,) their values, target_valid: (K,) bool; region_size as in
+    ``goal_search`` (0: the plain sum). Visibility (``segment_visible``) is cast only for the pairs
+    that pass the cheap tests (range, validity) while they fit ``cfg.pair_capacity`` of a batch's
+    pairs; a batch with more casts them all. -> (G,) float32."""
     n_goals = goals.shape[0]
     batch = min(cfg.goal_batch, n_goals)
     n_batches = -(-n_goals // batch)
@@ -316,7 +291,43 @@ def goal_search(
 
         return jax.lax.cond(jnp.sum(cheap) <= capacity, compact, dense, None)
 
-    scores = jax.lax.map(batch_scores, (goals_p, ok_p)).reshape(-1)[:n_goals]
+    return jax.lax.map(batch_scores, (goals_p, ok_p)).reshape(-1)[:n_goals]
+
+
+@functools.partial(jax.jit, static_argnames=("cfg", "travel_scale", "region_size", "lookat_views", "min_travel", "target_cell", "turn_goals"))
+def goal_search(
+    vol: Volumes, goals, reachable, goal_allowed, cfg: PlanningConfig, agent=None, values=None,
+    travel_scale: float = 0.0, region_size: float = 0.0, lookat_views: int = 0, min_travel: float = 0.0, travel=None,
+    goal_weight=None, target_cell: float = 0.0, spread_mask=None, heading=None, turn_goals: int = 0,
+) -> GoalSearchResult:
+    """One goal search (fixed shapes, jitted).
+
+    vol: Volumes; goals: (G, 3) from ``goal_space``; reachable: (X, Y, Z) bool; goal_allowed:
+    (G,) bool (False: e.g. marked unreachable); agent: (3,) agent position for the target
+    tie-break (see ``select_targets``) or None; values: (X, Y, Z) target values instead of the
+    surface band's sigma^2 (the efficient planner), or None; travel_scale: metres (0: none), the
+    score is divided by 1 + travel / travel_scale (information per step of travel; needs agent); travel:
+    (G,) metres from the agent to each goal (inf: unreachable, the goal scores 0), or None: |g - agent|;
+    goal_weight: (G,) factors the scores are multiplied by (the efficient planner's revisit discount), or None;
+    region_size: metres (0: the paper's plain sum), the score sums sqrt(sum of the counted values) per
+    region (the targets' region_size cells), so one large cluster does not outweigh several rooms;
+    lookat_views: 0 (the paper): the look-at points are the goal's n_lookat most uncertain counted
+    targets; > 0: they are chosen among the targets that this many views from the goal see (``view_cover``).
+    target_cell: metres, the targets' spread, spread_mask: (X, Y, Z) bool the voxels it caps or None
+    (all) (``select_targets``; target_cell 0: the paper's plain top-k).
+    heading: (3, 3) the agent's rotation, turn_goals: with both (and lookat_views > 0, travel_scale
+    > 0), the best turn_goals goals are re-weighted by ``views.turn_factors`` (the steps of turning
+    to their look-at views, the share of their value those views cover) and the goal is the best
+    of them after that.
+    -> GoalSearchResult.
+    """
+    _check_config(cfg)
+    targets, target_unc, target_valid = select_targets(vol, reachable, cfg, agent, values, target_cell, spread_mask)
+    free = jax.vmap(lambda g: goal_is_free(vol, g, cfg))(goals)
+    goal_ok = free & goal_allowed
+
+    n_goals = goals.shape[0]
+    scores = visible_value_scores(vol, goals, goal_ok, targets, target_unc, target_valid, cfg, region_size)
     if travel is not None:
         scores = jnp.where(jnp.isfinite(travel), scores, 0.0)
     if travel_scale > 0 and agent is not None:

@@ -1,0 +1,51 @@
+"""The shape of the code: no function in narutojax/ longer than 100 lines (issue 38).
+
+Five factories are still longer; each is listed with its length today as a ceiling (it may only
+shrink) until it is split into parts that can be tested alone. A new function over the limit, or a
+listed one that grows, fails here."""
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+LIMIT = 100
+NOT_YET_SPLIT = {  # (file, function): its length today, the most it may have
+    ("narutojax/planning/planner.py", "make_planner"): 271,
+    ("narutojax/loop.py", "make_loop"): 197,
+    ("narutojax/mapping/mapper.py", "make_mapper"): 161,
+    ("narutojax/tracking/tracker.py", "make_tracker"): 145,
+    ("narutojax/tracking/odometry.py", "make_odometry"): 125,
+}
+
+
+def function_lengths():
+    """{(file, qualified name): lines} of every function and method in narutojax/."""
+    lengths = {}
+    for path in sorted((ROOT / "narutojax").rglob("*.py")):
+        rel = path.relative_to(ROOT).as_posix()
+
+        def visit(node, prefix=""):
+            for child in ast.iter_child_nodes(node):
+                if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    lengths[(rel, prefix + child.name)] = child.end_lineno - child.lineno + 1
+                    visit(child, prefix + child.name + ".")
+                elif isinstance(child, ast.ClassDef):
+                    visit(child, prefix + child.name + ".")
+
+        visit(ast.parse(path.read_text()))
+    return lengths
+
+
+def test_no_function_is_longer_than_the_limit():
+    lengths = function_lengths()
+    too_long = {key: n for key, n in lengths.items() if n > NOT_YET_SPLIT.get(key, LIMIT)}
+    assert not too_long, f"over {LIMIT} lines (or longer than their listed ceiling): {too_long}"
+    split = [key for key in NOT_YET_SPLIT if lengths.get(key, 0) <= LIMIT]
+    assert not split, f"now within {LIMIT} lines: drop them from NOT_YET_SPLIT: {split}"
+
+
+def test_the_measure_counts_nested_functions_and_methods():
+    lengths = function_lengths()
+    assert lengths[("narutojax/runner.py", "run")] <= LIMIT
+    assert any(name.startswith("make_planner.") for _, name in lengths)  # the closures inside a factory
+    assert any("." in name and not name.startswith("make_") for _, name in lengths)  # methods
