@@ -18,21 +18,20 @@ NOT_YET_SPLIT = {  # (file, function): its length today, the most it may have
 }
 
 
+def _visit(node, rel: str, prefix: str, lengths: dict) -> None:
+    for child in ast.iter_child_nodes(node):
+        if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            lengths[(rel, prefix + child.name)] = child.end_lineno - child.lineno + 1
+            _visit(child, rel, prefix + child.name + ".", lengths)
+        elif isinstance(child, ast.ClassDef):
+            _visit(child, rel, prefix + child.name + ".", lengths)
+
+
 def function_lengths():
     """{(file, qualified name): lines} of every function and method in narutojax/."""
     lengths = {}
     for path in sorted((ROOT / "narutojax").rglob("*.py")):
-        rel = path.relative_to(ROOT).as_posix()
-
-        def visit(node, prefix=""):
-            for child in ast.iter_child_nodes(node):
-                if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
-                    lengths[(rel, prefix + child.name)] = child.end_lineno - child.lineno + 1
-                    visit(child, prefix + child.name + ".")
-                elif isinstance(child, ast.ClassDef):
-                    visit(child, prefix + child.name + ".")
-
-        visit(ast.parse(path.read_text()))
+        _visit(ast.parse(path.read_text()), path.relative_to(ROOT).as_posix(), "", lengths)
     return lengths
 
 
