@@ -186,6 +186,43 @@ class Odometry:
         return OdometryReference(depth=jnp.zeros(self.shape, jnp.float32), pose=jnp.eye(4, dtype=jnp.float32), keyframes=bank)
 
 
+def grid_camera_intrinsics(intrinsics, stride: int) -> tuple:
+    """The pinhole (fx, fy, cx, cy) of the odometry grid: every ``stride``-th pixel both ways, from
+    pixel ``stride // 2``, of a camera with ``intrinsics``."""
+    fx, fy, cx, cy = intrinsics
+    s, off = float(stride), float(stride // 2)
+    return (fx / s, fy / s, (cx - off) / s, (cy - off) / s)
+
+
+def plausible_correction(cfg, offset) -> jax.Array:
+    """Whether a correction (6,) of the prior (rotation rad, translation m) lies within
+    ``icp_max_correction`` prior standard deviations: one far outside the prior's spread is a wrong
+    minimum (a view that fixes little, noise), not a move. -> () bool."""
+    return (jnp.linalg.norm(offset[:3]) <= cfg.icp_max_correction * np.radians(cfg.icp_prior_rotation_deg)) & (
+        jnp.linalg.norm(offset[3:]) <= cfg.icp_max_correction * cfg.icp_prior_translation
+    )
+
+
+def map_steps(cfg, system, x0, offset0, iters: int):
+    """``iters`` MAP Gauss-Newton steps of ``system(x) -> (hess, grad, cost, n)`` from the pose x0 (4, 4),
+    ``offset0`` (6,) the correction of the prior so far. The motion prior is a Gaussian on the
+    correction (``icp_prior_rotation_deg``, ``icp_prior_translation`` against ``icp_residual_std``): a
+    direction the view does not constrain (the slide along a wall) keeps the prior, the others follow
+    the depth; a step with fewer than ``icp_min_matches`` pairs is not taken. -> (x, offset)."""
+    prior_info = jnp.asarray([1.0 / np.radians(cfg.icp_prior_rotation_deg) ** 2] * 3 + [1.0 / cfg.icp_prior_translation**2] * 3, jnp.float32)
+    data_info = 1.0 / cfg.icp_residual_std**2
+
+    def body(_, carry):
+        x, offset = carry
+        hess, grad, _, n_matched = system(x)
+        delta = -jnp.linalg.solve(data_info * hess + jnp.diag(prior_info), data_info * grad + prior_info * offset)
+        ok = (n_matched >= cfg.icp_min_matches) & jnp.all(jnp.isfinite(delta))
+        delta = jnp.where(ok, delta, 0.0)
+        return geometry.tangent_update(x, delta), offset + delta
+
+    return jax.lax.fori_loop(0, iters, body, (x0, offset0))
+
+
 def make_odometry(cfg, camera: CameraModel) -> Odometry:
     """The ICP odometry of ``cfg`` (a ``TrackingConfig``: icp_stride, icp_iters, icp_max_dist, icp_huber,
     icp_residual_std, icp_prior_translation, icp_prior_rotation_deg, icp_max_correction,
@@ -198,14 +235,7 @@ def make_odometry(cfg, camera: CameraModel) -> Odometry:
     h, w = shape
     uv = np.stack([pixel_index % camera.width, pixel_index // camera.width], axis=-1)
     dirs = geometry.pixel_directions(uv, camera.intrinsics).reshape(h, w, 3)
-    fx, fy, cx, cy = camera.intrinsics
-    s, off = float(cfg.icp_stride), float(cfg.icp_stride // 2)
-    grid_intrinsics = (fx / s, fy / s, (cx - off) / s, (cy - off) / s)
-
-    # the motion prior as a Gaussian on the correction (a MAP step): a direction the view does not
-    # constrain (the slide along a wall) keeps the prior, the others follow the depth
-    prior_info = jnp.asarray([1.0 / np.radians(cfg.icp_prior_rotation_deg) ** 2] * 3 + [1.0 / cfg.icp_prior_translation**2] * 3, jnp.float32)
-    data_info = 1.0 / cfg.icp_residual_std**2
+    grid_intrinsics = grid_camera_intrinsics(camera.intrinsics, cfg.icp_stride)
 
     def source(depth):
         src_valid = jnp.isfinite(depth) & (depth > 0)
@@ -214,38 +244,18 @@ def make_odometry(cfg, camera: CameraModel) -> Odometry:
     def reference_maps(ref_depth):
         return vertex_normal_map(ref_depth, dirs, cfg.icp_normal_radius, cfg.edge_jump, cfg.icp_smooth, cfg.icp_max_bend_deg, cfg.icp_smooth_bend_deg)
 
-    def plausible(offset):
-        # a correction far outside the prior's spread is a wrong minimum (a view that fixes little, noise), not a move
-        return (jnp.linalg.norm(offset[:3]) <= cfg.icp_max_correction * np.radians(cfg.icp_prior_rotation_deg)) & (
-            jnp.linalg.norm(offset[3:]) <= cfg.icp_max_correction * cfg.icp_prior_translation
-        )
-
     def pair_system(src, ref_maps):
         """(rel (4, 4)) -> point_to_plane_system of the source points src = (points (P, 3), valid (P,))
         against the reference maps (points, normals, ok)."""
         return lambda rel: point_to_plane_system(rel, *src, *ref_maps, grid_intrinsics, cfg.icp_max_dist, cfg.icp_huber, cfg.icp_interpolate)
 
-    def map_steps(system, x0, offset0, iters: int):
-        """``iters`` MAP Gauss-Newton steps of ``system(x) -> (hess, grad, cost, n)`` from x0, ``offset0``
-        (6,) the correction of the prior so far. -> (x, offset)."""
-
-        def body(_, carry):
-            x, offset = carry
-            hess, grad, _, n_matched = system(x)
-            delta = -jnp.linalg.solve(data_info * hess + jnp.diag(prior_info), data_info * grad + prior_info * offset)
-            ok = (n_matched >= cfg.icp_min_matches) & jnp.all(jnp.isfinite(delta))
-            delta = jnp.where(ok, delta, 0.0)
-            return geometry.tangent_update(x, delta), offset + delta
-
-        return jax.lax.fori_loop(0, iters, body, (x0, offset0))
-
     def align_with_offset(rel0, src, ref_maps):
         """-> (rel, metrics, the accepted correction of rel0 (6,) in rel0's tangent space; 0 if refused)."""
         system = pair_system(src, ref_maps)
-        rel, offset = map_steps(system, jnp.asarray(rel0, jnp.float32), jnp.zeros((6,), jnp.float32), cfg.icp_iters)
+        rel, offset = map_steps(cfg, system, jnp.asarray(rel0, jnp.float32), jnp.zeros((6,), jnp.float32), cfg.icp_iters)
         rel = geometry.orthonormal_pose(rel)
         _, _, cost, n_matched = system(rel)
-        ok = (n_matched >= cfg.icp_min_matches) & plausible(offset)
+        ok = (n_matched >= cfg.icp_min_matches) & plausible_correction(cfg, offset)
         metrics = {"matched": n_matched.astype(jnp.float32) / (h * w), "rms": jnp.sqrt(cost / jnp.maximum(n_matched, 1)), "odometry_ok": ok}
         return jnp.where(ok, rel, rel0), metrics, jnp.where(ok, offset, 0.0)
 
@@ -284,10 +294,10 @@ def make_odometry(cfg, camera: CameraModel) -> Odometry:
             hess, grad, cost, n = jax.vmap(one)(*ref_maps, ref_poses)
             return jnp.einsum("k,kij->ij", weights, hess), weights @ grad, weights @ cost, jnp.sum(weights * n)
 
-        pose, offset = map_steps(joint, pose0, offset0, cfg.icp_keyframe_iters)
+        pose, offset = map_steps(cfg, joint, pose0, offset0, cfg.icp_keyframe_iters)
         pose = geometry.orthonormal_pose(pose)
         n_matched = joint(pose)[3]
-        ok = (n_matched >= cfg.icp_min_matches) & plausible(offset)
+        ok = (n_matched >= cfg.icp_min_matches) & plausible_correction(cfg, offset)
         return jnp.where(ok, pose, pose0), ok, jnp.sum(top > 0).astype(jnp.int32)
 
     def track(prior, depth, reference: OdometryReference):
