@@ -13,7 +13,7 @@ NOT_YET_SPLIT = {  # (file, function): its length today, the most it may have
     ("narutojax/planning/planner.py", "make_planner"): 271,
     ("narutojax/loop.py", "make_loop"): 197,
     ("narutojax/mapping/mapper.py", "make_mapper"): 161,
-    ("narutojax/tracking/tracker.py", "make_tracker"): 145,
+    ("narutojax/tracking/tracker.py", "make_tracker"): 126,
 }
 
 

@@ -141,6 +141,39 @@ class Tracker:
         return self.cfg.backend == "map"
 
 
+def gauss_newton_step(cfg: TrackingConfig, residual_fn, xi, *args):
+    """One damped Gauss-Newton (Levenberg-Marquardt) step on ``residual_fn(xi, *args) -> (R,)`` at xi
+    (6,), its Jacobian by 6 forward-mode derivatives; with ``gn_degenerate`` the directions the
+    residuals barely constrain are left out (``well_constrained_solve``). -> (loss r.r at xi, the
+    step (6,) clipped to ``gn_max_step``)."""
+    r, jvp = jax.linearize(lambda x: residual_fn(x, *args), xi)
+    jac = jax.vmap(jvp, out_axes=1)(jnp.eye(6, dtype=xi.dtype))  # (R, 6)
+    hess = jac.T @ jac
+    grad = jac.T @ r
+    if cfg.gn_degenerate > 0:
+        delta = -well_constrained_solve(hess, grad, cfg.gn_damping, cfg.gn_degenerate)
+    else:
+        damped = hess + cfg.gn_damping * jnp.diag(jnp.diag(hess)) + 1e-12 * jnp.eye(6)
+        delta = -jnp.linalg.solve(damped, grad)
+    longest = jnp.maximum(jnp.linalg.norm(delta[:3]), jnp.linalg.norm(delta[3:]))
+    return r @ r, delta * jnp.minimum(1.0, cfg.gn_max_step / jnp.maximum(longest, 1e-12))
+
+
+def usable_pixels(cfg: TrackingConfig, field: Field, params, depth, dirs_cam, prior_pose, depth_at_prior) -> jax.Array:
+    """The frame's pixels the tracker uses: a valid depth, and with ``max_depth_residual`` a rendered
+    depth at the prior pose (``depth_at_prior() -> (P,)``, called only then) within it (the map does
+    not explain new or unmapped space), and with ``max_sigma2`` a measured surface point whose map
+    sigma^2 is at most it (paper section 3.2: the map has learnt it). depth: (P,), dirs_cam: (P, 3),
+    prior_pose: (4, 4). -> (P,) bool."""
+    usable = losses.valid_depth(depth)
+    if cfg.max_depth_residual > 0:
+        usable = usable & (jnp.abs(depth_at_prior() - depth) <= cfg.max_depth_residual)
+    if cfg.max_sigma2 > 0:
+        surface = prior_pose[:3, :3] @ (dirs_cam * depth[:, None]).T + prior_pose[:3, 3:4]  # (3, P)
+        usable = usable & (field.uncertainty_batch(params, surface.T) <= cfg.max_sigma2)
+    return usable
+
+
 def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, far: float) -> Tracker:
     """Build the tracker of ``cfg`` for frames of ``camera_cfg`` on the mapper's ``field`` (far: metres)."""
     border = check_tracking(cfg, camera_cfg)
@@ -199,20 +232,6 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
     # every objective: (xi, params, key, init_pose, pivot, dirs_cam (N, 3), rgb (N, 3), depth (N,)) -> loss () / residuals (R,)
     loss_fn, residual_fn = (surface_loss_fn, surface_residual_fn) if cfg.objective == "surface" else (render_loss_fn, render_residual_fn)
 
-    def gauss_newton(xi, *args):
-        """-> (loss at xi, the damped Gauss-Newton step (6,), clipped to ``gn_max_step``)."""
-        r, jvp = jax.linearize(lambda x: residual_fn(x, *args), xi)
-        jac = jax.vmap(jvp, out_axes=1)(jnp.eye(6, dtype=xi.dtype))  # (R, 6)
-        hess = jac.T @ jac
-        grad = jac.T @ r
-        if cfg.gn_degenerate > 0:
-            delta = -well_constrained_solve(hess, grad, cfg.gn_damping, cfg.gn_degenerate)
-        else:
-            damped = hess + cfg.gn_damping * jnp.diag(jnp.diag(hess)) + 1e-12 * jnp.eye(6)
-            delta = -jnp.linalg.solve(damped, grad)
-        longest = jnp.maximum(jnp.linalg.norm(delta[:3]), jnp.linalg.norm(delta[3:]))
-        return r @ r, delta * jnp.minimum(1.0, cfg.gn_max_step / jnp.maximum(longest, 1e-12))
-
     odometry = make_odometry(cfg, camera) if cfg.frontend == "icp" else None
 
     def track_fn(params, frame: Frame, init_pose, key, odometry_input=None):
@@ -225,15 +244,10 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
             if odometry_input is None:
                 raise ValueError("track: tracking.frontend='icp' needs odometry_input=(grid depth, OdometryReference)")
             init_pose, odo_metrics = odometry.track(init_pose, *odometry_input)
-        usable = losses.valid_depth(frame.depth)
         uv = jnp.stack([frame.pixel_index % width, frame.pixel_index // width], axis=-1).astype(jnp.float32)
         dirs_all = geometry.pixel_directions(uv, camera.intrinsics)  # (pool, 3)
-        if cfg.max_depth_residual > 0:  # pixels the map does not explain at the prior (new or unmapped space) are left out
-            at_prior = render_at(init_pose, params, jax.random.fold_in(key, 1 << 20), dirs_all, frame.rgb, frame.depth)
-            usable = usable & (jnp.abs(at_prior.depth - frame.depth) <= cfg.max_depth_residual)
-        if cfg.max_sigma2 > 0:  # pixels whose measured surface point the map has not learnt (paper Sec. 3.2's sigma^2) are left out
-            surface = init_pose[:3, :3] @ (dirs_all * frame.depth[:, None]).T + init_pose[:3, 3:4]  # (3, pool)
-            usable = usable & (field.uncertainty_batch(params, surface.T) <= cfg.max_sigma2)
+        at_prior = lambda: render_at(init_pose, params, jax.random.fold_in(key, 1 << 20), dirs_all, frame.rgb, frame.depth).depth
+        usable = usable_pixels(cfg, field, params, frame.depth, dirs_all, init_pose, at_prior)
         depth_all = jnp.where(usable, frame.depth, 0.0)
         n_usable = jnp.sum(usable)
         p = jnp.where(n_usable > 0, usable / jnp.maximum(n_usable, 1), 1.0 / pool)
@@ -251,7 +265,7 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
             idx = jnp.arange(pool) if every_pixel else jax.random.choice(k_sel, pool, (n,), replace=False, p=p)
             args = (params, k_render, init_pose, pivot, dirs_all[idx], frame.rgb[idx], depth_all[idx])
             if cfg.optimizer == "gauss_newton":
-                loss, step = gauss_newton(xi, *args)
+                loss, step = gauss_newton_step(cfg, residual_fn, xi, *args)
                 finite = jnp.isfinite(loss) & jnp.all(jnp.isfinite(step))
                 new_xi, new_rot, new_trans = xi + jnp.where(finite, step, 0.0), rot_opt, trans_opt
             else:
