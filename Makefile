@@ -11,7 +11,7 @@ TRIALS ?= 1
 STEPS ?=
 OUT ?= runs
 
-.PHONY: install test test-fast test-integration test-browser lint bench clean demo replica mp3d results
+.PHONY: install test test-fast test-integration test-browser lint bench clean demo replica mp3d results notebooks
 
 $(STAMP): pyproject.toml setup.py narutojax/mapping/hashgrid_cpu.cc narutojax/host_call.cc
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -72,3 +72,7 @@ clean:
 # docs/RESULTS.md from the committed job folders under experiments/results (report-only: no run)
 results: $(STAMP)
 	$(PY) experiments/results_page.py
+
+# execute the notebooks in place and keep their outputs (committed, so a code host shows the plots)
+notebooks: $(STAMP)
+	$(PY) notebooks/refresh.py

@@ -17,6 +17,18 @@ def test_the_three_notebooks_exist():
     assert [p.name for p in NOTEBOOKS] == ["01_quickstart.ipynb", "02_grid_vs_net.ipynb", "03_custom_ablation.ipynb"]
 
 
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
+def test_the_committed_notebooks_open_with_their_plots(path):
+    # make notebooks (notebooks/refresh.py) stores the outputs, so a code host shows the figures
+    import base64
+
+    nb = nbformat.read(path, as_version=4)
+    images = [o["data"]["image/png"] for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []) if "image/png" in o.get("data", {})]
+    errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []) if o.get("output_type") == "error"]
+    assert len(images) >= MIN_FIGURES[path.stem] and not errors, f"{path.name}: run make notebooks"
+    assert all(len(base64.b64decode(png)) < 250_000 for png in images)  # small PNGs
+
+
 @pytest.mark.integration
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
 def test_notebook_executes(path, tmp_path, monkeypatch):

@@ -70,3 +70,25 @@ def test_a_mesh_file_stops_when_done_by_default_and_built_in_scenes_keep_their_b
     assert not assemble("/data/scan.ply", overrides=["loop.stop_when_done=false"]).loop.stop_when_done
     for spec in ("procedural:room", "replica:office0", "mp3d:abc", None):
         assert not assemble(spec, "debug" if spec is None else None).loop.stop_when_done
+
+
+@pytest.mark.integration
+def test_a_scan_stops_once_its_observed_surface_stops_growing(tmp_path):
+    import json
+
+    import trimesh
+
+    from narutojax import runner
+
+    vertices, faces, _ = box_room(size=(4.0, 3.0, 2.5), furniture=[((1.0, 1.0, 0.0), (1.6, 1.8, 0.8))])
+    trimesh.Trimesh(vertices, faces, process=False).export(tmp_path / "scan.ply")
+    # a coarse rule so that this small run meets it: 20 steps of less than 50 % growth
+    cfg = assemble(str(tmp_path / "scan.ply"), "debug", ["loop.done_window=20", "loop.done_growth=0.5", "loop.chunk=10"], steps=80)
+    assert cfg.loop.stop_when_done  # a mesh file: by default
+    result = runner.run(cfg, tmp_path / "run", progress=False)
+    stopped = result.metrics["stopped_early"]
+    assert stopped["rule"] == "surface" and stopped["growth"] < 0.5 and stopped["window"] == 20
+    assert result.metrics["steps"] == stopped["step"] == result.metrics["done_at_step"] < 80
+    curve = result.metrics["observed_surface_curve"]
+    assert curve["steps"][-1] == stopped["step"] and curve["cells"][-1] > 0
+    assert json.loads((tmp_path / "run" / "metrics.json").read_text())["stopped_early"]["rule"] == "surface"
