@@ -13,7 +13,8 @@ channel's lock and writes its results in place.
 
 The call is side-effecting (never removed or merged), unordered like ``io_callback(ordered=False)``,
 and under ``vmap`` runs once per batch element. Without the native library (no compiler at install)
-or without a handle, ``host_call`` falls back to ``io_callback``: the same values, only not cached.
+or without a handle, or when the programs compile for another platform than the CPU (a GPU:
+``narutojax.platform``), ``host_call`` falls back to ``io_callback``: the same values, only not cached.
 A Python exception in the host function becomes an XLA runtime error that carries its text.
 """
 
@@ -31,6 +32,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.experimental import io_callback
+
+from narutojax import platform
 
 EXTENSION = "narutojax._host_call"
 TARGET = "narutojax_host_call"
@@ -101,7 +104,7 @@ def host_call(channel: HostChannel | None, handle, name: str, fn: Callable, out_
     name: the call site (with ``out_specs`` and the args' shapes it names the registered function);
     out_specs: the results' shapes and dtypes; args: arrays -> tuple of arrays like out_specs."""
     out_specs = tuple(out_specs)
-    if channel is None or handle is None or not load():
+    if channel is None or handle is None or not platform.native_ok() or not load():  # the FFI target is the CPU's only
         return tuple(io_callback(lambda *a: tuple(fn(*a)), out_specs, *args, ordered=False))
     args = tuple(jnp.asarray(a) for a in args)
     in_specs = tuple(jax.ShapeDtypeStruct(a.shape, a.dtype) for a in args)

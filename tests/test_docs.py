@@ -29,6 +29,7 @@ DOCUMENTED_MODULES = [
     "narutojax.loop",
     "narutojax.observation",
     "narutojax.passive",
+    "narutojax.platform",
     "narutojax.provenance",
     "narutojax.runner",
     "narutojax.run_timing",

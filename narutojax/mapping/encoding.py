@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from narutojax import bounds
+from narutojax import bounds, platform
 from narutojax.config import MappingConfig
 from narutojax.mapping import native_encoding
 
@@ -266,11 +266,11 @@ def encoding_kernel(backend: str) -> str:
     up to float rounding, and over a run that is enough to change the trajectory. -> str."""
     if backend in ("xla", "xla_autodiff"):
         return "xla"
-    on_cpu = jax.default_backend() == "cpu"
+    on_cpu = platform.native_ok()
     if backend == "native":
         native_encoding.require()
         if not on_cpu:
-            raise RuntimeError(f"MappingConfig.encoding_backend='native' runs on the CPU only, JAX's default backend is {jax.default_backend()!r}; use 'auto' or 'xla'")
+            raise RuntimeError(f"MappingConfig.encoding_backend='native' runs on the CPU only, the programs compile for {platform.compile_platform()!r}; use 'auto' or 'xla'")
         return "native"
     return "native" if on_cpu and native_encoding.available() else "xla"
 
