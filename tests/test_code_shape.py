@@ -1,6 +1,6 @@
 """The shape of the code: no function in narutojax/ longer than 100 lines (issue 38).
 
-Four factories are still longer; each is listed with its length today as a ceiling (it may only
+Three factories are still longer; each is listed with its length today as a ceiling (it may only
 shrink) until it is split into parts that can be tested alone. A new function over the limit, or a
 listed one that grows, fails here."""
 
@@ -12,7 +12,6 @@ LIMIT = 100
 NOT_YET_SPLIT = {  # (file, function): its length today, the most it may have
     ("narutojax/planning/planner.py", "make_planner"): 271,
     ("narutojax/loop.py", "make_loop"): 197,
-    ("narutojax/mapping/mapper.py", "make_mapper"): 161,
     ("narutojax/tracking/tracker.py", "make_tracker"): 126,
 }
 

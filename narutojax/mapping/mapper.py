@@ -117,6 +117,82 @@ def optimisers(cfg: MappingConfig, uses_grid: bool) -> tuple[Any, Any, Any]:
     return grid_tx, decoder_tx, uncertainty_tx
 
 
+def map_loss(params: FieldParams, key, rays, lattice, cfg: MappingConfig, field, far: float):
+    """The mapping objective of one batch of rays (paper Eq. 8 and Co-SLAM's terms, smoothness on
+    ``lattice``). -> (total (), terms {name: ()} with "sigma2_hat", the mean rendered sigma^2 of the
+    rays with a valid depth)."""
+    rendered = render_rays(field, params, key, rays, far, geometry_in_sigma2=cfg.kendall_geometry)
+    terms = losses.mapping_losses(cfg, rendered, rays)
+    terms["smooth"] = losses.smoothness_loss(field.hash_spec, params.table, lattice)
+    total = losses.total_loss(cfg, terms)
+    valid = losses.valid_depth(rays.depth)
+    terms["sigma2_hat"] = jnp.sum(jnp.where(valid, rendered.sigma2, 0.0)) / jnp.maximum(jnp.sum(valid), 1)
+    return total, terms
+
+
+def ray_batch(key, cfg: MappingConfig, field, params: FieldParams, db: KeyframeDB, frame: Frame):
+    """One iteration's rays from the keyframes and the current frame: the most uncertain of a pool
+    (``active_rays``, paper section 3.2) or uniform (``sampling``)."""
+    if cfg.active_rays:
+        return sampling.active_batch(key, cfg, db, frame, functools.partial(field.uncertainty_batch, params))
+    return sampling.random_batch(key, cfg, db, frame)
+
+
+def corrected_poses(db: KeyframeDB, frame: Frame, xi, capacity: int):
+    """The database and frame with poses moved by xi (K + 1, 6), K = ``capacity``: rows 0..K-1 the
+    keyframes (row 0, the first keyframe, never moves), row K the current frame, shared with the
+    latest keyframe when that is the same pose. -> (db, frame)."""
+    last = jnp.maximum(db.count - 1, 0)
+    same = jnp.all(db.poses[last] == frame.c2w)  # the current frame is the latest keyframe
+    frame_xi = jnp.where(same & (last == 0), 0.0, xi[capacity])  # ... and that is the first: fixed
+    rows = jnp.where(((jnp.arange(capacity) == last) & same)[:, None], frame_xi[None], xi[:capacity])
+    rows = rows.at[0].set(0.0)
+    poses = jax.vmap(geometry.tangent_update)(db.poses, rows)
+    return db.replace(poses=poses), frame.replace(c2w=geometry.tangent_update(frame.c2w, frame_xi))
+
+
+def optimiser_step(state: MapperState, grads: FieldParams, grid_tx, decoder_tx, uncertainty_tx) -> MapperState:
+    """One step of the three optimisers (grid table, decoders, uncertainty grid) on ``grads``. -> the stepped state."""
+    params = state.params
+    g_up, grid_opt = grid_tx.update(grads.table, state.grid_opt, params.table)
+    d_up, decoder_opt = decoder_tx.update(grads.decoders, state.decoder_opt, params.decoders)
+    u_up, unc_opt = uncertainty_tx.update(grads.uncertainty, state.uncertainty_opt, params.uncertainty)
+    new_params = FieldParams(
+        table=optax.apply_updates(params.table, g_up),
+        decoders=optax.apply_updates(params.decoders, d_up),
+        uncertainty=optax.apply_updates(params.uncertainty, u_up),
+    )
+    return state.replace(params=new_params, grid_opt=grid_opt, decoder_opt=decoder_opt, uncertainty_opt=unc_opt, iteration=state.iteration + 1)
+
+
+def _map_iteration(iterate, key, frame: Frame, knobs, i, carry):
+    """One iteration inside ``update``'s loop: carry (state, metrics, all finite)."""
+    state, _, all_finite = carry
+    state, metrics = iterate(state, jax.random.fold_in(key, i), frame, knobs)
+    return state, {k: metrics[k] for k in METRIC_KEYS}, all_finite & metrics["finite"]
+
+
+def _ba_iteration(iterate, key, frame: Frame, knobs, i, carry):
+    """One bundle-adjusting iteration inside ``update``'s loop: carry (state, metrics, all finite, ba)."""
+    state, _, all_finite, ba = carry
+    state, metrics, ba = iterate(state, jax.random.fold_in(key, i), frame, knobs, ba)
+    return state, {k: metrics[k] for k in METRIC_KEYS}, all_finite & metrics["finite"], ba
+
+
+def update_metrics(state: MapperState, frame: Frame, last: dict, all_finite) -> dict:
+    """A map update's metrics: the last iteration's terms (and ``frame_c2w`` after bundle adjustment),
+    "finite" (every iteration and the frame's inputs), the keyframe count and overflow, the iteration."""
+    inputs_ok = frame_finite(frame)
+    return {
+        **last,
+        "finite": all_finite & inputs_ok,
+        "inputs_finite": inputs_ok,
+        "n_keyframes": state.keyframes.count,
+        "keyframe_overflow": state.keyframes.overflow,
+        "iteration": state.iteration,
+    }
+
+
 def make_mapper(mapping_cfg: MappingConfig, camera_cfg: CameraConfig, bound, capacity: int | None = None) -> Mapper:
     """Build the mapper.
 
@@ -128,8 +204,6 @@ def make_mapper(mapping_cfg: MappingConfig, camera_cfg: CameraConfig, bound, cap
         capacity = cfg.keyframe_capacity
     if capacity is None or capacity < 1:
         raise ValueError(f"make_mapper: keyframe capacity must be >= 1 (pass capacity or set MappingConfig.keyframe_capacity), got {capacity}")
-    if cfg.uncertainty_every < 1:
-        raise ValueError(f"MappingConfig.uncertainty_every must be >= 1, got {cfg.uncertainty_every}")
     field = make_field(cfg, bound)
     bound = tuple(tuple(float(v) for v in row) for row in np.asarray(bound, np.float64))
     camera = make_camera(camera_cfg)
@@ -159,33 +233,12 @@ def make_mapper(mapping_cfg: MappingConfig, camera_cfg: CameraConfig, bound, cap
     def add_keyframe(state: MapperState, frame: Frame) -> MapperState:
         return state.replace(keyframes=keyframes.add(state.keyframes, frame))
 
-    def loss_fn(params: FieldParams, key, rays, lattice, cfg, field):
-        rendered = render_rays(field, params, key, rays, far, geometry_in_sigma2=cfg.kendall_geometry)
-        terms = losses.mapping_losses(cfg, rendered, rays)
-        terms["smooth"] = losses.smoothness_loss(field.hash_spec, params.table, lattice)
-        total = losses.total_loss(cfg, terms)
-        valid = losses.valid_depth(rays.depth)
-        terms["sigma2_hat"] = jnp.sum(jnp.where(valid, rendered.sigma2, 0.0)) / jnp.maximum(jnp.sum(valid), 1)
-        return total, terms
-
-    def batch(k_batch, cfg, field, params, db, frame):
-        if cfg.active_rays:
-            return sampling.active_batch(k_batch, cfg, db, frame, functools.partial(field.uncertainty_batch, params))
-        return sampling.random_batch(k_batch, cfg, db, frame)
+    loss_fn = functools.partial(map_loss, far=far)
+    batch = ray_batch
 
     rot_tx, trans_tx = optax.adam(cfg.ba_lr_rot), optax.adam(cfg.ba_lr_trans)
 
-    def corrected(db: KeyframeDB, frame: Frame, xi):
-        """The database and frame with poses moved by xi (K + 1, 6): rows 0..K-1 the keyframes (row 0,
-        the first keyframe, never moves), row K the current frame, shared with the latest keyframe when
-        that is the same pose."""
-        last = jnp.maximum(db.count - 1, 0)
-        same = jnp.all(db.poses[last] == frame.c2w)  # the current frame is the latest keyframe
-        frame_xi = jnp.where(same & (last == 0), 0.0, xi[capacity])  # ... and that is the first: fixed
-        rows = jnp.where(((jnp.arange(capacity) == last) & same)[:, None], frame_xi[None], xi[:capacity])
-        rows = rows.at[0].set(0.0)
-        poses = jax.vmap(geometry.tangent_update)(db.poses, rows)
-        return db.replace(poses=poses), frame.replace(c2w=geometry.tangent_update(frame.c2w, frame_xi))
+    corrected = functools.partial(corrected_poses, capacity=capacity)
 
     def ba_loss_fn(params, xi, k_batch, k_render, db, frame, lattice, cfg, field):
         db, frame = corrected(db, frame, xi)
@@ -213,15 +266,7 @@ def make_mapper(mapping_cfg: MappingConfig, camera_cfg: CameraConfig, bound, cap
             stepped_ba = (xi + jnp.concatenate([r_up, t_up], axis=1), new_rot, new_trans)
             ba = jax.tree_util.tree_map(lambda new, old: jnp.where(finite, new, old), stepped_ba, ba)
 
-        g_up, grid_opt = grid_tx.update(grads.table, state.grid_opt, params.table)
-        d_up, decoder_opt = decoder_tx.update(grads.decoders, state.decoder_opt, params.decoders)
-        u_up, unc_opt = uncertainty_tx.update(grads.uncertainty, state.uncertainty_opt, params.uncertainty)
-        new_params = FieldParams(
-            table=optax.apply_updates(params.table, g_up),
-            decoders=optax.apply_updates(params.decoders, d_up),
-            uncertainty=optax.apply_updates(params.uncertainty, u_up),
-        )
-        stepped = state.replace(params=new_params, grid_opt=grid_opt, decoder_opt=decoder_opt, uncertainty_opt=unc_opt, iteration=state.iteration + 1)
+        stepped = optimiser_step(state, grads, grid_tx, decoder_tx, uncertainty_tx)
         kept = jax.tree_util.tree_map(lambda new, old: jnp.where(finite, new, old), stepped, state)
         metrics = {"loss": total, **terms, "finite": finite}
         return (kept, metrics) if ba is None else (kept, metrics, ba)
@@ -231,52 +276,22 @@ def make_mapper(mapping_cfg: MappingConfig, camera_cfg: CameraConfig, bound, cap
         refined = {}
         if not cfg.bundle_adjust:
 
-            def body(i, carry):
-                st, _, all_finite = carry
-                st, metrics = iterate(st, jax.random.fold_in(key, i), frame, knobs)
-                return st, {k: metrics[k] for k in METRIC_KEYS}, all_finite & metrics["finite"]
-
+            body = lambda i, carry: _map_iteration(iterate, key, frame, knobs, i, carry)
             state, last, all_finite = jax.lax.fori_loop(0, n_iters, body, (state, zero, jnp.ones((), bool)))
-        else:
+        else:  # bundle adjustment: the keyframe and frame poses (xi) stepped with the map
             xi0 = jnp.zeros((capacity + 1, 6), jnp.float32)
-
-            def body(i, carry):
-                st, _, all_finite, ba = carry
-                st, metrics, ba = iterate(st, jax.random.fold_in(key, i), frame, knobs, ba)
-                return st, {k: metrics[k] for k in METRIC_KEYS}, all_finite & metrics["finite"], ba
-
+            body = lambda i, carry: _ba_iteration(iterate, key, frame, knobs, i, carry)
             init = (state, zero, jnp.ones((), bool), (xi0, rot_tx.init(xi0[:, :3]), trans_tx.init(xi0[:, 3:])))
             state, last, all_finite, (xi, _, _) = jax.lax.fori_loop(0, n_iters, body, init)
             db, moved = corrected(state.keyframes, frame, xi)
             state = state.replace(keyframes=db)
             refined = {"frame_c2w": moved.c2w}
-        inputs_ok = frame_finite(frame)
-        metrics = {
-            **refined,
-            **last,
-            "finite": all_finite & inputs_ok,
-            "inputs_finite": inputs_ok,
-            "n_keyframes": state.keyframes.count,
-            "keyframe_overflow": state.keyframes.overflow,
-            "iteration": state.iteration,
-        }
-        return state, metrics
+        return state, update_metrics(state, frame, {**refined, **last}, all_finite)
 
     return Mapper(
-        cfg=cfg,
-        camera_cfg=camera_cfg,
-        camera=camera,
-        field=field,
-        bound=bound,
-        capacity=int(capacity),
-        n_pixels=n_pixels,
-        grid_tx=grid_tx,
-        decoder_tx=decoder_tx,
-        uncertainty_tx=uncertainty_tx,
-        init=init,
-        add_keyframe=jax.jit(add_keyframe),
-        iterate=iterate,
-        update=jax.jit(update),
+        cfg=cfg, camera_cfg=camera_cfg, camera=camera, field=field, bound=bound, capacity=int(capacity), n_pixels=n_pixels,
+        grid_tx=grid_tx, decoder_tx=decoder_tx, uncertainty_tx=uncertainty_tx, init=init, add_keyframe=jax.jit(add_keyframe),
+        iterate=iterate, update=jax.jit(update),
     )
 
 
