@@ -42,8 +42,8 @@ SECTIONS = [
     ("Open, holey and large scenes: outside poses, the observed mesh, the done rule (issue 37)", "done_rule", "table.md", ["done_rule.py"],
      "python experiments/done_rule.py --set planning.variant=efficient", "1000 steps, demo preset, ours, seeds 0-2 per scene; the done rule replayed on each full-budget run."),
     ("Sealed and turned rooms: the observed mesh against the whole extraction (issue 37)", "observed_mesh", "table.md", ["done_rule.py", "--scenes", "procedural:room:0:sealed_space;procedural:room:0:yaw,open_side"],
-     "python experiments/done_rule.py --scenes 'procedural:room:0:sealed_space;procedural:room:0:yaw,open_side' --set planning.variant=efficient --out experiments/results/observed_mesh",
-     "1000 steps, demo preset, ours, seeds 0-2 per scene."),
+     "python experiments/done_rule.py --scenes 'procedural:room:0:sealed_space;procedural:room:0:yaw,open_side' --every 1000 --set planning.variant=efficient --out experiments/results/observed_mesh",
+     "1000 steps, demo preset, ours, seeds 0-2 per scene; one completion snapshot (step 1000), so its P / rule columns are no done-rule check (the table above is)."),
 ]
 
 
