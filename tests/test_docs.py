@@ -32,6 +32,7 @@ DOCUMENTED_MODULES = [
     "narutojax.platform",
     "narutojax.provenance",
     "narutojax.runner",
+    "narutojax.run_finish",
     "narutojax.run_timing",
     "narutojax.sequences",
     "narutojax.stop_rule",
