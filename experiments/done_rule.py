@@ -40,11 +40,11 @@ def first_saturated(steps, ratio, gain: float = GAIN_POINTS) -> int | None:
     return None
 
 
-def rule_step(curve: dict, window: int, growth: float) -> int | None:
+def rule_step(curve: dict, window: int, growth: float, min_cells: float = 0.0) -> int | None:
     """The first chunk end at which the done rule holds on an observed-surface curve (None: never)."""
     steps, cells = curve["steps"], curve["cells"]
     for k in range(1, len(steps)):
-        if surface_stalled(steps[: k + 1], cells[: k + 1], window, growth):
+        if surface_stalled(steps[: k + 1], cells[: k + 1], window, growth, min_cells):
             return int(steps[k])
     return None
 
@@ -100,7 +100,7 @@ def run_job(args, spec: str, seed: int) -> dict:
     return reading
 
 
-def table(readings: list[dict], window: int, growth: float) -> str:
+def table(readings: list[dict], window: int, growth: float, min_cells: float = 0.0) -> str:
     """The per-run table: outside poses, phantom shares, Comp ratio against the control, and the rule."""
     rows = []
     for r in readings:
@@ -108,7 +108,7 @@ def table(readings: list[dict], window: int, growth: float) -> str:
         if snaps["steps"] and snaps["steps"][-1] != r["steps"]:
             snaps = {"steps": [*snaps["steps"], r["steps"]], "ratio": [*snaps["ratio"], snaps["ratio"][-1]]}
         p = first_saturated(snaps["steps"], snaps["ratio"])
-        stop = rule_step(r["observed_surface_curve"], window, growth)
+        stop = rule_step(r["observed_surface_curve"], window, growth, min_cells)
         end = stop if stop is not None else r["steps"]
         loss = snaps["ratio"][-1] - ratio_at(snaps["steps"], snaps["ratio"], end)
         rows.append([r["spec"], r["seed"], r["outside_poses"], r["gt_collisions"], f"{100 * r['phantom_area_share']:.2f}", f"{100 * r['control']['phantom_area_share']:.2f}",
@@ -125,8 +125,9 @@ def main(argv=None) -> int:
     specs = [s for s in args.scenes.split(";") if s]  # ';' between specs: a spec's traits hold commas
     readings = [r for spec in specs for seed in range(args.trials) if (r := run_job(args, spec, seed))]
     base = C.LoopConfig()
-    text = table(readings, base.done_window, base.done_growth)
-    notes = f"done rule: loop.done_window={base.done_window}, loop.done_growth={base.done_growth}; P: the first snapshot after which the full run gains < {GAIN_POINTS} points"
+    text = table(readings, base.done_window, base.done_growth, base.done_cells)
+    notes = (f"done rule: loop.done_window={base.done_window}, loop.done_cells={base.done_cells}, loop.done_growth={base.done_growth}; "
+             f"P: the first snapshot after which the full run gains < {GAIN_POINTS} points")
     (Path(args.out) / "table.md").write_text(text + "\n\n" + notes + "\n")
     print(text + "\n\n" + notes)
     return 0

@@ -289,7 +289,8 @@ class LoopConfig:
     stop_when_done: bool = False  # end the run early, saying so, when it is done (checked after each chunk): its observed surface grew by less than done_growth over done_window steps, or no target is left above done_sigma2 (narutojax.stop_rule); true by default for a mesh file scene (config.assemble)
     done_sigma2: float = ranged(0.05, "(0, inf)")  # with stop_when_done: the largest target sigma^2 (planner's targets_left) below which the scene counts as done
     done_window: int = ranged(100, "[1, inf)")  # steps over which the observed surface's growth is measured (narutojax.stop_rule; reported whether or not the run stops)
-    done_growth: float = ranged(0.01, "[0, 1]")  # a run is done when its observed surface (20 cm cells with a return) grew by less than this share of itself over done_window steps
+    done_cells: int = ranged(10, "[0, inf)")  # a run is done when its observed surface (20 cm cells with a return) gained fewer than this many cells (10: 0.4 m^2) over done_window steps (0: off)
+    done_growth: float = ranged(0.0, "[0, 1]")  # ... or by less than this share of itself (0: off; the share rule stopped a large scene early: see done_cells)
     egress_max_escape: float = ranged(0.5, "[0, 1]")  # GT egress guard: a move may not end where more than this share of the horizontal panorama's rays escape, or outside the bound (1: bound only)
 
 

@@ -121,7 +121,7 @@ _LOOPS: dict = {}
 # the fixed values they take in the cache key (each inside its field's range)
 _HOST_ONLY_LOOP_FIELDS = dict(
     seed=0, trials=1, start=(), checkpoint_every=0, snapshot_every=0, eval_points=1, stop_when_done=False,
-    done_sigma2=1.0, done_window=1, done_growth=0.0, start_clearance=0.0, start_hit_ratio=0.0,
+    done_sigma2=1.0, done_window=1, done_growth=0.0, done_cells=0, start_clearance=0.0, start_hit_ratio=0.0,
 )
 
 
@@ -198,8 +198,9 @@ def _take_snapshot(loop, state, config: C.Config, scene, out: Path, done: int, s
 def _done_message(config: C.Config, progress_rule, done: int) -> str:
     """What the progress bar says when the done rule first holds (``narutojax.stop_rule``)."""
     then = "stopping" if config.loop.stop_when_done else "going on: the budget is --steps (loop.stop_when_done=true stops here)"
-    return (f"narutojax: done at step {done} of {config.loop.steps}: the observed surface grew {100 * progress_rule.growth():.2f} % in the last "
-            f"{config.loop.done_window} steps (below loop.done_growth {100 * config.loop.done_growth:g} %); {then}")
+    return (f"narutojax: done at step {done} of {config.loop.steps}: the observed surface gained {progress_rule.new_cells()} cells of 20 cm "
+            f"({100 * progress_rule.growth():.2f} %) in the last {config.loop.done_window} steps (loop.done_cells {config.loop.done_cells}, "
+            f"loop.done_growth {100 * config.loop.done_growth:g} %); {then}")
 
 
 def _save_goals(out: Path | None, goals: list) -> None:
@@ -315,7 +316,7 @@ def _stop_reason(loop, state, config, done: int, surface_done: bool, progress_ru
     stopped growing ({"rule": "surface", "growth"}) or the planner has no target above
     ``loop.done_sigma2`` ({"rule": "targets", "max_target_sigma2"}; a planner with ``targets_left``)."""
     if surface_done:
-        return {"step": done, "rule": "surface", "growth": progress_rule.growth(), "window": config.loop.done_window}
+        return {"step": done, "rule": "surface", "growth": progress_rule.growth(), "new_cells": progress_rule.new_cells(), "window": config.loop.done_window}
     left = getattr(loop.planner, "targets_left", None)
     if left is not None:
         value = left(state.planner, state.volumes)

@@ -4,8 +4,11 @@ A run cannot see its completion ratio (that needs the GT), but it can see what c
 the surface its rays returned from. ``SurfaceProgress`` marks, on the host after each chunk, the
 returns of the frames the map used (``narutojax.eval.observed.SurfaceMarks``; the frames of keyframe
 and map-update steps, at the true pose, laid out from the map's pose) and keeps the count of 20 cm
-cells holding one after each chunk. The run is done when that count grew by less than
-``loop.done_growth`` of itself over the last ``loop.done_window`` steps (``surface_stalled``). The
+cells holding one after each chunk. The run is done when that count grew by fewer than
+``loop.done_cells`` cells (or, with ``loop.done_growth`` > 0, by less than that share of itself) over
+the last ``loop.done_window`` steps (``surface_stalled``). An absolute count, not a share: a large
+scene's surface grows by a small share of itself while whole rooms are still being seen (the
+12 x 11 m apartment: by the share rule it stopped 200 steps early, 1.8 points short). The
 rule needs no target to fall below a threshold, so it holds on open, holey and large scenes, where
 some sigma^2 never falls (space beyond an opening, surface the sensor cannot resolve). The planner's
 ``targets_left`` below ``loop.done_sigma2`` also ends a run (the first rule, kept).
@@ -20,9 +23,9 @@ import numpy as np
 from narutojax.eval.observed import SurfaceMarks
 
 
-def surface_stalled(steps, counts, window: int, min_growth: float) -> bool:
-    """Whether the observed surface grew by less than ``min_growth`` of its last count over the last
-    ``window`` steps.
+def surface_stalled(steps, counts, window: int, min_growth: float = 0.0, min_cells: float = 0.0) -> bool:
+    """Whether the observed surface grew by fewer than ``min_cells`` cells, or by less than
+    ``min_growth`` of its last count, over the last ``window`` steps (0 turns either test off).
 
     steps: (K,) increasing step numbers at which counts (K,) were taken. False until the history spans
     ``window`` steps, and while nothing is observed. The reference count is the last one taken at or
@@ -30,8 +33,8 @@ def surface_stalled(steps, counts, window: int, min_growth: float) -> bool:
     steps, counts = np.asarray(steps), np.asarray(counts, np.float64)
     if len(steps) == 0 or counts[-1] <= 0 or steps[-1] - steps[0] < window:
         return False
-    before = counts[np.searchsorted(steps, steps[-1] - window, side="right") - 1]
-    return bool(counts[-1] - before < min_growth * counts[-1])
+    new = counts[-1] - counts[np.searchsorted(steps, steps[-1] - window, side="right") - 1]
+    return bool(new < min_cells or new < min_growth * counts[-1])
 
 
 def frame_used(step, keyframe_every: int, map_every: int):
@@ -50,7 +53,7 @@ class SurfaceProgress:
     def __init__(self, source, config, bound, first_pose, miss_depth: float):
         self.source, self.camera, self.miss_depth = source, config.camera, miss_depth
         self.keyframe_every, self.map_every = config.mapping.keyframe_every, config.mapping.map_every
-        self.window, self.min_growth = config.loop.done_window, config.loop.done_growth
+        self.window, self.min_growth, self.min_cells = config.loop.done_window, config.loop.done_growth, config.loop.done_cells
         self.marks = SurfaceMarks(bound, config.mapping.truncation)
         self.marks.mark(source, self.camera, np.asarray(first_pose)[None], miss_depth=miss_depth)
         self.steps, self.counts = [0], [self.marks.count]
@@ -70,16 +73,22 @@ class SurfaceProgress:
         self.last_true = np.asarray(records["gt_pose"][-1], np.float64)
         self.steps.append(int(steps[-1]))
         self.counts.append(self.marks.count)
-        done = surface_stalled(self.steps, self.counts, self.window, self.min_growth)
+        done = surface_stalled(self.steps, self.counts, self.window, self.min_growth, self.min_cells)
         if done and self.stalled_at is None:
             self.stalled_at = int(steps[-1])
         return done
 
     def growth(self) -> float:
         """Share by which the count grew over the last ``window`` steps (of the last count; 0 when empty)."""
-        steps, counts = np.asarray(self.steps), np.asarray(self.counts, np.float64)
-        before = counts[max(np.searchsorted(steps, steps[-1] - self.window, side="right") - 1, 0)]
-        return float((counts[-1] - before) / counts[-1]) if counts[-1] > 0 else 0.0
+        counts = np.asarray(self.counts, np.float64)
+        return float(self.new_cells() / counts[-1]) if len(counts) and counts[-1] > 0 else 0.0
+
+    def new_cells(self) -> int:
+        """Cells the count gained over the last ``window`` steps (0 when empty)."""
+        if not self.steps:
+            return 0
+        steps = np.asarray(self.steps)
+        return int(self.counts[-1] - self.counts[max(np.searchsorted(steps, steps[-1] - self.window, side="right") - 1, 0)])
 
     def curve(self) -> dict:
         """{"steps", "cells"}: the count after each chunk (metrics.json ``observed_surface_curve``)."""

@@ -29,6 +29,15 @@ def test_stalled_only_when_the_window_is_spanned_and_growth_is_below_the_share()
     assert surface_stalled([0, 50, 70, 160], [10, 100, 150, 105], window=100, min_growth=0.1)
 
 
+def test_stalled_by_count_gains_fewer_than_the_cells_whatever_the_size():
+    small, large = [100, 180, 195, 196], [8000, 8500, 8590, 8595]  # both gained 16 resp. 95 cells over the last 100 steps
+    steps = [0, 50, 100, 150]
+    assert surface_stalled(steps, small, window=100, min_cells=20) and not surface_stalled(steps, small, window=100, min_cells=10)
+    assert not surface_stalled(steps, large, window=100, min_cells=20)  # 95 new cells: a room's worth, not done
+    assert surface_stalled(steps, large, window=100, min_growth=0.05)  # ... though only 1.1 % of the count: the share rule stops
+    assert not surface_stalled(steps, large, window=100)  # both tests off
+
+
 def test_frames_used_are_the_keyframe_and_map_update_steps():
     steps = np.arange(1, 13)
     assert np.array_equal(np.flatnonzero(frame_used(steps, 4, 6)) + 1, [4, 6, 8, 12])
@@ -87,7 +96,7 @@ def test_a_scan_stops_once_its_observed_surface_stops_growing(tmp_path):
     assert cfg.loop.stop_when_done  # a mesh file: by default
     result = runner.run(cfg, tmp_path / "run", progress=False)
     stopped = result.metrics["stopped_early"]
-    assert stopped["rule"] == "surface" and stopped["growth"] < 0.5 and stopped["window"] == 20
+    assert stopped["rule"] == "surface" and (stopped["growth"] < 0.5 or stopped["new_cells"] < 10) and stopped["window"] == 20
     assert result.metrics["steps"] == stopped["step"] == result.metrics["done_at_step"] < 80
     curve = result.metrics["observed_surface_curve"]
     assert curve["steps"][-1] == stopped["step"] and curve["cells"][-1] > 0
