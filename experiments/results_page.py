@@ -60,10 +60,8 @@ def rebuild(folder: str, script: list[str] | None) -> None:
 def fingerprints(folder: Path) -> str:
     """The code fingerprints the folder's runs recorded, most used first. -> 'abc (5), unrecorded (2)'."""
     counts = collections.Counter()
-    for metrics in sorted(folder.rglob("metrics.json")):
+    for metrics in sorted(folder.rglob("metrics.json")):  # one a run (a done_rule run's reading.json repeats it)
         counts[json.loads(metrics.read_text()).get("code_fingerprint") or "unrecorded"] += 1
-    for reading in sorted(folder.rglob("reading.json")):
-        counts[json.loads(reading.read_text()).get("code_fingerprint") or "unrecorded"] += 1
     return ", ".join(f"`{k}` ({n})" if k != "unrecorded" else f"unrecorded ({n})" for k, n in counts.most_common()) or "none"
 
 
