@@ -3,7 +3,7 @@
 The scan's commanded poses (orbit, lawnmower or a pose file) are executed with the config's actuation
 noise from the last true pose (``actuation.executed_move``); each frame's depth grid is cast at its
 true pose with the config's depth noise, and aligned to the previous frame's grid from the commanded
-relative move composed onto the last estimate (``mapping.odometry``). Dead reckoning composes the
+relative move composed onto the last estimate (``tracking.odometry``). Dead reckoning composes the
 commanded moves alone. Prints and writes to --out (odometry_drift.md, odometry_drift.json) one row
 per run: ATE (cm, the first pose known; and after SE(3) alignment), dead reckoning's ATE, and the
 per-frame error of the estimated relative move against the true one (median / 90th percentile / max,
