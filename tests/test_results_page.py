@@ -3,6 +3,8 @@
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "experiments"))
 
@@ -25,5 +27,6 @@ def test_rows_with_fewer_runs_than_trials_show_a_dash_and_keep_their_value():
     assert results_page.mark_thin_rows("| module | ms |\n|---|---|\n| a | 1.0 |") == ("| module | ms |\n|---|---|\n| a | 1.0 |", 0)
 
 
+@pytest.mark.slow
 def test_the_committed_page_is_what_make_results_writes():
     assert results_page.main(["--check"]) == 0, "docs/RESULTS.md is stale: run make results"
