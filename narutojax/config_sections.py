@@ -219,7 +219,7 @@ class PlanningConfig:
     max_goal_dist: float = ranged(2.0, "(0, inf)")  # and below this distance
     efficient_max_goal_dist: float = ranged(3.5, "[0, inf)")  # efficient: the goal-target range's upper end in place of max_goal_dist (metres; ours: a goal counts the targets it sees up to 3.5 m, so it is chosen for whole walls and rooms, not for the patch within 2 m; 0: max_goal_dist, the paper's 2 m)
     goal_free_sdf: float = ranged(0.08, "[0, inf)")  # a goal is free when SDF >= this at it and its 6 neighbours
-    visibility_samples: int = ranged(30, "[1, inf)")  # SDF samples along a goal-target segment
+    visibility_samples: int = ranged(30, "[2, inf)")  # SDF samples along a goal-target segment (both ends: at least 2)
     n_lookat: int = ranged(10, "[1, inf)")  # look-at points per goal
     rrt_step: float = ranged(0.1, "(0, inf)")  # E-RRT step length
     rrt_extend_steps: int = ranged(10, "[1, inf)")  # fast-tree: steps per extension

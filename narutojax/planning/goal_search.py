@@ -222,22 +222,6 @@ def pair_counts(vol: Volumes, goal, goal_ok, target, target_valid, cfg: Planning
     return goal_ok & target_valid & in_range & segment_visible(vol, goal, target, cfg)
 
 
-def _check_config(cfg: PlanningConfig):
-    if cfg.visibility_lookup not in ("nearest", "trilinear"):
-        raise ValueError(f"planning.visibility_lookup must be 'nearest' or 'trilinear', got {cfg.visibility_lookup!r}")
-    if not 0.0 < cfg.pair_capacity <= 1.0:
-        raise ValueError(f"planning.pair_capacity must be in (0, 1], got {cfg.pair_capacity}")
-    if not (cfg.target_cell >= 0.0 and cfg.targets_per_cell >= 1):
-        raise ValueError(f"planning: need target_cell >= 0 and targets_per_cell >= 1, got {cfg.target_cell}, {cfg.targets_per_cell}")
-    if cfg.efficient_top_k < -1:
-        raise ValueError(f"planning: need efficient_top_k >= -1 (0: top_k, -1: scaled with the lattice), got {cfg.efficient_top_k}")
-    if cfg.visibility_samples < 2 or cfg.top_k < 1 or cfg.n_lookat < 1 or cfg.goal_batch < 1:
-        raise ValueError(
-            f"planning: need visibility_samples >= 2, top_k >= 1, n_lookat >= 1, goal_batch >= 1, got "
-            f"{cfg.visibility_samples}, {cfg.top_k}, {cfg.n_lookat}, {cfg.goal_batch}"
-        )
-
-
 def view_cover(goal, targets, counted, value, cfg: PlanningConfig, n_views: int):
     """The targets that at most ``n_views`` views from ``goal`` see (``views.cover_views``; the
     efficient planner's look-at selection, ours). goal: (3,), targets: (K, 3), counted: (K,) bool,
@@ -321,7 +305,6 @@ def goal_search(
     of them after that.
     -> GoalSearchResult.
     """
-    _check_config(cfg)
     targets, target_unc, target_valid = select_targets(vol, reachable, cfg, agent, values, target_cell, spread_mask)
     free = jax.vmap(lambda g: goal_is_free(vol, g, cfg))(goals)
     goal_ok = free & goal_allowed
