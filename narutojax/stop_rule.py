@@ -33,8 +33,15 @@ def surface_stalled(steps, counts, window: int, min_growth: float = 0.0, min_cel
     steps, counts = np.asarray(steps), np.asarray(counts, np.float64)
     if len(steps) == 0 or counts[-1] <= 0 or steps[-1] - steps[0] < window:
         return False
-    new = counts[-1] - counts[np.searchsorted(steps, steps[-1] - window, side="right") - 1]
+    new = cells_gained(steps, counts, window)
     return bool(new < min_cells or new < min_growth * counts[-1])
+
+
+def cells_gained(steps, counts, window: int) -> float:
+    """What the count gained over the last ``window`` steps: the last count less the last one taken at
+    or before ``steps[-1] - window`` (the first, when none is that old). steps, counts: (K,), K >= 1."""
+    steps = np.asarray(steps)
+    return float(counts[-1] - counts[max(np.searchsorted(steps, steps[-1] - window, side="right") - 1, 0)])
 
 
 def frame_used(step, keyframe_every: int, map_every: int):
@@ -85,14 +92,11 @@ class SurfaceProgress:
 
     def new_cells(self) -> int:
         """Cells the count gained over the last ``window`` steps (0 when empty)."""
-        if not self.steps:
-            return 0
-        steps = np.asarray(self.steps)
-        return int(self.counts[-1] - self.counts[max(np.searchsorted(steps, steps[-1] - self.window, side="right") - 1, 0)])
+        return int(cells_gained(self.steps, self.counts, self.window)) if self.steps else 0
 
     def curve(self) -> dict:
         """{"steps", "cells"}: the count after each chunk (metrics.json ``observed_surface_curve``)."""
         return {"steps": list(self.steps), "cells": list(self.counts)}
 
 
-__all__ = ["SurfaceProgress", "frame_used", "surface_stalled"]
+__all__ = ["SurfaceProgress", "cells_gained", "frame_used", "surface_stalled"]
