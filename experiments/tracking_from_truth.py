@@ -1,7 +1,7 @@
 """How far each tracker moves a frame away from its TRUE pose (the tracking issue's drift diagnosis).
 
-The scene is mapped passively at the GT poses of a scan (nothing is tracked into the map); after each
-frame t, frame t + 1 is cast at its true pose and tracked against the map from that true pose by each
+The scene is mapped passively at the GT poses of a scan (nothing is tracked into the map; the replay
+of the scan through ``runner.run``); after each frame t, frame t + 1 is cast at its true pose and tracked against the map from that true pose by each
 tracker variant. A perfect tracker on a perfect map stays put, so the distance it moves is its error
 from the map's bias and its own, free of accumulated drift. Prints a markdown table (median / mean /
 max translation in mm, median / max rotation in deg, median usable pixel share) and writes it to
@@ -24,8 +24,11 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from narutojax import config as C
-from narutojax import scenes
-from narutojax.passive import map_frames, passive_poses
+from narutojax import runner, scenes
+from narutojax.mapping.field import make_field
+from narutojax.passive import passive_poses
+from narutojax.planning.replay import replay_factory
+from narutojax.run_parts import RunParts
 from narutojax.sim import Sensor
 from narutojax.tracking.tracker import make_tracker
 
@@ -38,38 +41,53 @@ def parse_tracker(text: str) -> tuple[str, list[str]]:
     return name, [f"tracking.{item}" for item in fields.split(",") if item]
 
 
-def errors_from_truth(cfg: C.Config, trackers: dict[str, C.Config], trajectory: str, steps: int) -> dict[str, np.ndarray]:
-    """Per-frame errors of each tracker config from the true pose. -> {name: (steps - 1, 3) array of
-    (translation error m, rotation error deg, usable pixel share)}."""
-    scene = scenes.load(cfg.scene.spec, cfg.scene)
-    sensor = Sensor(scene, cfg.camera, depth_noise=C.depth_noise(cfg))  # --set noise.depth_std applies, as in narutojax map
-    poses = passive_poses(sensor, trajectory, steps)
-    built: dict = {}
-    rows: dict[str, list] = {name: [] for name in trackers}
+class _TrackAfterEachStep:
+    """A run observer (``runner.run``'s viewer hooks, one step a chunk): after step s, which mapped
+    the frame taken at pose s - 1, frame s is cast at its true pose and tracked from there on the map
+    by each tracker (the map trackers alone: frontend none, backend map)."""
 
-    def on_frame(t, mapper, state):
-        if t + 1 >= steps:
+    def __init__(self, cfg: C.Config, trackers: dict[str, C.Config], sensor, poses):
+        field = make_field(cfg.mapping, sensor.scene.bound)  # the loop's own field (same config and bound)
+        self.trackers = {name: make_tracker(dataclasses.replace(t.tracking, enabled=True, frontend="none", backend="map"), cfg.camera, field, cfg.camera.far) for name, t in trackers.items()}
+        self.cfg, self.sensor, self.poses = cfg, sensor, poses
+        self.rows: dict[str, list] = {name: [] for name in trackers}
+
+    def begin(self, *args) -> None:
+        pass
+
+    def end(self, *args) -> None:
+        pass
+
+    def update(self, done: int, records, state) -> None:
+        if done >= len(self.poses):
             return
-        if not built:
-            for name, tcfg in trackers.items():
-                built[name] = make_tracker(dataclasses.replace(tcfg.tracking, enabled=True, frontend="none", backend="map"), cfg.camera, mapper.field, cfg.camera.far)  # the map trackers alone
-        true = poses[t + 1]
-        for name, tracker in built.items():
-            key = jax.random.PRNGKey(t)
+        true = self.poses[done]
+        for name, tracker in self.trackers.items():
+            key = jax.random.PRNGKey(done)
             stencil = np.asarray(tracker.pixels(key))
-            rgb, depth = sensor.render_pixels(true, stencil, noise_seed=[cfg.loop.seed, t + 1, 1])  # passive._slam_pose's seed
+            rgb, depth = self.sensor.render_pixels(true, stencil, noise_seed=[self.cfg.loop.seed, done, 1])
             frame = tracker.frame_from(jnp.asarray(stencil), jnp.asarray(rgb), jnp.asarray(depth))
-            pose, metrics = tracker.track(state.params, frame, jnp.asarray(true), key)
+            pose, metrics = tracker.track(state.mapper.params, frame, jnp.asarray(true), key)
             pose = np.asarray(pose, np.float64)
             t_err = float(np.linalg.norm(pose[:3, 3] - true[:3, 3]))
             r_err = float(np.degrees(Rotation.from_matrix(pose[:3, :3].T @ true[:3, :3].astype(np.float64)).magnitude()))
-            rows[name].append((t_err, r_err, float(metrics["usable"])))
+            self.rows[name].append((t_err, r_err, float(metrics["usable"])))
 
+
+def errors_from_truth(cfg: C.Config, trackers: dict[str, C.Config], trajectory: str, steps: int) -> dict[str, np.ndarray]:
+    """Per-frame errors of each tracker config from the true pose, on a passive scan mapped through
+    ``runner.run`` (the replay of ``trajectory``). -> {name: (steps - 1, 3) array of (translation
+    error m, rotation error deg, usable pixel share)}."""
+    scene = scenes.load(cfg.scene.spec, cfg.scene)
+    sensor = Sensor(scene, cfg.camera, depth_noise=C.depth_noise(cfg))  # --set noise.depth_std applies, as in narutojax map
+    poses = passive_poses(sensor, trajectory, steps)
+    cfg = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, steps=steps, chunk=1, snapshot_every=0, checkpoint_every=0))
+    observer = _TrackAfterEachStep(cfg, trackers, sensor, poses)
     try:
-        map_frames(cfg, sensor, poses, jax.random.PRNGKey(cfg.loop.seed), on_frame=on_frame)
+        runner.run(cfg, None, progress=False, parts=RunParts(simulator=sensor, planner_factory=replay_factory(poses), first_pose=poses[0], scene=scene), viewer=observer)
     finally:
         sensor.close()
-    return {name: np.asarray(r, np.float64).reshape(-1, 3) for name, r in rows.items()}
+    return {name: np.asarray(r, np.float64).reshape(-1, 3) for name, r in observer.rows.items()}
 
 
 def table(errors: dict[str, np.ndarray]) -> str:

@@ -76,6 +76,8 @@ class StepRecord:
     gt_pose: jax.Array  # (4, 4) true pose after the step (equal to ``pose`` without tracking and actuation noise)
     tracked_pose: jax.Array  # (4, 4) the agent's estimate of the pose its step's frames were taken at (tracked, or the prior)
     track_loss: jax.Array  # () tracking loss of the step's tracked pose (0 without tracking)
+    track_usable: jax.Array  # () share of the step's tracking pixels the tracker used (the ICP pairs' with backend=none; 0 without tracking)
+    track_kept: jax.Array  # () bool tracking found too few usable pixels and kept the prior pose
     action: jax.Array  # () int32 planner action of the step
     refused: jax.Array  # () bool the simulator refused the planned move
     uncertainty_sum: jax.Array  # () sum of sigma^2 over voxels near surfaces
@@ -115,6 +117,26 @@ def simulator_for(config: Config, sensor) -> Simulator:
     return sim
 
 
+def world_move(config: Config, host: Simulator, link, recorded: bool, sim_side: bool, state: LoopState, pose, next_pose, key):
+    """The planner's move from the agent's pose (4, 4) to next_pose (4, 4) in the world. link: the
+    loop's (HostChannel, traced handle); recorded: the simulator plays a recording (its next frame's
+    pose is the replay's command, never refused); sim_side: the true pose can differ from the agent's
+    (tracking, actuation noise, bundle adjustment: the relative move is executed from the true pose
+    with the noise drawn from ``key``). The agent then believes the command or, with tracking, the
+    motion prior's pose. -> (free () bool: the simulator took the move, true pose after, agent's pose after)."""
+    prior = config.tracking.motion_prior if config.tracking.enabled else "command"
+    if recorded:
+        gt_next, free, believed = next_pose, jnp.ones((), bool), next_pose
+    elif sim_side:
+        executed = actuation.executed_move(key, state.gt_pose, pose, next_pose, config.noise)
+        free = gt_move_free(host, state.gt_pose[:3, 3], executed[:3, 3], *link)
+        gt_next, believed = jnp.where(free, executed, state.gt_pose), jnp.where(free, next_pose, pose)
+    else:  # the world is where the agent believes it is
+        free = gt_move_free(host, state.pose[:3, 3], next_pose[:3, 3], *link)
+        return free, jnp.where(free, next_pose, state.pose), jnp.where(free, next_pose, state.pose)
+    return free, gt_next, believed if prior == "command" else motion_prior(prior, pose, state.prev_pose, pose, believed)
+
+
 def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -> ActiveLoop:
     """Build the active loop of ``config`` on a simulator.
 
@@ -131,9 +153,8 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
     from narutojax.planning.planner import make_planner
 
     cfg = config.mapping
-    if cfg.bundle_adjust:
-        raise ValueError("config field mapping.bundle_adjust: the active loop does not refine poses yet; it is for passive and recorded scans (narutojax map ... --tracking --set mapping.bundle_adjust=true)")
     host = simulator_for(config, sensor)
+    recorded = bool(getattr(host, "recorded", False))  # a recording: step t observes frame t - 1, whatever the pose
     bound = np.asarray(host.bound, np.float64)
     capacity = cfg.keyframe_capacity or config.loop.steps // cfg.keyframe_every + 1
     mapper = make_mapper(cfg, config.camera, bound, capacity=capacity)
@@ -145,7 +166,7 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
     n_total = mapper.camera.width * mapper.camera.height
     tracking_on = config.tracking.enabled
     tracker = make_tracker(config.tracking, config.camera, mapper.field, config.camera.far) if tracking_on else None
-    sim_side = tracking_on or config.noise.moves  # the true pose can differ from the agent's
+    sim_side = tracking_on or config.noise.moves or cfg.bundle_adjust  # the true pose can differ from the agent's
     odometry = tracker.odometry if tracker is not None else None
 
     def blank_reference() -> OdometryReference:
@@ -164,9 +185,9 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
 
     channel = HostChannel()  # the compiled chunk reaches the simulator through it (host_call: cacheable)
 
-    def frame_at(key, pose, handle):
+    def frame_at(key, pose, handle, frame_index):
         k_pix, k_noise = jax.random.split(key)
-        return observe_frame(host, pose, stratified_pixels(k_pix, n_total, mapper.n_pixels), k_noise, channel=channel, handle=handle)
+        return observe_frame(host, pose, stratified_pixels(k_pix, n_total, mapper.n_pixels), k_noise, channel=channel, handle=handle, frame_index=frame_index)
 
     def first_pixels(key):
         return stratified_pixels(jax.random.split(key, 4)[1], n_total, mapper.n_pixels)
@@ -195,7 +216,8 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
         # ``mapper.update`` the timing report reuses), so no separate fused program compiles
         start_pose = jnp.asarray(start_pose, jnp.float32)
         pixel_index = first_pixels(key)
-        rgb, depth = host.observe(np.asarray(start_pose), np.asarray(pixel_index), np.asarray(jax.random.fold_in(key, 7)))
+        observed_at = (0,) if recorded else ()  # a recording's frame 0
+        rgb, depth = host.observe(np.asarray(start_pose), np.asarray(pixel_index), np.asarray(jax.random.fold_in(key, 7)), *observed_at)
         frame = Frame(c2w=start_pose, pixel_index=pixel_index, rgb=jnp.asarray(rgb), depth=jnp.asarray(depth))
         return init_from_frame(key, start_pose, frame, loop_knobs(config) if knobs is None else knobs)
 
@@ -206,69 +228,63 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
         frame = Frame(c2w=start_pose, pixel_index=jnp.zeros((n,), jnp.int32), rgb=jnp.zeros((n, 3)), depth=jnp.zeros((n,)))
         return jax.eval_shape(init_from_frame, key, start_pose, frame, loop_knobs(config))[0]
 
-    def track_step(state: LoopState, k_pix, handle):
+    def track_step(state: LoopState, k_pix, handle, frame_index):
         """The agent's pose for this step's frames: the prior, tracked (ICP from the last frame's depth
         grid with frontend=icp, then against the frozen map); first step: known. -> (pose (4, 4),
-        tracking loss (), the OdometryReference for the next step)."""
+        tracking loss (), the OdometryReference for the next step, the share of the cast pixels (the
+        ICP pairs' with backend=none) the tracker used (), whether it kept the prior ())."""
         if not tracking_on:
-            return state.pose, jnp.zeros((), jnp.float32), state.odometry
+            return state.pose, jnp.zeros((), jnp.float32), state.odometry, jnp.zeros((), jnp.float32), jnp.zeros((), bool)
         k_tpix, k_tobs, k_track = jax.random.split(jax.random.fold_in(k_pix, 1), 3)
         if tracker.casts_pool:
             stencil = tracker.pixels(k_tpix)
-            cast = observe_frame(host, state.gt_pose, stencil, k_tobs, timer="track_sim", channel=channel, handle=handle)
+            cast = observe_frame(host, state.gt_pose, stencil, k_tobs, timer="track_sim", channel=channel, handle=handle, frame_index=frame_index)
             frame = tracker.frame_from(stencil, cast.rgb, cast.depth)
         else:
             frame = tracker.blank_frame()
         odometry_input = None
         if odometry is not None:
-            grid = observe_frame(host, state.gt_pose, jnp.asarray(odometry.pixel_index), jax.random.fold_in(k_tobs, 3), timer="odometry_sim", channel=channel, handle=handle).depth
+            grid = observe_frame(host, state.gt_pose, jnp.asarray(odometry.pixel_index), jax.random.fold_in(k_tobs, 3), timer="odometry_sim", channel=channel, handle=handle, frame_index=frame_index).depth
             odometry_input = (grid.reshape(odometry.shape), state.odometry)
         tracked, metrics = tracker.track_fn(state.mapper.params, frame, state.pose, k_track, odometry_input)
         first = state.step == 1  # the start pose is known
         pose = jnp.where(first, state.pose, tracked)
         reference = state.odometry if odometry is None else odometry.next_reference(state.odometry, odometry_input[0], pose, first | metrics["odometry_ok"])
-        return pose, jnp.where(first, 0.0, metrics["loss"]), reference
+        usable = metrics["usable"] if tracker.casts_pool else metrics.get("matched", metrics["usable"])  # backend=none: the ICP pairs' share
+        return pose, jnp.where(first, 0.0, metrics["loss"]), reference, jnp.where(first, 1.0, usable).astype(jnp.float32), ~first & ~metrics["tracked"]
 
     def step(state: LoopState, handle=None):
         """One step. handle: the traced ``channel`` handle (run_chunk); None: host calls through io_callback."""
         key, k_pix, k_map, k_plan = jax.random.split(state.key, 4)
         t = state.step
-        pose, track_loss, reference = track_step(state, k_pix, handle)
+        frame_index = t - 1 if recorded else None  # the moves so far: a recording's frame
+        pose, track_loss, reference, track_usable, track_kept = track_step(state, k_pix, handle, frame_index)
         # only keyframe and map-update steps use a frame: the others cast nothing (same keys either way)
         used = (t % cfg.keyframe_every == 0) | (t % cfg.map_every == 0)
         n_pix = mapper.n_pixels
         blank = Frame(c2w=pose, pixel_index=jnp.zeros((n_pix,), jnp.int32), rgb=jnp.zeros((n_pix, 3), jnp.float32), depth=jnp.zeros((n_pix,), jnp.float32))
         if sim_side:  # observed at the true pose, mapped at the agent's
-            frame = jax.lax.cond(used, lambda: frame_at(k_pix, state.gt_pose, handle).replace(c2w=pose), lambda: blank)
+            frame = jax.lax.cond(used, lambda: frame_at(k_pix, state.gt_pose, handle, frame_index).replace(c2w=pose), lambda: blank)
         else:
-            frame = jax.lax.cond(used, lambda: frame_at(k_pix, state.pose, handle), lambda: blank)
+            frame = jax.lax.cond(used, lambda: frame_at(k_pix, state.pose, handle, frame_index), lambda: blank)
         mapper_state = jax.lax.cond(t % cfg.keyframe_every == 0, lambda s: mapper.add_keyframe(s, frame), lambda s: s, state.mapper)
         do_map = t % cfg.map_every == 0
 
         def mapped(s):
             s, metrics = mapper.update(s, k_map, frame, cfg.map_iters, state.knobs["mapping"])
-            return s, refresh_volumes(s.params, state.knobs["mapping"]), metrics["loss"], metrics["finite"]
+            refined = metrics["frame_c2w"] if cfg.bundle_adjust else pose  # bundle adjustment refined this frame's pose
+            return s, refresh_volumes(s.params, state.knobs["mapping"]), metrics["loss"], metrics["finite"], refined
 
         def unmapped(s):
-            return s, state.volumes, jnp.zeros((), jnp.float32), jnp.ones((), bool)
+            return s, state.volumes, jnp.zeros((), jnp.float32), jnp.ones((), bool), pose
 
-        mapper_state, volumes, loss, finite = jax.lax.cond(do_map, mapped, unmapped, mapper_state)
+        mapper_state, volumes, loss, finite, pose = jax.lax.cond(do_map, mapped, unmapped, mapper_state)
         if sensed_pixels is None:
             planner_state, next_pose, action = planner.step(state.planner, k_plan, volumes, pose)
         else:  # cast at the true pose, read at the agent's (like the frames)
-            view = observe_frame(host, state.gt_pose if sim_side else state.pose, jnp.asarray(sensed_pixels), jax.random.fold_in(k_plan, 2), timer="view_sim", channel=channel, handle=handle)
+            view = observe_frame(host, state.gt_pose if sim_side else state.pose, jnp.asarray(sensed_pixels), jax.random.fold_in(k_plan, 2), timer="view_sim", channel=channel, handle=handle, frame_index=frame_index)
             planner_state, next_pose, action = planner.step(state.planner, k_plan, volumes, pose, sensed=view.depth)
-        if sim_side:
-            executed = actuation.executed_move(jax.random.fold_in(k_plan, 1), state.gt_pose, pose, next_pose, config.noise)
-            free = gt_move_free(host, state.gt_pose[:3, 3], executed[:3, 3], channel, handle)
-            gt_next = jnp.where(free, executed, state.gt_pose)
-            believed = jnp.where(free, next_pose, pose)
-            prior = config.tracking.motion_prior if tracking_on else "command"
-            next_pose = believed if prior == "command" else motion_prior(prior, pose, state.prev_pose, pose, believed)
-        else:
-            free = gt_move_free(host, state.pose[:3, 3], next_pose[:3, 3], channel, handle)
-            next_pose = jnp.where(free, next_pose, state.pose)
-            gt_next = next_pose
+        free, gt_next, next_pose = world_move(config, host, (channel, handle), recorded, sim_side, state, pose, next_pose, jax.random.fold_in(k_plan, 1))
         planner_state = jax.lax.cond(free, lambda p: p, refused, planner_state)
         new_state = LoopState(
             mapper=mapper_state,
@@ -288,6 +304,8 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
             gt_pose=gt_next,
             tracked_pose=pose,
             track_loss=track_loss,
+            track_usable=track_usable,
+            track_kept=track_kept,
             action=jnp.asarray(action, jnp.int32),
             refused=~free,
             uncertainty_sum=jnp.sum(target_uncertainty(volumes, config.planning.surface_band)),
@@ -314,4 +332,4 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
     )
 
 
-__all__ = ["METRIC_KEYS", "ActiveLoop", "LoopState", "StepRecord", "loop_knobs", "make_loop"]
+__all__ = ["METRIC_KEYS", "ActiveLoop", "LoopState", "StepRecord", "loop_knobs", "make_loop", "world_move"]

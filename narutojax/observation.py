@@ -45,6 +45,18 @@ class Simulator(Protocol):
     def move_free(self, p0, p1) -> bool: ...
 
 
+@runtime_checkable
+class RecordedSimulator(Simulator, Protocol):
+    """A simulator that plays a recording (``recorded`` True): step t of the loop observes frame
+    t - 1 (the start observes frame 0) whatever the pose, ``observe(pose, pixel_index, key,
+    frame_index) -> (rgb, depth)``; the true pose after a move is the replay's next pose, and no
+    move is refused (``move_free`` is not called)."""
+
+    recorded: bool
+
+    def observe(self, pose, pixel_index, key, frame_index: int = 0) -> tuple[np.ndarray, np.ndarray]: ...
+
+
 def stratified_pixels(key, n_total: int, n: int) -> jax.Array:
     """n distinct pixel indices, one uniformly in each of n equal runs of [0, n_total). -> (n,) int32.
 
@@ -111,24 +123,27 @@ class HostSimulator:
         return np.asarray(free, np.bool_)
 
 
-def observe_frame(sim: Simulator, c2w, pixel_index, key, timer: str | None = None, channel: HostChannel | None = None, handle=None) -> Frame:
+def observe_frame(sim: Simulator, c2w, pixel_index, key, timer: str | None = None, channel: HostChannel | None = None, handle=None, frame_index=None) -> Frame:
     """Observe the given pixels of pose c2w (4, 4) through the host. pixel_index: (P,), key: PRNG key -> Frame.
 
     timer: the name under which the simulator's ``seconds`` record this call (None: its own "sim"),
     e.g. "track_sim" for the tracking frames; channel / handle: the loop's ``HostChannel`` and its
-    traced handle (``host_call``; None: ``io_callback``)."""
+    traced handle (``host_call``; None: ``io_callback``); frame_index: () int32, a recorded
+    simulator's frame (``RecordedSimulator``: ``observe(pose, pixel_index, key, frame_index)``), None
+    for a simulator that renders the pose."""
     n = pixel_index.shape[0]
     shapes = (jax.ShapeDtypeStruct((n, 3), jnp.float32), jax.ShapeDtypeStruct((n,), jnp.float32))
     data = jax.random.key_data(key) if jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key) else key
 
-    def observe(p, i, k):
-        out = sim.observe(p, i, k)
+    def observe(p, i, k, *frame):
+        out = sim.observe(p, i, k, *(int(f) for f in frame))
         seconds = getattr(sim, "seconds", None)
         if timer is not None and seconds and seconds.get("sim"):
             seconds.setdefault(timer, []).append(seconds["sim"].pop())
         return out
 
-    rgb, depth = host_call(channel, handle, f"observe:{timer}", observe, shapes, c2w, pixel_index, data)
+    frame = () if frame_index is None else (jnp.asarray(frame_index, jnp.int32),)
+    rgb, depth = host_call(channel, handle, f"observe:{timer}", observe, shapes, c2w, pixel_index, data, *frame)
     return Frame(c2w=c2w, pixel_index=pixel_index, rgb=rgb, depth=depth)
 
 

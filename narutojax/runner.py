@@ -27,10 +27,10 @@ from narutojax.ground_truth import backface_share, given_start_pose, gt_collisio
 from narutojax.loop import loop_knobs, make_loop
 from narutojax.mapping.frame import MISS_DEPTH
 from narutojax.mapping.mapper import check_finite
-from narutojax.passive import SensorFrames
 from narutojax.planning.protocol import ACTION_NAMES, action_name  # noqa: F401  (ACTION_NAMES re-exported)
 from narutojax.provenance import warn_kernel_fallback
 from narutojax.run_finish import finish
+from narutojax.run_parts import RunParts, frame_source, with_refined_keyframes
 from narutojax.scenes import orient
 from narutojax.stop_rule import SurfaceProgress
 from narutojax.viz.run_data import planner_sample
@@ -209,15 +209,33 @@ def _save_goals(out: Path | None, goals: list) -> None:
         np.savez(out / "goals.npz", step=np.array([g[0] for g in goals]), **{k: np.stack([g[1][k] for g in goals]) for k in goals[0][1]})
 
 
-def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = True, stop_after: int | None = None, planner_factory=None, viewer=None) -> RunResult:
-    """Run NARUTO active reconstruction with ``config``.
+def _assemble(config: C.Config, out: Path | None, planner_factory, parts: RunParts | None):
+    """A run's loop (the cached one of an active run; ``parts``: built on its simulator and planner),
+    its MuJoCo sensor (None without one), GT scene (None: a recording) and start pose; writes
+    config.json. -> (loop, sensor, scene, first_pose (4, 4))."""
+    if parts is not None and planner_factory is not None:
+        raise ValueError("run: give the planner factory in parts (RunParts.planner_factory), not beside it")
+    loop = _cached_loop(config, planner_factory) if parts is None else make_loop(config, parts.simulator, parts.planner_factory)
+    sensor = getattr(loop.host, "sensor", None)
+    scene = sensor.scene if parts is None else parts.scene
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        C.save(config, out / "config.json", derived=orient.scene_record(scene) if parts is None or parts.derived is None else parts.derived)
+    given = None if parts is None else parts.first_pose
+    first_pose = start_pose(sensor, config.loop.seed, config.loop, config.planning.agent_radius) if given is None else np.asarray(given, np.float32)
+    return loop, sensor, scene, first_pose
+
+
+def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = True, stop_after: int | None = None, planner_factory=None, viewer=None, parts: RunParts | None = None) -> RunResult:
+    """Run NARUTO active reconstruction with ``config``; with ``parts``, any mode (a passive scan, a
+    recorded sequence: ``run_parts``), through the same loop step.
 
     out_dir: run folder (None: nothing is written, no checkpoints); resume: continue from the
     latest checkpoint in ``out_dir`` (its config.json must match); stop_after: stop (with a
     checkpoint) once this many steps are done, as an interruption would; planner_factory: a
-    planner variant for ``make_loop`` (None: the NARUTO planner); viewer: a live viewer
-    (``viz.viewer.LiveViewer``: begin, update after each chunk, end), its host time timed into
-    timing.json ``viewer_s`` and ``viewer_share`` (of the wall time). -> RunResult.
+    planner variant for ``make_loop`` (None: the NARUTO planner; with ``parts``, give it there);
+    viewer: a live viewer (``viz.viewer.LiveViewer``: begin, update after each chunk, end), its host
+    time timed into timing.json ``viewer_s`` and ``viewer_share`` (of the wall time). -> RunResult.
     """
     from tqdm import tqdm
 
@@ -230,25 +248,19 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
     if steps < 1:
         raise ValueError(f"loop.steps must be >= 1, got {steps}")
     warn_kernel_fallback(config.mapping.encoding_backend)
-    loop = _cached_loop(config, planner_factory)
-    sensor, scene = loop.host.sensor, loop.host.sensor.scene
+    loop, sensor, scene, first_pose = _assemble(config, out, planner_factory, parts)
     chunk = chunk_length(steps, config.loop.chunk)
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        C.save(config, out / "config.json", derived=orient.scene_record(scene))
     ckpt = _Checkpoints(out) if out is not None else None
-
-    first_pose = start_pose(sensor, config.loop.seed, config.loop, config.planning.agent_radius)
     compile_start = time.perf_counter()
-    state, parts, snapshots = _start_state(loop, config, ckpt if resume else None, first_pose)
+    state, chunks, snapshots = _start_state(loop, config, ckpt if resume else None, first_pose)
     init_seconds = time.perf_counter() - compile_start
     goals = []  # (step, viz.run_data.planner_sample) after each chunk run here: goals.npz
     viewer_seconds = _timed(viewer, "begin", out, first_pose, config)
     done = int(state.step) - 1
-    progress_rule = SurfaceProgress(SensorFrames(sensor), config, loop.mapper.bound, first_pose, MISS_DEPTH if config.mapping.miss_free_space else 0.0)
-    if parts:  # resumed: the steps done so far
-        viewer_seconds += _timed(viewer, "update", done, parts[0], state)
-        progress_rule.add(parts[0], 1)
+    progress_rule = SurfaceProgress(frame_source(loop.host), config, loop.mapper.bound, first_pose, MISS_DEPTH if config.mapping.miss_free_space else 0.0)
+    if chunks:  # resumed: the steps done so far
+        viewer_seconds += _timed(viewer, "update", done, chunks[0], state)
+        progress_rule.add(chunks[0], 1)
     bar = tqdm(total=steps, initial=done, disable=not progress, unit="step", dynamic_ncols=True)
     loop_seconds = compile_seconds = 0.0
     interrupted = False
@@ -264,7 +276,7 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
             state, records = run_chunk(state)
             host = _records_to_host(records)
             loop_seconds += time.perf_counter() - t0
-            parts.append(host)
+            chunks.append(host)
             done += chunk
             if not np.all(host["finite"]):
                 bad = int(np.nonzero(~host["finite"])[0][0]) + done - chunk + 1
@@ -272,12 +284,12 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
             bar.set_postfix(**_bar_postfix(loop, state, host))
             bar.update(chunk)
             every = config.loop.snapshot_every
-            if out is not None and every and done % every < chunk:
+            if out is not None and every and done % every < chunk and scene is not None:
                 _take_snapshot(loop, state, config, scene, out, done, snapshots)
             goals.append((done, planner_sample(state.planner)))
             viewer_seconds += _timed(viewer, "update", done, host, state)
             if ckpt is not None and config.loop.checkpoint_every and done % config.loop.checkpoint_every < chunk and done < steps:
-                _save_checkpoint(ckpt, done, state, parts, snapshots)
+                _save_checkpoint(ckpt, done, state, chunks, snapshots)
             stalled_before = progress_rule.stalled_at
             surface_done = progress_rule.add(host, done - chunk + 1)
             if surface_done and stalled_before is None and done < steps:
@@ -293,13 +305,16 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
         raise
     finally:
         bar.close()
-        if ckpt is not None and parts and (interrupted or done >= steps or stopped is not None):
-            _save_checkpoint(ckpt, done, state, parts, snapshots)
-    records = _concat_records(parts)
+        if ckpt is not None and chunks and (interrupted or done >= steps or stopped is not None):
+            _save_checkpoint(ckpt, done, state, chunks, snapshots)
+    records = _concat_records(chunks)
     poses, gt_poses = run_poses(first_pose, records)
+    if config.mapping.bundle_adjust:  # the keyframes' poses as the last update left them
+        stored = int(state.mapper.keyframes.count)
+        poses = with_refined_keyframes(poses, np.asarray(state.mapper.keyframes.poses[:stored]), config.mapping.keyframe_every)
     if interrupted:
         return RunResult(out, {"steps_done": done, "interrupted": True}, {}, poses, records, gt_poses)
-    metrics, timing = finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped, compile_seconds, gt_poses, progress_rule)
+    metrics, timing = finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped, compile_seconds, gt_poses, progress_rule, parts)
     _save_goals(out, goals)
     if viewer is not None:
         viewer_seconds += _timed(viewer, "end", out)

@@ -30,6 +30,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import re
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -320,24 +321,53 @@ def sequence_bound(sequence: Sequence, poses: np.ndarray, margin: float, max_fra
     return np.stack([lo - margin, hi + margin], axis=1).astype(np.float32)
 
 
-class SequenceFrames:
-    """The frame source of ``passive.map_frames`` on a recorded sequence: frame t's pixels, whatever
-    the pose (the recording is the world). bound: (3, 2) the mapping bound."""
+class SequenceSimulator:
+    """A recorded sequence as the loop's simulator (``observation.RecordedSimulator``): step t of the
+    loop observes frame t - 1 (the start frame 0), whatever the pose (the recording is the world); no
+    move is refused. bound: (3, 2) the mapping bound; camera: the run's ``CameraConfig`` (the
+    sequence's, with its depth scale). ``frames``: the same frames as a host frame source by loop
+    step (``run_parts.frame_source``); ``seconds``: the host time of each cast ("sim")."""
 
     recorded = True
 
-    def __init__(self, sequence: Sequence, bound):
+    def __init__(self, sequence: Sequence, bound, camera: CameraConfig):
         self.sequence = sequence
         self.bound = np.asarray(bound, np.float32)
+        self.camera = camera
+        self.seconds: dict = {"sim": [], "gt_collision": []}
+        self.frames = _FramesByStep(self)
         self._cached: tuple[int, tuple] | None = None
 
-    def pixels(self, t: int, c2w, pixel_index, noise_seed=None, miss_depth: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-        """Recorded pixels of frame t. pixel_index: (P,) row-major into the downsampled image ->
-        rgb (P, 3) float32, depth (P,) float32 (0: no reading; a recording tells no miss from a
-        dropout, so ``miss_depth`` is not used; c2w and noise_seed are ignored)."""
-        if self._cached is None or self._cached[0] != t:
-            rgb, depth = self.sequence.frame(t)
-            self._cached = (t, (rgb.reshape(-1, 3), depth.reshape(-1)))
+    def frame_pixels(self, index: int, pixel_index) -> tuple[np.ndarray, np.ndarray]:
+        """Recorded pixels of frame ``index``. pixel_index: (P,) row-major into the downsampled image ->
+        rgb (P, 3) float32, depth (P,) float32 (0: no reading; a recording tells no miss from a dropout)."""
+        if not 0 <= index < len(self.sequence):
+            raise IndexError(f"{self.sequence.root}: frame {index} asked of a sequence of {len(self.sequence)} frames")
+        if self._cached is None or self._cached[0] != index:
+            rgb, depth = self.sequence.frame(index)
+            self._cached = (index, (rgb.reshape(-1, 3), depth.reshape(-1)))
         rgb, depth = self._cached[1]
-        index = np.asarray(pixel_index).ravel()
-        return rgb[index], depth[index]
+        index_ = np.asarray(pixel_index).ravel()
+        return rgb[index_], depth[index_]
+
+    def observe(self, pose, pixel_index, key, frame_index: int = 0):
+        """Frame ``frame_index``'s pixels (pose and key are not used). -> rgb (P, 3), depth (P,) float32."""
+        start = time.perf_counter()
+        out = self.frame_pixels(int(frame_index), pixel_index)
+        self.seconds["sim"].append(time.perf_counter() - start)
+        return out
+
+    def move_free(self, p0, p1):
+        """Every move is free: the recording went there."""
+        return np.bool_(True)
+
+
+class _FramesByStep:
+    """A ``SequenceSimulator``'s frames as a host frame source indexed by loop step (``pixels(t, ...)``:
+    frame max(t - 1, 0), the frame step t observed; c2w, noise_seed and miss_depth are not used)."""
+
+    def __init__(self, simulator: SequenceSimulator):
+        self.simulator = simulator
+
+    def pixels(self, t: int, c2w, pixel_index, noise_seed=None, miss_depth: float = 0.0):
+        return self.simulator.frame_pixels(max(int(t) - 1, 0), pixel_index)

@@ -11,7 +11,7 @@ ROOT = Path(__file__).resolve().parent.parent
 LIMIT = 100
 NOT_YET_SPLIT = {  # (file, function): its length today, the most it may have
     ("narutojax/planning/planner.py", "make_planner"): 271,
-    ("narutojax/loop.py", "make_loop"): 197,
+    ("narutojax/loop.py", "make_loop"): 193,
     ("narutojax/tracking/tracker.py", "make_tracker"): 126,
 }
 

@@ -69,7 +69,7 @@ def test_passive_scan_takes_completion_snapshots(tmp_path):
     from narutojax import config as C
     from narutojax.passive import run_passive
 
-    cfg = C.assemble("procedural:room:1", "debug", ["loop.snapshot_every=5", "loop.eval_points=5000"])
+    cfg = C.assemble("procedural:room:1", "debug", ["loop.snapshot_every=5", "loop.chunk=5", "loop.eval_points=5000"])  # snapshots after a chunk, as in an active run
     metrics = run_passive(cfg, "orbit", 10, tmp_path)
     curve = metrics["completion_curve"]
     assert curve["steps"] == [5, 10] and len(curve["ratio"]) == 2

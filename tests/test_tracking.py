@@ -169,23 +169,59 @@ def test_tracking_config_errors_name_the_field():
 
 
 def test_tracking_summary_reports_untracked_frames_and_the_usable_share():
-    from narutojax.passive import tracking_summary
+    from narutojax.run_parts import tracking_summary
 
-    slam = {"track_seconds": [2.0, 0.002, 0.004], "track_usable": [0.5, 0.9, 0.7], "track_kept": [False, True, True]}
-    out = tracking_summary(C.override(C.debug(), ["tracking.enabled=true"]), slam)
-    assert out == {"tracking": True, "tracking_ms_per_frame": pytest.approx(3.0), "tracking_usable_share": pytest.approx(0.7), "tracking_untracked_frames": 2}
-    off = tracking_summary(C.debug(), {"track_seconds": [], "track_usable": [], "track_kept": []})
-    assert off == {"tracking": False, "tracking_ms_per_frame": None, "tracking_usable_share": None, "tracking_untracked_frames": 0}
+    # step 1's pose is known (its share is left out); steps 3 and 4 kept the prior
+    records = {"track_usable": np.array([1.0, 0.5, 0.9, 0.7]), "track_kept": np.array([False, False, True, True])}
+    out = tracking_summary(C.override(C.debug(), ["tracking.enabled=true"]), records)
+    assert out == {"tracking": True, "tracking_usable_share": pytest.approx(0.7), "tracking_untracked_frames": 2}
+    off = tracking_summary(C.debug(), {"track_usable": np.zeros(3), "track_kept": np.zeros(3, bool)})
+    assert off == {"tracking": False, "tracking_usable_share": None, "tracking_untracked_frames": 0}
 
 
+def test_refined_keyframe_poses_land_on_the_frames_they_were_taken_at():
+    from narutojax.run_parts import with_refined_keyframes
 
-@pytest.mark.slow
-def test_bundle_adjustment_is_refused_by_the_active_loop():
-    from narutojax import runner
+    poses = np.repeat(np.eye(4, dtype=np.float32)[None], 12, axis=0)
+    keyframes = np.repeat(np.eye(4, dtype=np.float32)[None], 3, axis=0)
+    keyframes[:, 0, 3] = [10.0, 11.0, 12.0]
+    out = with_refined_keyframes(poses, keyframes, keyframe_every=5)
+    # keyframe 0 is the start; keyframe r the frame of step 5 r, taken at pose 5 r - 1 (before the step's move)
+    assert [i for i in range(12) if out[i, 0, 3] != 0] == [0, 4, 9]
+    np.testing.assert_array_equal(out[[0, 4, 9], 0, 3], [10.0, 11.0, 12.0])
 
-    cfg = C.override(C.debug(), ["mapping.bundle_adjust=true"])
-    with pytest.raises(ValueError, match="mapping.bundle_adjust"):
-        runner.run(cfg)
+
+@pytest.mark.integration
+def test_bundle_adjustment_pulls_a_perturbed_keyframe_back_in_an_active_run():
+    from narutojax import scenes
+    from narutojax.ground_truth import start_pose
+    from narutojax.loop import make_loop
+    from narutojax.sim import Sensor
+
+    cfg = C.override(C.debug(), ["mapping.bundle_adjust=true", "loop.steps=40", "mapping.map_iters=10"])
+    scene = scenes.load(cfg.scene.spec, cfg.scene)
+    sensor = Sensor(scene, cfg.camera)
+    loop = make_loop(cfg, sensor)
+    first = start_pose(sensor, 0, cfg.loop, cfg.planning.agent_radius)
+    state, _ = loop.init(jax.random.PRNGKey(0), jnp.asarray(first))
+    state, records = loop.run_chunk(state, 20)
+    true = np.concatenate([first[None], np.asarray(records.gt_pose)])  # keyframe 2: the frame of step 10, at pose 9
+    error = lambda s: float(np.linalg.norm(np.asarray(s.mapper.keyframes.poses)[2, :3, 3] - true[9, :3, 3]))
+    poses = np.array(state.mapper.keyframes.poses)
+    poses[2, :3, 3] += [0.02, -0.01, 0.01]  # 2.4 cm off
+    perturbed = state.replace(mapper=state.mapper.replace(keyframes=state.mapper.keyframes.replace(poses=jnp.asarray(poses))))
+    before = error(perturbed)
+    control, _ = loop.run_chunk(state, 20)
+    after, after_records = loop.run_chunk(perturbed, 20)
+    sensor.close()
+    assert before > error(state) + 0.01
+    # four map updates take most of the offset out, to within 0.6 cm of the same run unperturbed
+    assert error(after) < 0.65 * before and error(after) < error(control) + 0.006
+    # the agent goes on from the refined pose: on a map step the pose its frame was taken at is the update's
+    # refinement of the commanded one; between map steps it is the commanded pose itself
+    mapped = np.asarray(after_records.mapped)
+    moved = np.abs(np.asarray(after_records.tracked_pose)[1:] - np.asarray(after_records.pose)[:-1]).max(axis=(1, 2))
+    assert mapped.sum() == 4 and np.all(moved[mapped[1:]] > 1e-5) and np.all(moved[~mapped[1:]] == 0)
 
 
 def test_gauss_newton_residuals_square_to_the_tracking_loss():

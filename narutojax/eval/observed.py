@@ -73,7 +73,7 @@ class SurfaceMarks:
         first_frame .. first_frame + T - 1 (the rays are laid out from these).
 
         source: a frame source, ``pixels(t, c2w, pixel_index, noise_seed=, miss_depth=) -> (rgb, depth)``
-        (``passive.SensorFrames``, ``sequences.SequenceFrames``); camera: the run's CameraConfig;
+        (``passive.SensorFrames``, ``sequences.SequenceSimulator.frames``); camera: the run's CameraConfig;
         sensor_poses: (T, 4, 4) where the camera truly was (the frames are rendered there; None:
         ``poses``; a recorded sequence returns its own frame t whatever the pose). A depth <= 0 (a
         miss, ``miss_depth``, or an invalid pixel) marks nothing. -> self."""
