@@ -58,7 +58,7 @@ class _TrackAfterEachStep:
     def end(self, *args) -> None:
         pass
 
-    def update(self, done: int, records, state) -> None:
+    def update(self, done: int, records, state, goals=None) -> None:
         if done >= len(self.poses):
             return
         true = self.poses[done]

@@ -33,7 +33,6 @@ from narutojax.run_finish import finish
 from narutojax.run_parts import RunParts, frame_source, with_refined_keyframes
 from narutojax.scenes import orient
 from narutojax.stop_rule import SurfaceProgress
-from narutojax.viz.run_data import planner_sample
 
 
 @dataclass(frozen=True)
@@ -254,7 +253,7 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
     compile_start = time.perf_counter()
     state, chunks, snapshots = _start_state(loop, config, ckpt if resume else None, first_pose)
     init_seconds = time.perf_counter() - compile_start
-    goals = []  # (step, viz.run_data.planner_sample) after each chunk run here: goals.npz
+    goals, goals_hook = [], getattr(loop.planner, "goal_sample", None)  # (step, the planner's goal sample) after each chunk run here: goals.npz
     viewer_seconds = _timed(viewer, "begin", out, first_pose, config)
     done = int(state.step) - 1
     progress_rule = SurfaceProgress(frame_source(loop.host), config, loop.mapper.bound, first_pose, MISS_DEPTH if config.mapping.miss_free_space else 0.0)
@@ -286,8 +285,9 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
             every = config.loop.snapshot_every
             if out is not None and every and done % every < chunk and scene is not None:
                 _take_snapshot(loop, state, config, scene, out, done, snapshots)
-            goals.append((done, planner_sample(state.planner)))
-            viewer_seconds += _timed(viewer, "update", done, host, state)
+            sample = goals_hook(state.planner) if goals_hook is not None else None
+            goals.append((done, sample))
+            viewer_seconds += _timed(viewer, "update", done, host, state, sample)
             if ckpt is not None and config.loop.checkpoint_every and done % config.loop.checkpoint_every < chunk and done < steps:
                 _save_checkpoint(ckpt, done, state, chunks, snapshots)
             stalled_before = progress_rule.stalled_at

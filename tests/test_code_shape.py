@@ -46,3 +46,31 @@ def test_the_measure_counts_nested_functions_and_methods():
     assert lengths[("narutojax/runner.py", "run")] <= LIMIT
     assert any(name.startswith("make_planner.") for _, name in lengths)  # the closures inside a factory
     assert any("." in name and not name.startswith("make_") for _, name in lengths)  # methods
+
+
+def planner_field_reads():
+    """[(file, line, field)] where code outside narutojax/planning/ reads a field of a planner's state
+    (``<x>.planner.<field>``, or ``getattr(<x>.planner, "<field>")``): the host reaches a planner only
+    through its protocol hooks (``planning.protocol``)."""
+    import dataclasses
+
+    from narutojax.planning.planner_state import PlannerState
+
+    fields = {f.name for f in dataclasses.fields(PlannerState)}
+    found = []
+    for path in sorted((ROOT / "narutojax").rglob("*.py")):
+        rel = path.relative_to(ROOT).as_posix()
+        if rel.startswith("narutojax/planning/"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Attribute) and node.value.attr == "planner" and node.attr in fields:
+                found.append((rel, node.lineno, node.attr))
+            if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "getattr" and len(node.args) > 1 and isinstance(node.args[0], ast.Attribute) and node.args[0].attr == "planner":
+                name = getattr(node.args[1], "value", None)  # a hook lookup (summary, timing, ...) is the protocol; a state field is not
+                if name in fields:
+                    found.append((rel, node.lineno, name))
+    return found
+
+
+def test_only_the_planning_package_reads_planner_state_fields():
+    assert planner_field_reads() == []

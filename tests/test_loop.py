@@ -29,8 +29,9 @@ class HookRecorder:
     def begin(self, out_dir, first_pose, config):
         self.calls.append(("begin", np.asarray(first_pose).shape))
 
-    def update(self, done, records, state):
+    def update(self, done, records, state, goals):
         self.calls.append(("update", done, len(records["pose"])))
+        assert goals is None or set(goals) == {"goal", "targets", "target_valid"}  # the planner's goal_sample hook
 
     def end(self, out_dir):
         self.calls.append(("end",))

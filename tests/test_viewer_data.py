@@ -62,14 +62,15 @@ def test_the_goal_at_a_step_is_the_latest_sample(run_dir):
     assert at10["step"] == STEPS and at10["goal"].shape == (3,) and at10["targets"].shape == (2, 3)
 
 
-def test_planner_sample_reads_goal_and_look_at_targets():
+def test_the_planners_goal_sample_reads_goal_and_look_at_targets():
     from types import SimpleNamespace
 
+    from narutojax.planning.planner_state import goal_sample
+
     queue = SimpleNamespace(points=np.arange(12.0).reshape(4, 3), valid=np.array([True, False, True, False]))
-    sample = rd.planner_sample(SimpleNamespace(goal=np.ones(3), goal_index=np.int32(2), lookat=queue))
+    sample = goal_sample(SimpleNamespace(goal=np.ones(3), goal_index=np.int32(2), lookat=queue))
     assert sample["goal"].tolist() == [1.0, 1.0, 1.0] and sample["targets"].shape == (4, 3) and sample["target_valid"].sum() == 2
-    assert np.all(np.isnan(rd.planner_sample(SimpleNamespace(goal=np.ones(3), goal_index=np.int32(-1), lookat=queue))["goal"]))
-    assert rd.planner_sample(SimpleNamespace()) is None and rd.planner_sample(None) is None
+    assert np.all(np.isnan(goal_sample(SimpleNamespace(goal=np.ones(3), goal_index=np.int32(-1), lookat=queue))["goal"]))
     data = rd.RunData(poses=np.eye(4)[None])
     data.add_goal(3, sample)
     data.add_goal(6, sample)

@@ -126,6 +126,11 @@ class Planner:
             "blocked_voxels": int(np.sum(np.asarray(state.blocked))),
         }
 
+    def goal_sample(self, state: PlannerState) -> dict:
+        """The current goal and look-at targets (host; the optional protocol hook behind goals.npz and
+        the live viewer): the module's ``goal_sample``."""
+        return goal_sample(state)
+
     def targets_left(self, state: PlannerState, volumes: Volumes) -> float:
         """The largest target value left (host; the optional protocol hook behind ``loop.stop_when_done``):
         sigma^2 on the surface band (paper) or the efficient planner's targets (retired ones out,
@@ -162,3 +167,13 @@ class Planner:
         if bool(found.found):
             out["rrt_ms"] = median_ms(lambda: jax.block_until_ready(path_to(key, volumes, dist, position, found.goal).path), repeats=3)
         return out
+
+
+def goal_sample(state: PlannerState) -> dict:
+    """The planner's current goal and look-at targets. state: with ``goal`` (3,), ``goal_index`` () and
+    ``lookat`` (an ``ObserveQueue``: points (L, 3), valid (L,)). -> {"goal": (3,) float32, NaN before
+    the first goal, "targets": (L, 3) float32, "target_valid": (L,) bool}."""
+    goal = np.asarray(state.goal, np.float32).reshape(3)
+    if int(np.asarray(state.goal_index)) < 0:
+        goal = np.full(3, np.nan, np.float32)
+    return {"goal": goal, "targets": np.asarray(state.lookat.points, np.float32).reshape(-1, 3), "target_valid": np.asarray(state.lookat.valid, bool).reshape(-1)}

@@ -21,7 +21,11 @@ functions are pure and traced inside the loop's jitted ``lax.scan``:
 - optional, ``timing(state, volumes, pose) -> dict``: called by the runner once after the run, on the
   final planner state, volumes and pose, outside jit; returns ``{name: median milliseconds}`` rows
   that are merged into ``timing.json`` (the NARUTO planner times its step, reachability, goal search
-  and E-RRT). Nothing else of a planner is read outside it.
+  and E-RRT);
+- optional, ``summary(state) -> dict`` (JSON-ready counts: metrics.json ``planner`` and the progress
+  bar), ``goal_sample(state) -> dict`` ({"goal" (3,), "targets" (L, 3), "target_valid" (L,)}: goals.npz and
+  the live viewer) and ``targets_left(state, volumes) -> float`` (``loop.stop_when_done``'s target
+  rule), all on the host after a chunk. Nothing else of a planner is read outside it.
 """
 
 from __future__ import annotations

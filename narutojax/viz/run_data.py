@@ -8,7 +8,7 @@ A run folder (SPEC section 8) gives: ``config.json`` (camera intrinsics for the 
 uncertainty_sum per step), ``mesh.ply`` (the final mesh, shown from step T on),
 ``snapshots/mesh_XXXXX.ply`` (the map at step XXXXX), ``uncertainty.npz`` (sigma^2 on the grid
 vertices), ``metrics.json`` (its ``completion_curve``) and ``goals.npz`` (the planner's goal and
-look-at targets at the end of each chunk, ``planner_sample``).
+look-at targets at the end of each chunk, the planner's ``goal_sample`` hook).
 """
 
 from __future__ import annotations
@@ -77,7 +77,7 @@ class RunData:
         return {"step": int(self.goal_records["step"][i]), "goal": goal if np.all(np.isfinite(goal)) else None, "targets": targets}
 
     def add_goal(self, step: int, sample: dict) -> None:
-        """Append one ``planner_sample`` taken after step ``step``."""
+        """Append one goal sample (the planner's ``goal_sample`` hook) taken after step ``step``."""
         rows = {"step": np.array([step]), **{k: np.asarray(v)[None] for k, v in sample.items()}}
         self.goal_records = rows if not self.goal_records else {k: np.concatenate([self.goal_records[k], rows[k]]) for k in rows}
 
@@ -151,20 +151,6 @@ def load_run(run_dir) -> RunData:
         curve = json.loads((run_dir / "metrics.json").read_text()).get("completion_curve") or {}
         data.completion = {"steps": list(curve.get("steps", [])), "ratio": list(curve.get("ratio", []))}
     return data
-
-
-def planner_sample(planner_state) -> dict | None:
-    """The planner's current goal and look-at targets, from a state with ``goal`` (3,), ``goal_index``
-    () and ``lookat`` (an ``ObserveQueue``: points (L, 3), valid (L,)); None for a planner without them.
-    -> {"goal": (3,) float32, NaN before the first goal, "targets": (L, 3) float32, "target_valid": (L,) bool}."""
-    goal = getattr(planner_state, "goal", None)
-    lookat = getattr(planner_state, "lookat", None)
-    if goal is None or lookat is None:
-        return None
-    goal = np.asarray(goal, np.float32).reshape(3)
-    if int(np.asarray(getattr(planner_state, "goal_index", 0))) < 0:
-        goal = np.full(3, np.nan, np.float32)
-    return {"goal": goal, "targets": np.asarray(lookat.points, np.float32).reshape(-1, 3), "target_valid": np.asarray(lookat.valid, bool).reshape(-1)}
 
 
 def uncertainty_points(sigma2: dict, max_points: int = 30_000, seed: int = 0, top_share: float = 1.0) -> tuple[np.ndarray, np.ndarray]:

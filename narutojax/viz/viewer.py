@@ -313,16 +313,16 @@ class LiveViewer:
 
         self._initial = initial_sigma2(config.mapping)
 
-    def update(self, done: int, records: dict, state) -> None:
+    def update(self, done: int, records: dict, state, goals: dict | None = None) -> None:
         """After a chunk: records the chunk's host StepRecord arrays (pose (C, 4, 4), action (C,),
-        uncertainty_sum (C,)), state the LoopState (its planner volumes give the live sigma^2)."""
+        uncertainty_sum (C,)), state the LoopState (its planner volumes give the live sigma^2), goals
+        the planner's goal sample (its ``goal_sample`` hook; None without one)."""
         data = self.viewer.data
         data.extend(records["pose"], records.get("action"), records.get("uncertainty_sum"))
         if self.out_dir is not None:
             data.meshes.update(rd.snapshot_meshes(self.out_dir))
-        sample = rd.planner_sample(getattr(state, "planner", None))
-        if sample is not None:
-            data.add_goal(done, sample)
+        if goals is not None:
+            data.add_goal(done, goals)
         volumes = getattr(state, "volumes", None)
         if volumes is not None:
             data.sigma2 = {"sigma2": np.asarray(volumes.uncertainty), "origin": np.asarray(volumes.origin), "voxel": float(volumes.voxel), "initial_sigma2": self._initial}
