@@ -1,6 +1,6 @@
 """The shape of the code: no function in narutojax/ longer than 100 lines (issue 38).
 
-Three factories are still longer; each is listed with its length today as a ceiling (it may only
+Two factories are still longer; each is listed with its length today as a ceiling (it may only
 shrink) until it is split into parts that can be tested alone. A new function over the limit, or a
 listed one that grows, fails here."""
 
@@ -10,7 +10,6 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 LIMIT = 100
 NOT_YET_SPLIT = {  # (file, function): its length today, the most it may have
-    ("narutojax/planning/planner.py", "make_planner"): 271,
     ("narutojax/loop.py", "make_loop"): 193,
     ("narutojax/tracking/tracker.py", "make_tracker"): 126,
 }
@@ -44,7 +43,7 @@ def test_no_function_is_longer_than_the_limit():
 def test_the_measure_counts_nested_functions_and_methods():
     lengths = function_lengths()
     assert lengths[("narutojax/runner.py", "run")] <= LIMIT
-    assert any(name.startswith("make_planner.") for _, name in lengths)  # the closures inside a factory
+    assert any(name.startswith("make_efficient_planner.") for _, name in lengths)  # the closures inside a factory
     assert any("." in name and not name.startswith("make_") for _, name in lengths)  # methods
 
 

@@ -136,7 +136,7 @@ def test_the_package_has_no_import_cycle():
 def test_the_graph_sees_function_level_relative_and_lazy_imports():
     graph = import_graph()
     assert "narutojax.commands" in graph["narutojax.cli"]  # inside build_parser and main
-    assert "narutojax.planning.goal_search" in graph["narutojax.planning.planner"]  # from .goal_search import
+    assert "narutojax.planning.goal_search" in graph["narutojax.planning.paper_planner"]  # from .goal_search import
     assert "narutojax.config" in graph["narutojax.loop"]  # from narutojax.config import Config
     assert "narutojax.planning.bench" in graph["narutojax.bench"]  # from narutojax.planning import bench (a submodule)
     assert "narutojax.runner" not in graph["narutojax"]  # importlib in __getattr__ is not an import statement

@@ -98,7 +98,7 @@ def test_a_planner_without_refused_is_refused_by_name():
 
 def test_one_action_names_and_no_planner_internals_outside_the_planner():
     """ACTION_NAMES is assigned once in the package; the NARUTO planner's own fields (goal space,
-    bans, allowed goals) are read only in planning/planner.py and its state module planner_state.py."""
+    bans, allowed goals) are read only in its modules: the two planners, their shared parts and the state module."""
     internals = {"goals", "unreachable", "banned_at", "allowed_goals", "goal_index", "plan_required", "stay_countdown"}
     definitions, reads = [], []
     for path in sorted((ROOT / "narutojax").rglob("*.py")):
@@ -107,7 +107,8 @@ def test_one_action_names_and_no_planner_internals_outside_the_planner():
         for node in ast.walk(tree):
             if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "ACTION_NAMES" for t in node.targets):
                 definitions.append(rel)
-            if rel not in ("narutojax/planning/planner.py", "narutojax/planning/planner_state.py") and isinstance(node, ast.Attribute) and node.attr in internals:
+            own = ("narutojax/planning/planner.py", "narutojax/planning/planner_state.py", "narutojax/planning/planner_parts.py", "narutojax/planning/paper_planner.py", "narutojax/planning/efficient_planner.py")
+            if rel not in own and isinstance(node, ast.Attribute) and node.attr in internals:
                 reads.append(f"{rel}:{node.lineno} .{node.attr}")
     assert definitions == ["narutojax/planning/protocol.py"]
     assert not reads, reads
