@@ -180,3 +180,17 @@ def test_uncertainty_net_variant():
     assert float(jnp.abs(grads.uncertainty["w1"]).max()) > 0.0
     with pytest.raises(ValueError, match="uncertainty"):
         make_field(MappingConfig(uncertainty="voxels"), BOUND)
+
+
+def test_the_profiles_parts_compute_what_the_iteration_does():
+    from narutojax.mapping import encoding
+    from narutojax.mapping.profile import PARTS, decode_features, with_other
+
+    field = make_field(MappingConfig(), ((-1.0, 1.0), (-1.0, 1.0), (-1.0, 1.0)))
+    params = field.init(jax.random.PRNGKey(0))
+    points = jax.random.uniform(jax.random.PRNGKey(1), (64, 3), jnp.float32, -0.9, 0.9)
+    feats = encoding.hash_encode_batch(field.hash_spec, params.table, points)
+    for part, whole in zip(decode_features(field, params, feats, points), field.query_batch(params, points)):
+        np.testing.assert_allclose(np.asarray(part), np.asarray(whole), rtol=1e-6, atol=1e-7)
+    figures = {"map_iter_ms": 100.0, **{f"map_part_{name}_ms": 10.0 for name in PARTS}}
+    assert with_other(figures)["other_ms"] == 40.0 and figures["map_parts_share"] == 0.6

@@ -1,6 +1,7 @@
 """Speed of one mapping iteration and of the hash encoding (for ``narutojax bench --json``).
 
-``bench_map`` gives ``map_iter_ms`` (default ``encoding_backend``), ``map_iter_xla_ms`` (forced XLA;
+``bench_map`` gives ``map_iter_ms`` (default ``encoding_backend``) with its profile (the
+``map_part_*_ms`` rows, ``mapping.profile``), ``map_iter_xla_ms`` (forced XLA;
 ``map_iter_xla_cpu_ms`` its CPU time),
 ``encode_ms`` / ``encode_xla_ms`` (forward + table gradient of the encoding alone) and the figures
 of ``bench_map_iter``; ``bench_odometry`` the ICP depth odometry's ``odometry_track_ms`` (with the
@@ -39,10 +40,12 @@ def synthetic_frame(key, mapper, c2w=None):
     return Frame(c2w=jnp.asarray(c2w, jnp.float32), pixel_index=pix, rgb=rgb, depth=jnp.full((mapper.n_pixels,), 2.0, jnp.float32))
 
 
-def bench_map_iter(mapping_cfg: MappingConfig | None = None, camera_cfg: CameraConfig | None = None, bound=OFFICE0_BOUND, repeats: int = 5) -> dict:
-    """Median wall time of one jitted mapping iteration after compile, and its compile time.
+def bench_map_iter(mapping_cfg: MappingConfig | None = None, camera_cfg: CameraConfig | None = None, bound=OFFICE0_BOUND, repeats: int = 5, profile: bool = False) -> dict:
+    """Median wall time of one jitted mapping iteration after compile, and its compile time; with
+    ``profile``, also each part's (``mapping.profile``) on the same inputs.
 
-    -> {"map_iter_ms", "map_compile_s", "map_iter_cpu_ms", "map_iter_rays", "map_iter_samples"}.
+    -> {"map_iter_ms", "map_compile_s", "map_iter_cpu_ms", "map_iter_rays", "map_iter_samples"} (and
+    the ``map_part_*_ms`` rows, ``other_ms`` and ``map_parts_share``).
     """
     from narutojax.mapping.mapper import make_mapper
 
@@ -72,13 +75,18 @@ def bench_map_iter(mapping_cfg: MappingConfig | None = None, camera_cfg: CameraC
     from narutojax.mapping.sampling import batch_size
 
     rays = batch_size(mapping_cfg)
-    return {
+    out = {
         "map_iter_ms": round(float(np.median(times)), 1),
         "map_compile_s": round(compile_s, 2),
         "map_iter_cpu_ms": round(float(np.median(cpu_times)), 1),  # CPU time of all threads: robust to a shared machine
         "map_iter_rays": int(rays),
         "map_iter_samples": int(rays * (mapping_cfg.n_stratified + mapping_cfg.n_importance)),
     }
+    if profile:
+        from narutojax.mapping.profile import profile_map_iter, with_other
+
+        out = with_other({**out, **profile_map_iter(mapper, state, key, frame, repeats=repeats)})
+    return out
 
 
 def ray_points(key, n_rays: int, n_samples: int, bound=OFFICE0_BOUND) -> jax.Array:
@@ -121,7 +129,7 @@ def bench_map(mapping_cfg: MappingConfig | None = None, repeats: int = 5) -> dic
 
     mapping_cfg = mapping_cfg or MappingConfig()
     xla_cfg = dataclasses.replace(mapping_cfg, encoding_backend="xla")
-    out = bench_map_iter(mapping_cfg, repeats=repeats)
+    out = bench_map_iter(mapping_cfg, repeats=repeats, profile=True)
     xla = bench_map_iter(xla_cfg, repeats=repeats)
     out["map_iter_xla_ms"], out["map_iter_xla_cpu_ms"] = xla["map_iter_ms"], xla["map_iter_cpu_ms"]
     out["encode_ms"] = round(bench_encode(mapping_cfg, repeats=repeats), 1)

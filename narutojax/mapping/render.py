@@ -115,16 +115,27 @@ def render_rays(field, params, key, rays, far: float, geometry_in_sigma2: bool =
     geometry_in_sigma2: the weights inside sigma_hat^2 carry gradient to the geometry (Eq. 8 as
     written); False puts them under ``stop_gradient`` (sigma_hat^2 then trains only sigma^2).
     """
-    cfg = field.cfg
-    n = rays.depth.shape[0]
-    keys = jax.random.split(key, n)
-    depth = jnp.where(jnp.isfinite(rays.depth), rays.depth, 0.0)
-    sample = lambda k, d: sample_depths(k, d, far, cfg.n_stratified, cfg.n_importance, cfg.truncation, cfg.jitter_band)
-    z = jax.vmap(sample)(keys, depth)  # (N, M)
-    m = z.shape[1]
-    points = rays.origins[:, None, :] + z[:, :, None] * rays.directions[:, None, :]  # (N, M, 3)
+    z, points = sample_points(field, key, rays, far)  # (N, M), (N, M, 3)
+    n, m = z.shape
     sdf, rgb, sigma2 = field.query_batch(params, points.reshape(n * m, 3))
-    sdf, rgb, sigma2 = sdf.reshape(n, m), rgb.reshape(n, m, 3), sigma2.reshape(n, m)
+    return composite_rays(field, rays, z, points, sdf.reshape(n, m), rgb.reshape(n, m, 3), sigma2.reshape(n, m), far, geometry_in_sigma2)
+
+
+def sample_points(field, key, rays, far: float):
+    """The sample depths and points of a batch of N rays (``sample_depths`` per ray). -> z (N, M), points (N, M, 3)."""
+    cfg = field.cfg
+    keys = jax.random.split(key, rays.depth.shape[0])
+    depth = jnp.where(jnp.isfinite(rays.depth), rays.depth, 0.0)
+    z = jax.vmap(lambda k, d: sample_depths(k, d, far, cfg.n_stratified, cfg.n_importance, cfg.truncation, cfg.jitter_band))(keys, depth)
+    return z, rays.origins[:, None, :] + z[:, :, None] * rays.directions[:, None, :]
+
+
+def composite_rays(field, rays, z, points, sdf, rgb, sigma2, far: float, geometry_in_sigma2: bool = True) -> Rendered:
+    """The field's values at a batch's samples composited (weights, colour, depth, sigma_hat^2, the
+    observed and free-space masks). z: (N, M), points: (N, M, 3), sdf: (N, M) truncation units, rgb:
+    (N, M, 3), sigma2: (N, M). -> Rendered."""
+    cfg = field.cfg
+    depth = jnp.where(jnp.isfinite(rays.depth), rays.depth, 0.0)
     weights = jax.vmap(lambda s, zz: ray_weights(s, zz, cfg.sharpness, cfg.truncation))(sdf, z)
     color, rendered_depth = jax.vmap(composite)(weights, z, rgb)
     lo = jnp.asarray(field.hash_spec.bound_min, jnp.float32)
