@@ -181,7 +181,7 @@ class MappingConfig:
     keyframe_pixel_ratio: float = ranged(0.05, "(0, 1]")  # share of a keyframe's pixels stored
     map_every: int = ranged(5, "[1, inf)")  # a map update every this many steps
     map_iters: int = ranged(10, "[1, inf)")  # iterations per map update
-    bundle_adjust: bool = False  # map updates also refine the keyframe poses and the current frame's (Co-SLAM's global bundle adjustment; the first keyframe stays fixed); for tracked scans (narutojax map --tracking)
+    bundle_adjust: bool = False  # map updates also refine the keyframe poses and the current frame's (Co-SLAM's global bundle adjustment; the first keyframe stays fixed); every mode: the agent goes on from the refined pose
     ba_lr_rot: float = ranged(1e-3, "[0, inf)")  # bundle_adjust: Adam learning rate of the pose rotations (axis-angle, radians; Co-SLAM mapping lr_rot)
     ba_lr_trans: float = ranged(1e-3, "[0, inf)")  # bundle_adjust: Adam learning rate of the pose translations (metres; Co-SLAM mapping lr_trans)
     n_rays: int = ranged(2048, "[1, inf)")  # rays per iteration from the keyframe database
