@@ -11,7 +11,7 @@ TRIALS ?= 1
 STEPS ?=
 OUT ?= runs
 
-.PHONY: install test test-fast test-integration test-browser lint bench clean demo replica mp3d results notebooks
+.PHONY: install test test-fast test-integration test-browser lint bench clean demo replica mp3d results notebooks gpu-wheels gpu-check
 
 $(STAMP): pyproject.toml setup.py narutojax/mapping/hashgrid_cpu.cc narutojax/host_call.cc
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -76,3 +76,21 @@ results: $(STAMP)
 # execute the notebooks in place and keep their outputs (committed, so a code host shows the plots)
 notebooks: $(STAMP)
 	$(PY) notebooks/refresh.py
+
+# the GPU check (issue 39; README "On a GPU"). Here: `make gpu-wheels` downloads the Python 3.12 wheels of
+# the packages the GPU machine's image lacks (MuJoCo, trimesh) into .whl/ (ignored by git). There, with
+# .whl carried: `make gpu-check` installs them beside the image's JAX, builds the native kernels in place
+# for that Python and jaxlib, and runs experiments/gpu_check.py (tests marked gpu, bench, a 300-step demo
+# run; about 5 minutes), which writes experiments/results/gpu_check/<device>.json.
+GPU_WHEELS := mujoco==4.2.0 mujoco-core==4.2.0 trimesh==5.2.5 glfw==2.11.1 pyopengl==4.0.0
+GPU_PY ?= python3
+
+gpu-wheels: $(STAMP)
+	$(PY) -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
+		--platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 --platform manylinux_2_17_x86_64 \
+		--platform manylinux2014_x86_64 -d .whl $(GPU_WHEELS)
+
+gpu-check:
+	$(GPU_PY) -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/narutojax-site .whl/*.whl
+	PYTHONPATH=/tmp/narutojax-site:$(CURDIR) $(GPU_PY) setup.py -q build_ext --inplace
+	PYTHONPATH=/tmp/narutojax-site:$(CURDIR) MUJOCO_GL=egl $(GPU_PY) experiments/gpu_check.py --steps 300
