@@ -327,8 +327,8 @@ class TrackingConfig:
     icp_max_dist: float = ranged(0.05, "(0, inf)")  # frontend=icp: a point and the reference pixel it projects to are paired only within this (metres)
     icp_huber: float = ranged(0.01, "(0, inf)")  # frontend=icp: Huber threshold of the point-to-plane residual (metres)
     icp_residual_std: float = ranged(0.02, "[0, inf)")  # frontend=icp: the point-to-plane residual's std (metres) in the MAP step against the motion prior: larger than the depth noise, as the residuals are not independent (imperfect normals, grid association); 0.005 lets a plane's noise move the slides it does not fix
-    icp_prior_translation: float = ranged(0.01, "(0, inf)")  # frontend=icp: the motion prior's translation std per axis (metres); a direction the view does not constrain (the slide along a wall) keeps the prior
-    icp_prior_rotation_deg: float = ranged(1.0, "(0, inf)")  # frontend=icp: the motion prior's rotation std per axis (degrees)
+    icp_prior_translation: float = ranged(0.0, "[0, inf)")  # frontend=icp: the motion prior's translation std per axis (metres); a direction the view does not constrain (the slide along a wall) keeps the prior; 0: from the noise model (hypot of 1 cm and the actuation noise of the step's move, tracking.odometry.prior_std)
+    icp_prior_rotation_deg: float = ranged(0.0, "[0, inf)")  # frontend=icp: the motion prior's rotation std per axis (degrees); 0: from the noise model (hypot of 1 deg and the actuation noise of the step's move)
     icp_max_correction: float = ranged(3.0, "(0, inf)")  # frontend=icp: a correction of the prior longer than this many prior stds (rotation or translation) is refused and the prior kept (a wrong minimum; 3: 3 deg / 3 cm)
     icp_normal_radius: int = ranged(1, "[1, inf)")  # frontend=icp: the reference normals' central differences reach this many grid pixels
     icp_smooth: int = ranged(2, "[0, inf)")  # frontend=icp: half width (grid pixels) of the edge-aware box filter on the reference points whose normals replace the raw ones where depth noise bends those (0: raw normals only). Demo orbit, 150 frames, moves noisy by 5 mm / 0.5 deg and 5 mm depth noise: ATE 4.9 cm against 10.2 cm with raw normals only
@@ -351,8 +351,10 @@ class NoiseConfig:
     rotation_std_deg: float = ranged(0.0, "[0, inf)")  # actuation noise: std (degrees) of a Gaussian on each axis of each executed move's rotation (axis-angle, camera frame)
     depth_std: float = ranged(0.0, "[0, inf)")  # std (metres) of additive Gaussian noise on each depth return (camera.depth_noise_std: its deprecated alias)
     depth_std_per_m: float = ranged(0.0, "[0, inf)")  # depth-proportional term (Kinect-like): the depth noise std grows by this many metres per metre of depth
+    translation_std_per_m: float = ranged(0.0, "[0, inf)")  # actuation noise growing with the move: per-axis std (metres) per metre of the commanded translation, added in variance to translation_std (a wheel's slip)
+    rotation_std_per_deg: float = ranged(0.0, "[0, inf)")  # actuation noise growing with the turn: per-axis std (degrees) per degree of the commanded rotation, added in variance to rotation_std_deg
 
     @property
     def moves(self) -> bool:
-        """Whether executed moves are perturbed (a translation or rotation std > 0)."""
-        return self.translation_std > 0 or self.rotation_std_deg > 0
+        """Whether executed moves are perturbed (a translation or rotation std > 0, per step or per unit of motion)."""
+        return self.translation_std > 0 or self.rotation_std_deg > 0 or self.translation_std_per_m > 0 or self.rotation_std_per_deg > 0

@@ -165,7 +165,7 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
         raise TypeError(f"the planner from {getattr(planner_factory, '__name__', planner_factory)!r} has no refused(state) -> state (narutojax.planning.protocol.Planner): the loop calls it when the simulator refuses a move")
     n_total = mapper.camera.width * mapper.camera.height
     tracking_on = config.tracking.enabled
-    tracker = make_tracker(config.tracking, config.camera, mapper.field, config.camera.far) if tracking_on else None
+    tracker = make_tracker(config.tracking, config.camera, mapper.field, config.camera.far, config.noise) if tracking_on else None
     sim_side = tracking_on or config.noise.moves or cfg.bundle_adjust  # the true pose can differ from the agent's
     odometry = tracker.odometry if tracker is not None else None
 

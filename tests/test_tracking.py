@@ -95,7 +95,42 @@ def test_actuation_noise_comes_from_the_key():
     np.testing.assert_allclose(draws[:, 3:].std(axis=0), 0.01, rtol=0.08)
 
 
-@pytest.mark.parametrize("field", ["translation_std", "rotation_std_deg", "depth_std", "depth_std_per_m"])
+def test_actuation_noise_proportional_to_the_commanded_move():
+    noise = C.NoiseConfig(translation_std=0.002, rotation_std_deg=0.2, translation_std_per_m=0.05, rotation_std_per_deg=0.1)
+    move = _pose([0.0, 0.0, np.radians(10.0)], [0.1, 0.0, 0.0])  # 10 cm and 10 deg
+    rotation, translation = actuation.move_std(noise, jnp.asarray(move, jnp.float32))
+    # by hand: added in variance, 5 mm for 10 cm and 1 deg for 10 deg beside the per-step terms
+    assert float(translation) == pytest.approx(np.hypot(0.002, 0.005), rel=1e-5)
+    assert float(rotation) == pytest.approx(np.radians(np.hypot(0.2, 1.0)), rel=1e-4)
+    key = jax.random.PRNGKey(5)
+    draws = np.asarray(jax.vmap(lambda k: actuation.move_noise(k, noise, jnp.asarray(move, jnp.float32)))(jax.random.split(key, 4000)))
+    np.testing.assert_allclose(draws[:, 3:].std(axis=0), np.hypot(0.002, 0.005), rtol=0.08)
+    np.testing.assert_allclose(draws[:, :3].std(axis=0), np.radians(np.hypot(0.2, 1.0)), rtol=0.08)
+    # a move twice as long slips more; a Stay still executes exactly
+    longer = actuation.move_std(noise, jnp.asarray(_pose([0, 0, 0], [0.2, 0, 0]), jnp.float32))[1]
+    assert float(longer) == pytest.approx(np.hypot(0.002, 0.01), rel=1e-5)
+    pose = jnp.asarray(_pose([0, 0, 0.3], [1, 2, 1]), jnp.float32)
+    np.testing.assert_array_equal(np.asarray(actuation.executed_move(key, pose, pose, pose, noise)), np.asarray(pose))
+    assert noise.moves and C.NoiseConfig(translation_std_per_m=0.01).moves and not C.NoiseConfig().moves
+
+
+def test_the_odometry_prior_follows_the_noise_model_unless_set():
+    from narutojax.tracking.odometry import PRIOR_FLOOR_DEG, PRIOR_FLOOR_M, prior_std
+
+    move = jnp.asarray(_pose([0.0, 0.0, np.radians(10.0)], [0.1, 0.0, 0.0]), jnp.float32)
+    auto = C.TrackingConfig()
+    assert prior_std(auto) == (pytest.approx(np.radians(PRIOR_FLOOR_DEG)), PRIOR_FLOOR_M)  # no noise: the floor
+    noise = C.NoiseConfig(translation_std=0.01, rotation_std_deg=1.0, translation_std_per_m=0.05)
+    rotation, translation = prior_std(auto, noise, move)
+    assert float(translation) == pytest.approx(np.hypot(PRIOR_FLOOR_M, np.hypot(0.01, 0.005)), rel=1e-5)
+    assert float(rotation) == pytest.approx(np.radians(np.hypot(PRIOR_FLOOR_DEG, 1.0)), rel=1e-4)
+    # set explicitly, a prior std is the user's, noise or not (here: translation set, rotation from the model)
+    mixed = dataclasses.replace(auto, icp_prior_translation=0.03)
+    rotation, translation = prior_std(mixed, noise, move)
+    assert translation == 0.03 and float(rotation) == pytest.approx(np.radians(np.hypot(PRIOR_FLOOR_DEG, 1.0)), rel=1e-4)
+
+
+@pytest.mark.parametrize("field", ["translation_std", "rotation_std_deg", "depth_std", "depth_std_per_m", "translation_std_per_m", "rotation_std_per_deg"])
 @pytest.mark.parametrize("value", [-0.01, float("nan"), float("inf")])
 def test_a_bad_std_is_refused_naming_the_field(field, value):
     with pytest.raises(ValueError, match=f"noise.{field}"):

@@ -194,22 +194,43 @@ def grid_camera_intrinsics(intrinsics, stride: int) -> tuple:
     return (fx / s, fy / s, (cx - off) / s, (cy - off) / s)
 
 
-def plausible_correction(cfg, offset) -> jax.Array:
+PRIOR_FLOOR_M, PRIOR_FLOOR_DEG = 0.01, 1.0  # the motion prior's std without actuation noise (icp_prior_* = 0: from the noise model)
+
+
+def prior_std(cfg, noise=None, relative=None):
+    """The motion prior's per-axis std (rotation radians, translation metres): ``icp_prior_*`` where set
+    (> 0); else from the noise model, hypot(``PRIOR_FLOOR_*``, the actuation noise std of the move
+    ``relative`` (4, 4), ``actuation.move_std``), constants without actuation noise. -> two floats or two () arrays."""
+    rotation = np.radians(cfg.icp_prior_rotation_deg) if cfg.icp_prior_rotation_deg > 0 else None
+    translation = cfg.icp_prior_translation if cfg.icp_prior_translation > 0 else None
+    if (rotation is None or translation is None) and noise is not None and noise.moves and relative is not None:
+        from narutojax.actuation import move_std
+
+        noise_rotation, noise_translation = move_std(noise, relative)
+        rotation = jnp.hypot(np.radians(PRIOR_FLOOR_DEG), noise_rotation) if rotation is None else rotation
+        translation = jnp.hypot(PRIOR_FLOOR_M, noise_translation) if translation is None else translation
+    return (np.radians(PRIOR_FLOOR_DEG) if rotation is None else rotation), (PRIOR_FLOOR_M if translation is None else translation)
+
+
+def plausible_correction(cfg, offset, std=None) -> jax.Array:
     """Whether a correction (6,) of the prior (rotation rad, translation m) lies within
-    ``icp_max_correction`` prior standard deviations: one far outside the prior's spread is a wrong
-    minimum (a view that fixes little, noise), not a move. -> () bool."""
-    return (jnp.linalg.norm(offset[:3]) <= cfg.icp_max_correction * np.radians(cfg.icp_prior_rotation_deg)) & (
-        jnp.linalg.norm(offset[3:]) <= cfg.icp_max_correction * cfg.icp_prior_translation
-    )
+    ``icp_max_correction`` prior standard deviations (std: ``prior_std``'s pair; None: the config's):
+    one far outside the prior's spread is a wrong minimum (a view that fixes little, noise), not a move. -> () bool."""
+    rotation, translation = prior_std(cfg) if std is None else std
+    return (jnp.linalg.norm(offset[:3]) <= cfg.icp_max_correction * rotation) & (jnp.linalg.norm(offset[3:]) <= cfg.icp_max_correction * translation)
 
 
-def map_steps(cfg, system, x0, offset0, iters: int):
+def map_steps(cfg, system, x0, offset0, iters: int, std=None):
     """``iters`` MAP Gauss-Newton steps of ``system(x) -> (hess, grad, cost, n)`` from the pose x0 (4, 4),
     ``offset0`` (6,) the correction of the prior so far. The motion prior is a Gaussian on the
-    correction (``icp_prior_rotation_deg``, ``icp_prior_translation`` against ``icp_residual_std``): a
+    correction (std: ``prior_std``'s pair, None: the config's; against ``icp_residual_std``): a
     direction the view does not constrain (the slide along a wall) keeps the prior, the others follow
     the depth; a step with fewer than ``icp_min_matches`` pairs is not taken. -> (x, offset)."""
-    prior_info = jnp.asarray([1.0 / np.radians(cfg.icp_prior_rotation_deg) ** 2] * 3 + [1.0 / cfg.icp_prior_translation**2] * 3, jnp.float32)
+    rotation, translation = prior_std(cfg) if std is None else std
+    if isinstance(rotation, float) and isinstance(translation, float):
+        prior_info = jnp.asarray([1.0 / rotation**2] * 3 + [1.0 / translation**2] * 3, jnp.float32)
+    else:
+        prior_info = jnp.concatenate([jnp.full((3,), 1.0 / rotation**2), jnp.full((3,), 1.0 / translation**2)]).astype(jnp.float32)
     data_info = 1.0 / cfg.icp_residual_std**2
 
     def body(_, carry):
@@ -223,10 +244,11 @@ def map_steps(cfg, system, x0, offset0, iters: int):
     return jax.lax.fori_loop(0, iters, body, (x0, offset0))
 
 
-def make_odometry(cfg, camera: CameraModel) -> Odometry:
+def make_odometry(cfg, camera: CameraModel, noise=None) -> Odometry:
     """The ICP odometry of ``cfg`` (a ``TrackingConfig``: icp_stride, icp_iters, icp_max_dist, icp_huber,
     icp_residual_std, icp_prior_translation, icp_prior_rotation_deg, icp_max_correction,
-    icp_normal_radius, icp_smooth, icp_max_bend_deg, icp_smooth_bend_deg, edge_jump, icp_min_matches) on the mapper's ``camera``.
+    icp_normal_radius, icp_smooth, icp_max_bend_deg, icp_smooth_bend_deg, edge_jump, icp_min_matches) on the mapper's ``camera``;
+    noise: the run's ``NoiseConfig`` (the motion prior follows it where ``icp_prior_*`` is 0, ``prior_std``; None: none).
 
     metrics: "matched" () share of the grid paired in the last iteration, "rms" () metres, the
     weighted residual, "odometry_ok" () bool (at least ``icp_min_matches`` pairs and a correction within ``icp_max_correction``
@@ -249,13 +271,13 @@ def make_odometry(cfg, camera: CameraModel) -> Odometry:
         against the reference maps (points, normals, ok)."""
         return lambda rel: point_to_plane_system(rel, *src, *ref_maps, grid_intrinsics, cfg.icp_max_dist, cfg.icp_huber, cfg.icp_interpolate)
 
-    def align_with_offset(rel0, src, ref_maps):
+    def align_with_offset(rel0, src, ref_maps, std):
         """-> (rel, metrics, the accepted correction of rel0 (6,) in rel0's tangent space; 0 if refused)."""
         system = pair_system(src, ref_maps)
-        rel, offset = map_steps(cfg, system, jnp.asarray(rel0, jnp.float32), jnp.zeros((6,), jnp.float32), cfg.icp_iters)
+        rel, offset = map_steps(cfg, system, jnp.asarray(rel0, jnp.float32), jnp.zeros((6,), jnp.float32), cfg.icp_iters, std)
         rel = geometry.orthonormal_pose(rel)
         _, _, cost, n_matched = system(rel)
-        ok = (n_matched >= cfg.icp_min_matches) & plausible_correction(cfg, offset)
+        ok = (n_matched >= cfg.icp_min_matches) & plausible_correction(cfg, offset, std)
         metrics = {"matched": n_matched.astype(jnp.float32) / (h * w), "rms": jnp.sqrt(cost / jnp.maximum(n_matched, 1)), "odometry_ok": ok}
         return jnp.where(ok, rel, rel0), metrics, jnp.where(ok, offset, 0.0)
 
@@ -264,10 +286,10 @@ def make_odometry(cfg, camera: CameraModel) -> Odometry:
         return points.reshape(-1, 3), valid.reshape(-1)
 
     def align(rel0, depth, ref_depth):
-        rel, metrics, _ = align_with_offset(rel0, flat(source(depth)), reference_maps(ref_depth))
+        rel, metrics, _ = align_with_offset(rel0, flat(source(depth)), reference_maps(ref_depth), prior_std(cfg, noise, rel0))
         return rel, metrics
 
-    def refine(pose0, offset0, grid_src, previous_maps, reference: OdometryReference):
+    def refine(pose0, offset0, grid_src, previous_maps, reference: OdometryReference, std):
         """Frame-to-keyframe refinement (``keyframe_bank``): the previous frame (its maps
         ``previous_maps``) and the ``icp_keyframe_refs`` oldest stored keyframes that overlap the frame
         by at least ``icp_keyframe_min_overlap``, one joint Gauss-Newton system in the world
@@ -294,21 +316,22 @@ def make_odometry(cfg, camera: CameraModel) -> Odometry:
             hess, grad, cost, n = jax.vmap(one)(*ref_maps, ref_poses)
             return jnp.einsum("k,kij->ij", weights, hess), weights @ grad, weights @ cost, jnp.sum(weights * n)
 
-        pose, offset = map_steps(cfg, joint, pose0, offset0, cfg.icp_keyframe_iters)
+        pose, offset = map_steps(cfg, joint, pose0, offset0, cfg.icp_keyframe_iters, std)
         pose = geometry.orthonormal_pose(pose)
         n_matched = joint(pose)[3]
-        ok = (n_matched >= cfg.icp_min_matches) & plausible_correction(cfg, offset)
+        ok = (n_matched >= cfg.icp_min_matches) & plausible_correction(cfg, offset, std)
         return jnp.where(ok, pose, pose0), ok, jnp.sum(top > 0).astype(jnp.int32)
 
     def track(prior, depth, reference: OdometryReference):
-        rel0 = geometry.pose_inverse(reference.pose) @ prior
+        rel0 = geometry.pose_inverse(reference.pose) @ prior  # the move the prior assumes: the prior's spread follows it
+        std = prior_std(cfg, noise, rel0)
         grid_src, previous_maps = source(depth), reference_maps(reference.depth)
-        rel, metrics, offset = align_with_offset(rel0, flat(grid_src), previous_maps)
+        rel, metrics, offset = align_with_offset(rel0, flat(grid_src), previous_maps, std)
         pose = geometry.orthonormal_pose(reference.pose @ rel)
         if reference.keyframes is not None:
             # the frame-to-frame correction in world terms: the same rotation, the translation turned out of the reference's frame
             world_offset = jnp.concatenate([offset[:3], reference.pose[:3, :3] @ offset[3:]])
-            pose, refined, n_keyframes = refine(pose, world_offset, grid_src, previous_maps, reference)
+            pose, refined, n_keyframes = refine(pose, world_offset, grid_src, previous_maps, reference, std)
             metrics = {**metrics, "odometry_ok": metrics["odometry_ok"] | refined, "keyframes_aligned": n_keyframes}
         return pose, metrics
 

@@ -82,7 +82,7 @@ def check_tracking(cfg: TrackingConfig, camera_cfg: CameraConfig) -> int:
         if getattr(cfg, name) < 1:
             raise ValueError(f"config field tracking.{name} must be >= 1, got {getattr(cfg, name)}")
     if cfg.frontend == "icp":
-        for name in ("icp_max_dist", "icp_huber", "icp_residual_std", "icp_prior_translation", "icp_prior_rotation_deg", "icp_max_correction"):
+        for name in ("icp_max_dist", "icp_huber", "icp_residual_std", "icp_max_correction"):  # icp_prior_*: 0 is the noise model's (odometry.prior_std)
             value = getattr(cfg, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"config field tracking.{name} must be a finite number > 0, got {value!r}")
@@ -174,8 +174,9 @@ def usable_pixels(cfg: TrackingConfig, field: Field, params, depth, dirs_cam, pr
     return usable
 
 
-def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, far: float) -> Tracker:
-    """Build the tracker of ``cfg`` for frames of ``camera_cfg`` on the mapper's ``field`` (far: metres)."""
+def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, far: float, noise=None) -> Tracker:
+    """Build the tracker of ``cfg`` for frames of ``camera_cfg`` on the mapper's ``field`` (far: metres);
+    noise: the run's ``NoiseConfig``, which the odometry's motion prior follows (``odometry.prior_std``)."""
     border = check_tracking(cfg, camera_cfg)
     camera = make_camera(camera_cfg)
     if cfg.optimizer == "gauss_newton":  # its Jacobian is forward-mode, which no custom VJP has
@@ -183,8 +184,7 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
     far = float(far)
     pool, n = cfg.pool_pixels, cfg.n_pixels
     width, height = camera.width, camera.height
-    rot_tx = optax.adam(cfg.lr_rot)
-    trans_tx = optax.adam(cfg.lr_trans)
+    rot_tx, trans_tx = optax.adam(cfg.lr_rot), optax.adam(cfg.lr_trans)
 
     def pixels(key) -> jax.Array:
         k_u, k_v = jax.random.split(key)
@@ -232,7 +232,7 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
     # every objective: (xi, params, key, init_pose, pivot, dirs_cam (N, 3), rgb (N, 3), depth (N,)) -> loss () / residuals (R,)
     loss_fn, residual_fn = (surface_loss_fn, surface_residual_fn) if cfg.objective == "surface" else (render_loss_fn, render_residual_fn)
 
-    odometry = make_odometry(cfg, camera) if cfg.frontend == "icp" else None
+    odometry = make_odometry(cfg, camera, noise) if cfg.frontend == "icp" else None
 
     def track_fn(params, frame: Frame, init_pose, key, odometry_input=None):
         """odometry_input (frontend=icp): (grid depth (h, w) of this frame, OdometryReference of the
