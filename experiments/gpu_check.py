@@ -72,19 +72,19 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=300, help="steps of the demo-preset run")
     p.add_argument("--out", default=str(ROOT / "experiments" / "results" / "gpu_check"), help="folder of the JSON")
-    p.add_argument("--limit", type=float, default=270.0, help="seconds the three steps may take together")
+    p.add_argument("--limit", type=float, default=280.0, help="seconds the three steps may take together")
     args = p.parse_args(argv)
     info = machine()
     budget = args.limit
     python = sys.executable
     report = {"machine": info, "started": time.strftime("%Y-%m-%dT%H:%M:%S")}
-    report["tests"] = timed_run("tests", [python, "-m", "pytest", "-q", "-m", "gpu", "-p", "no:cacheprovider", "tests/test_gpu.py"], 0.25 * budget)
+    report["tests"] = timed_run("tests", [python, "-m", "pytest", "-q", "-m", "gpu", "-p", "no:cacheprovider", "tests/test_gpu.py"], 0.1 * budget)
     report["tests"].pop("json")
-    report["bench"] = timed_run("bench", [python, "-m", "narutojax.cli", "bench", "--json"], 0.3 * budget)
+    report["bench"] = timed_run("bench", [python, "-m", "narutojax.cli", "bench", "--json"], 0.35 * budget)
     report["bench"]["figures"] = report["bench"].pop("json")
     with tempfile.TemporaryDirectory() as folder:
         run = [python, "-m", "narutojax.cli", "run", "procedural:room", "--preset", "demo", "--steps", str(args.steps), "--out", folder, "--no-progress"]
-        report["demo"] = timed_run("demo", run, 0.45 * budget)
+        report["demo"] = timed_run("demo", run, 0.55 * budget)
         report["demo"].pop("json")
         metrics, timing = Path(folder) / "metrics.json", Path(folder) / "timing.json"
         if metrics.is_file():
