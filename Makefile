@@ -32,9 +32,10 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	$(PYTEST) --durations=5 -m "not slow and not integration and not browser and not cluster" tests
 
-# the cluster extra (Ray) on top of the dev install, then the tests that start a local Ray cluster
+# the cluster extra (Ray) and evo (the trajectory metrics' reference) on top of the dev install, then
+# the integration tests and those that start a local Ray cluster
 $(STAMP_CLUSTER): $(STAMP) pyproject.toml
-	$(PY) -m pip install -q -e '.[dev,cluster]'
+	$(PY) -m pip install -q -e '.[dev,cluster,evo]'
 	@touch $(STAMP_CLUSTER)
 
 test-integration: $(STAMP_CLUSTER)
