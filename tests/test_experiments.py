@@ -339,3 +339,22 @@ def test_missed_surface_at_a_snapshot_uses_the_poses_up_to_its_step_and_no_culli
     assert at0["step"] == 0 and final["step"] is None and at0["seen_by_run_cameras"] < final["seen_by_run_cameras"]
     with pytest.raises(SystemExit, match="mesh_00007.ply"):
         missed_surface.split_missed(run, 1000, step=7)
+
+
+@pytest.mark.integration
+def test_tracking_cost_replays_the_tracked_runs_true_path_with_true_poses(tmp_path):
+    import tracking_cost
+
+    from narutojax import trajectories
+
+    tracking_cost.main(["--scenes", "procedural:room:1", "--preset", "debug", "--steps", "10", "--trials", "1", "--out", str(tmp_path), "--set", "loop.eval_points=3000", "--set", "loop.chunk=5",
+                        "--set", "noise.translation_std=0.01"])
+    folder = tmp_path / "procedural_room_1_s0"
+    tracked_gt = trajectories.read_poses(folder / "tracked" / "trajectory_gt.txt")
+    replayed = trajectories.read_poses(folder / "replayed" / "trajectory_gt.txt")
+    # the same frames' poses (the replay's last move is a stay), now also the agent's own
+    np.testing.assert_allclose(replayed[:10], tracked_gt[:10], atol=1e-5)
+    np.testing.assert_allclose(trajectories.read_poses(folder / "replayed" / "trajectory_est.txt"), replayed, atol=1e-6)
+    readings = {name: json.loads((folder / f"{name}.json").read_text()) for name in tracking_cost.RUNS}
+    assert readings["tracked"]["ate_rmse_cm"] > 0 and readings["replayed"]["ate_rmse_cm"] == pytest.approx(0.0, abs=1e-6)
+    assert "pose error: tracked - replayed" in (tmp_path / "table.md").read_text()
