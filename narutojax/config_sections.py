@@ -342,6 +342,7 @@ class TrackingConfig:
     icp_keyframe_translation: float = ranged(0.3, "[0, inf)")  # icp_keyframes > 0: a frame is stored unless a keyframe lies within this many metres and icp_keyframe_rotation_deg of it
     icp_keyframe_rotation_deg: float = ranged(20.0, "[0, inf)")  # icp_keyframes > 0: see icp_keyframe_translation
     icp_keyframe_iters: int = ranged(10, "[1, inf)")  # icp_keyframes > 0: Gauss-Newton iterations of the frame-to-keyframe refinement
+    icp_keyframe_replace: bool = False  # icp_keyframes > 0: a full bank replaces its most redundant keyframe (the one nearest another; never the first) with a novel frame, instead of storing nothing (tracking.keyframe_bank; not yet measured on long runs)
     motion_prior: str = choice("command", "command|velocity|previous")  # initial pose: command (the commanded relative move composed onto the last estimate: odometry), velocity (Co-SLAM's constant velocity) or previous
 
 

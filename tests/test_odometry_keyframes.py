@@ -31,6 +31,28 @@ def _errors(estimate, truth):
     return 1000 * np.linalg.norm(estimate[:3, 3] - truth[:3, 3]), np.degrees(np.linalg.norm(Rotation.from_matrix(rel[:3, :3]).as_rotvec()))
 
 
+def test_a_full_bank_with_replacement_gives_the_most_redundant_slot_to_a_novel_frame():
+    from narutojax.tracking.keyframe_bank import pose_distance, redundant_slot
+
+    depth = jnp.ones((3, 4), jnp.float32)
+    start = jnp.asarray(CORNER, jnp.float32)
+    places = [start, start.at[:3, 3].add(jnp.asarray([2.0, 0.0, 0.0])), start.at[:3, 3].add(jnp.asarray([0.5, 0.0, 0.0])), start.at[:3, 3].add(jnp.asarray([2.4, 0.0, 0.0]))]
+    bank = empty_bank(4, (3, 4))
+    for k, place in enumerate(places):
+        bank = store(bank, (k + 1) * depth, place, jnp.bool_(True), 0.3, 20.0, replace=True)
+    assert bank.used.all() and bank.order.tolist() == [0, 1, 2, 3] and int(bank.stored) == 4
+    # by hand: slots 1 and 3 are 0.4 m apart, the closest pair without slot 0; slot 1 is the first of them
+    d = np.asarray(pose_distance(bank.pose, bank.pose, 0.3, 20.0))
+    assert d[1, 3] == pytest.approx(0.4 / 0.3, rel=1e-5) and int(redundant_slot(bank, 0.3, 20.0)) == 1
+    novel = start.at[:3, 3].add(jnp.asarray([0.0, 3.0, 0.0]))
+    bank = store(bank, 9 * depth, novel, jnp.bool_(True), 0.3, 20.0, replace=True)
+    assert np.allclose(bank.pose[1], novel) and float(bank.depth[1, 0, 0]) == 9.0 and bank.order.tolist() == [0, 4, 2, 3]
+    assert np.allclose(bank.pose[0], start)  # the first keyframe, the known start, is never given up
+    # without replacement the full bank keeps what it has
+    kept = store(bank, depth, start.at[:3, 3].add(jnp.asarray([0.0, -3.0, 0.0])), jnp.bool_(True), 0.3, 20.0)
+    np.testing.assert_array_equal(np.asarray(kept.pose), np.asarray(bank.pose))
+
+
 def test_store_keeps_novel_tracked_frames_in_order_until_full():
     bank = empty_bank(2, (3, 4))
     depth = jnp.ones((3, 4), jnp.float32)

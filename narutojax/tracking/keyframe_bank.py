@@ -12,8 +12,12 @@ directions its view did not fix, which are the directions its depth cannot pull.
 
 The bank holds ``icp_keyframes`` depth grids with their estimated poses. A tracked frame (and the first,
 known, one) is stored when no stored keyframe lies within ``icp_keyframe_translation`` metres and
-``icp_keyframe_rotation_deg`` degrees of it, in the first free slot; a full bank stores no more (the
-oldest keyframes, the least drifted, are kept).
+``icp_keyframe_rotation_deg`` degrees of it, in the first free slot. A full bank stores no more (the
+oldest keyframes, the least drifted, are kept), or with ``tracking.icp_keyframe_replace`` the new
+keyframe takes the slot of the most redundant one: the keyframe nearest to another (in translation
+over ``icp_keyframe_translation`` plus rotation over ``icp_keyframe_rotation_deg``), never the first
+(the known start), so a long run keeps keyframes spread over where it went. ``order`` records when
+each was stored: "oldest" is by it, not by slot.
 """
 
 from __future__ import annotations
@@ -31,11 +35,14 @@ OVERLAP_STRIDE = 4  # every 4th grid point both ways estimates a keyframe's over
 @struct.dataclass
 class KeyframeBank:
     """Stored odometry keyframes: depth (K, h, w) grid depths, pose (K, 4, 4) estimated camera-to-world
-    poses, used (K,) bool which slots hold one."""
+    poses, used (K,) bool which slots hold one, order (K,) int32 when each was stored (0, 1, ...;
+    the bank's count of stores is ``stored``, () int32)."""
 
     depth: jax.Array
     pose: jax.Array
     used: jax.Array
+    order: jax.Array
+    stored: jax.Array
 
 
 def empty_bank(capacity: int, shape: tuple[int, int]) -> KeyframeBank:
@@ -44,22 +51,50 @@ def empty_bank(capacity: int, shape: tuple[int, int]) -> KeyframeBank:
         depth=jnp.zeros((capacity, *shape), jnp.float32),
         pose=jnp.tile(jnp.eye(4, dtype=jnp.float32), (capacity, 1, 1)),
         used=jnp.zeros((capacity,), bool),
+        order=jnp.zeros((capacity,), jnp.int32),
+        stored=jnp.int32(0),
     )
 
 
-def store(bank: KeyframeBank, depth, pose, ok, min_translation: float, min_rotation_deg: float) -> KeyframeBank:
+def pose_distance(poses_a, poses_b, translation_scale: float, rotation_scale_deg: float):
+    """Translation over ``translation_scale`` plus rotation over ``rotation_scale_deg`` between each
+    pose of (A, 4, 4) and each of (B, 4, 4). -> (A, B)."""
+    distance = jnp.linalg.norm(poses_a[:, None, :3, 3] - poses_b[None, :, :3, 3], axis=-1)
+    angle = jax.vmap(lambda r: jax.vmap(lambda q: geometry.rotation_angle(r, q))(poses_b[:, :3, :3]))(poses_a[:, :3, :3])
+    return distance / max(translation_scale, 1e-9) + jnp.degrees(angle) / max(rotation_scale_deg, 1e-9)
+
+
+def redundant_slot(bank: KeyframeBank, min_translation: float, min_rotation_deg: float) -> jax.Array:
+    """The slot of the keyframe nearest to another one (``pose_distance``), never slot 0 (the first
+    keyframe, the known start). -> () int32."""
+    d = pose_distance(bank.pose, bank.pose, min_translation, min_rotation_deg)
+    capacity = bank.used.shape[0]
+    d = jnp.where(jnp.eye(capacity, dtype=bool) | ~bank.used[None, :], jnp.inf, d)
+    nearest = jnp.where(bank.used & (jnp.arange(capacity) > 0), jnp.min(d, axis=1), jnp.inf)
+    return jnp.argmin(nearest).astype(jnp.int32)
+
+
+def store(bank: KeyframeBank, depth, pose, ok, min_translation: float, min_rotation_deg: float, replace: bool = False) -> KeyframeBank:
     """The bank with the frame (depth (h, w), pose (4, 4)) stored if ``ok`` () bool and no stored
     keyframe is within both ``min_translation`` metres and ``min_rotation_deg`` degrees of it, in the
-    first free slot (a full bank is returned unchanged)."""
+    first free slot; a full bank is returned unchanged, or with ``replace`` the frame takes the most
+    redundant keyframe's slot (``redundant_slot``)."""
     distance = jnp.linalg.norm(bank.pose[:, :3, 3] - pose[None, :3, 3], axis=-1)
     angle = jax.vmap(lambda r: geometry.rotation_angle(r, pose[:3, :3]))(bank.pose[:, :3, :3])
     near = bank.used & (distance < min_translation) & (angle < np.radians(min_rotation_deg))
-    slot = jnp.argmin(bank.used)  # the first free slot (0 when every slot is used: then ``free`` is False)
-    do = ok & ~jnp.any(near) & ~bank.used[slot]
+    free = jnp.argmin(bank.used)  # the first free slot (0 when every slot is used)
+    full = bank.used[free]
+    if replace:
+        slot = jnp.where(full, redundant_slot(bank, min_translation, min_rotation_deg), free)
+        do = ok & ~jnp.any(near) & (~full | (bank.used.shape[0] > 1))
+    else:
+        slot, do = free, ok & ~jnp.any(near) & ~full
     return KeyframeBank(
         depth=jnp.where(do, bank.depth.at[slot].set(depth), bank.depth),
         pose=jnp.where(do, bank.pose.at[slot].set(pose), bank.pose),
         used=bank.used.at[slot].set(bank.used[slot] | do),
+        order=jnp.where(do, bank.order.at[slot].set(bank.stored), bank.order),
+        stored=bank.stored + do.astype(jnp.int32),
     )
 
 

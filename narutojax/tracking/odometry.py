@@ -299,8 +299,8 @@ def make_odometry(cfg, camera: CameraModel, noise=None) -> Odometry:
         bank = reference.keyframes
         shares = overlap(bank, pose0, *grid_src, grid_intrinsics, cfg.icp_max_dist)
         capacity = bank.used.shape[0]
-        # the oldest keyframes that overlap enough: slots fill in order, and the older a keyframe the less drift it holds
-        priority = jnp.where(shares >= cfg.icp_keyframe_min_overlap, capacity - jnp.arange(capacity), -1)
+        # the oldest keyframes that overlap enough (by when they were stored): the older a keyframe the less drift it holds
+        priority = jnp.where(shares >= cfg.icp_keyframe_min_overlap, bank.stored + 1 - bank.order, -1)
         top, index = jax.lax.top_k(priority, min(cfg.icp_keyframe_refs, capacity))
         # the previous frame with them (its pairs keep the estimate smooth; measured better than the keyframes alone)
         weights = jnp.concatenate([jnp.ones((1,), jnp.float32), (top > 0).astype(jnp.float32)])
@@ -340,7 +340,7 @@ def make_odometry(cfg, camera: CameraModel, noise=None) -> Odometry:
         keyframe bank with this frame stored if ``ok`` and novel (``keyframe_bank.store``)."""
         bank = reference.keyframes
         if bank is not None:
-            bank = store(bank, depth, pose, ok, cfg.icp_keyframe_translation, cfg.icp_keyframe_rotation_deg)
+            bank = store(bank, depth, pose, ok, cfg.icp_keyframe_translation, cfg.icp_keyframe_rotation_deg, cfg.icp_keyframe_replace)
         return OdometryReference(depth=jnp.asarray(depth, jnp.float32), pose=jnp.asarray(pose, jnp.float32), keyframes=bank)
 
     return Odometry(pixel_index=pixel_index, shape=shape, dirs=dirs, align=align, track=track, next_reference=next_reference, keyframe_capacity=cfg.icp_keyframes)
