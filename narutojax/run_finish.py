@@ -21,7 +21,7 @@ from narutojax.run_parts import final_loss, tracking_summary
 from narutojax.run_timing import module_timing
 
 
-def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped=None, compile_seconds=0.0, gt_poses=None, progress_rule=None, parts=None):
+def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped=None, compile_seconds=0.0, gt_poses=None, progress_rule=None, parts=None, timer_marks=None):
     """Final mesh, metrics, timing and figures of a finished run of ``config`` (stopped: where
     ``loop.stop_when_done`` ended it early, recorded as ``stopped_early``; loop_seconds: the chunks'
     run time, compile_seconds: their ahead-of-time compile, 0 for a reused loop). poses: the agent's
@@ -29,7 +29,8 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
     which path length, collisions and exploration are measured; progress_rule: the run's
     ``stop_rule.SurfaceProgress`` (its marks are the mesh's observed space; required); scene: the GT
     scene (None: a recording, no evaluation); sensor: its MuJoCo sensor (None without one); parts: the
-    run's ``run_parts.RunParts`` (its metrics, stamps and gt_known; None: an active run's).
+    run's ``run_parts.RunParts`` (its metrics, stamps and gt_known; None: an active run's); timer_marks:
+    {timer: entries} the simulator's timers held when the run began (``run_timing.module_timing``).
     -> (metrics, timing)."""
     from narutojax.mapping.mesh import extract_mesh, map_queries
 
@@ -49,7 +50,7 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
     metrics.update(stopped_early=stopped, wall_time_s=time.perf_counter() - wall_start, mapping_wall_s=init_seconds + loop_seconds)
     if parts is None or parts.gt_known:
         metrics.update(trajectory_metrics(poses, gt_poses))
-    timing = module_timing(loop, state)
+    timing = module_timing(loop, state, timer_marks)
     steps = len(records["pose"])
     timing.update(
         init_and_first_frame_s=init_seconds,

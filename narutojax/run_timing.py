@@ -14,16 +14,20 @@ from narutojax.mapping.frame import Frame
 from narutojax.timing import median_ms
 
 
-def module_timing(loop, state) -> dict:
+def module_timing(loop, state, since: dict | None = None) -> dict:
     """Median milliseconds per module, like the paper's runtime figure. loop: the run's ``make_loop``
-    loop; state: its final LoopState -> {row name: ms (or a frame count)}.
+    loop; state: its final LoopState; since: {timer: entries} the simulator's timers held before the
+    run (a reused loop's earlier runs; None: none) -> {row name: ms (or a frame count)}.
 
     Simulator and GT collision checks are timed in the host callbacks during the run; the
     jitted modules are timed on the run's final state after compile (medians of 3 calls), since
     inside one compiled scan step they cannot be timed separately. The planner's rows come from its
     optional ``timing(state, volumes, pose)`` hook (``planning.protocol``); none without it.
     """
-    host = loop.host.seconds
+    since = since or {}
+    host = {name: times[since.get(name, 0) :] for name, times in getattr(loop.host, "seconds", {}).items()}
+    host.setdefault("sim", [])
+    host.setdefault("gt_collision", [])
     out = {
         "sim_ms_per_frame": 1e3 * float(np.median(host["sim"])) if host["sim"] else math.nan,
         "sim_frames": len(host["sim"]),  # frames the simulator cast (the first and every keyframe / map-update step)

@@ -140,9 +140,7 @@ def _cached_loop(config: C.Config, planner_factory):
             old.host.sensor.close()
         scene = scenes.load(config.scene.spec, config.scene)
         _LOOPS[key] = make_loop(config, Sensor(scene, config.camera, depth_noise=C.depth_noise(config)), planner_factory)
-    loop = _LOOPS[key]  # sensor noise comes from the loop's keys, so nothing on the host depends on the seed
-    loop.host.seconds = {name: [] for name in loop.host.seconds}
-    return loop
+    return _LOOPS[key]  # sensor noise comes from the loop's keys, so nothing on the host depends on the seed
 
 
 def _start_state(loop, config: C.Config, resume_from, first_pose):
@@ -248,6 +246,7 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
         raise ValueError(f"loop.steps must be >= 1, got {steps}")
     warn_kernel_fallback(config.mapping.encoding_backend)
     loop, sensor, scene, first_pose = _assemble(config, out, planner_factory, parts)
+    timer_marks = {name: len(times) for name, times in getattr(loop.host, "seconds", {}).items()}  # a reused loop's timers hold earlier runs
     chunk = chunk_length(steps, config.loop.chunk)
     ckpt = _Checkpoints(out) if out is not None else None
     compile_start = time.perf_counter()
@@ -314,7 +313,7 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
         poses = with_refined_keyframes(poses, np.asarray(state.mapper.keyframes.poses[:stored]), config.mapping.keyframe_every)
     if interrupted:
         return RunResult(out, {"steps_done": done, "interrupted": True}, {}, poses, records, gt_poses)
-    metrics, timing = finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped, compile_seconds, gt_poses, progress_rule, parts)
+    metrics, timing = finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped, compile_seconds, gt_poses, progress_rule, parts, timer_marks)
     _save_goals(out, goals)
     if viewer is not None:
         viewer_seconds += _timed(viewer, "end", out)

@@ -126,6 +126,8 @@ def test_resume_gives_the_same_run(uninterrupted, tmp_path):
     np.testing.assert_array_equal(resumed.poses, full.poses)
     for key in ("accuracy_cm", "completion_cm", "completion_ratio", "trajectory_length_m"):
         assert resumed.metrics[key] == pytest.approx(full.metrics[key], rel=1e-6), key
+    # the reused loop's timers count this run's casts only: steps 11-20 cast the frames of steps 15 and 20
+    assert resumed.timing["sim_frames"] == 20 // 5 - 10 // 5
 
 
 @pytest.mark.slow
