@@ -22,6 +22,8 @@ lattice volumes share one +x ray per lattice row, offset by a few 1e-4 m in y an
 
 from __future__ import annotations
 
+import itertools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -131,7 +133,7 @@ class MeshDistance:
             pts = points[need]
             balls = self._tree.query_ball_point(pts, np.minimum(best[need], self.exact_band) + self._radius, return_sorted=False)
             lengths = np.fromiter((len(b) for b in balls), np.int64, len(balls))
-            ids = np.concatenate([np.asarray(b, np.int64) for b in balls]) if lengths.sum() else np.zeros(0, np.int64)
+            ids = np.fromiter(itertools.chain.from_iterable(balls), np.int64, int(lengths.sum()))  # one pass, not an array a point
             owner = np.repeat(np.arange(len(pts)), lengths)
             d = self._pairs_distance(pts[owner], ids)
             refined = np.full(len(pts), np.inf)
