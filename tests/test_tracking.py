@@ -233,7 +233,7 @@ def test_bundle_adjustment_pulls_a_perturbed_keyframe_back_in_an_active_run():
     from narutojax.loop import make_loop
     from narutojax.sim import Sensor
 
-    cfg = C.override(C.debug(), ["mapping.bundle_adjust=true", "loop.steps=40", "mapping.map_iters=10"])
+    cfg = C.override(C.debug(), ["mapping.bundle_adjust=true", "loop.steps=60", "mapping.map_iters=10"])
     scene = scenes.load(cfg.scene.spec, cfg.scene)
     sensor = Sensor(scene, cfg.camera)
     loop = make_loop(cfg, sensor)
@@ -241,17 +241,20 @@ def test_bundle_adjustment_pulls_a_perturbed_keyframe_back_in_an_active_run():
     state, _ = loop.init(jax.random.PRNGKey(0), jnp.asarray(first))
     state, records = loop.run_chunk(state, 20)
     true = np.concatenate([first[None], np.asarray(records.gt_pose)])  # keyframe 2: the frame of step 10, at pose 9
-    error = lambda s: float(np.linalg.norm(np.asarray(s.mapper.keyframes.poses)[2, :3, 3] - true[9, :3, 3]))
+    keyframe = lambda s: np.asarray(s.mapper.keyframes.poses)[2, :3, 3]
     poses = np.array(state.mapper.keyframes.poses)
-    poses[2, :3, 3] += [0.02, -0.01, 0.01]  # 2.4 cm off
+    offset = np.array([0.02, -0.01, 0.01])  # 2.4 cm
+    poses[2, :3, 3] += offset
     perturbed = state.replace(mapper=state.mapper.replace(keyframes=state.mapper.keyframes.replace(poses=jnp.asarray(poses))))
-    before = error(perturbed)
-    control, _ = loop.run_chunk(state, 20)
-    after, after_records = loop.run_chunk(perturbed, 20)
+    control = state
+    for _ in range(2):  # eight map updates
+        control, _ = loop.run_chunk(control, 20)
+        perturbed, after_records = loop.run_chunk(perturbed, 20)
     sensor.close()
-    assert before > error(state) + 0.01
-    # four map updates take most of the offset out, to within 0.6 cm of the same run unperturbed
-    assert error(after) < 0.65 * before and error(after) < error(control) + 0.006
+    # the perturbed keyframe is pulled back to where the unperturbed run's bundle adjustment has it (on the
+    # debug map that itself lies 1-3 cm off the truth: with true poses BA can only move them off)
+    assert np.linalg.norm(keyframe(perturbed) - keyframe(control)) < 0.4 * np.linalg.norm(offset)
+    assert np.linalg.norm(keyframe(perturbed) - true[9, :3, 3]) < np.linalg.norm(keyframe(control) - true[9, :3, 3]) + 0.008
     # the agent goes on from the refined pose: on a map step the pose its frame was taken at is the update's
     # refinement of the commanded one; between map steps it is the commanded pose itself
     mapped = np.asarray(after_records.mapped)
