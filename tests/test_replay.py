@@ -52,7 +52,7 @@ def test_bad_poses_are_refused_by_name():
     assert replay_factory(_poses(2))(C.PlanningConfig(), np.zeros((3, 2))).poses.shape == (2, 4, 4)
 
 
-@pytest.mark.slow
+@pytest.mark.integration  # a second whole run: make test keeps one
 def test_a_passive_scan_runs_the_loop_step_and_its_folder(tmp_path):
     from narutojax import loop, scenes, trajectories
     from narutojax.passive import passive_poses, run_passive
