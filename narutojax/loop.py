@@ -1,6 +1,6 @@
 """The active loop (paper Algorithm 1) as one jitted step threaded through ``lax.scan``.
 
-One step: observe the current pose through the simulator (``observation.Simulator``; a host
+One step: observe the current pose through the simulator (``sim.simulator.Simulator``; a host
 callback, only the pixels the mapper uses, and only on the steps that use a frame); every
 ``keyframe_every`` steps store a keyframe; every ``map_every`` steps run a map update of
 ``map_iters`` iterations and refresh the planning volumes; then the planner moves the agent
@@ -27,6 +27,7 @@ differ only in them compile the same program, and a checkpoint carries them.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -36,12 +37,12 @@ import numpy as np
 from flax import struct
 
 from narutojax import actuation
-from narutojax.config import Config, depth_noise, traced_values
+from narutojax.config import Config, traced_values
 from narutojax.host_call import BoundToChannel, HostChannel
 from narutojax.mapping.frame import Frame
 from narutojax.mapping.mapper import METRIC_KEYS, Mapper, MapperState, make_mapper
-from narutojax.observation import HostSimulator, Simulator, gt_move_free, observe_frame, stratified_pixels
 from narutojax.planning.volumes import Volumes, make_volumes, target_uncertainty
+from narutojax.sim.simulator import Simulator, gt_move_free, host_simulator, observe_frame, stratified_pixels
 from narutojax.tracking.odometry import OdometryReference
 from narutojax.tracking.tracker import make_tracker, motion_prior
 
@@ -105,13 +106,8 @@ class ActiveLoop:
 
 def simulator_for(config: Config, sensor) -> Simulator:
     """The loop's simulator: ``sensor`` itself when it implements ``Simulator``, else a
-    ``HostSimulator`` on it (a MuJoCo ``Sensor``). Its camera must be ``config.camera``."""
-    from narutojax.mapping.frame import MISS_DEPTH
-
-    miss = MISS_DEPTH if config.mapping.miss_free_space else 0.0
-    sim = sensor if isinstance(sensor, Simulator) else HostSimulator(sensor, config.planning.agent_radius, miss, config.loop.egress_max_escape)
-    if isinstance(sim, HostSimulator) and tuple(getattr(sim.sensor, "depth_noise", ())) != depth_noise(config):
-        raise ValueError(f"make_loop: the sensor's depth noise {getattr(sim.sensor, 'depth_noise', None)} differs from the config's {depth_noise(config)}; build it with Sensor(scene, config.camera, depth_noise=config.depth_noise(config))")
+    ``sim.simulator.host_simulator`` on it (a MuJoCo ``Sensor``). Its camera must be ``config.camera``."""
+    sim = sensor if isinstance(sensor, Simulator) else host_simulator(config, sensor)
     if sim.camera != config.camera:
         raise ValueError(f"make_loop: the simulator's camera {sim.camera} differs from config.camera {config.camera}; build the sensor with config.camera")
     return sim
@@ -137,10 +133,158 @@ def world_move(config: Config, host: Simulator, link, recorded: bool, sim_side: 
     return free, gt_next, believed if prior == "command" else motion_prior(prior, pose, state.prev_pose, pose, believed)
 
 
+@dataclass(frozen=True)
+class LoopParts:
+    """What one configured loop's step functions read (``make_loop`` builds it; ``loop_step`` and its
+    parts take it first, so each can be called alone)."""
+
+    config: Config
+    host: Simulator
+    mapper: Mapper
+    planner: Any
+    tracker: Any  # ``tracking.tracker.Tracker`` when tracking.enabled, else None
+    channel: HostChannel  # the compiled chunk reaches the simulator through it
+    recorded: bool  # the simulator plays a recording: step t observes frame t - 1, whatever the pose
+    sim_side: bool  # the true pose can differ from the agent's (tracking, actuation noise, bundle adjustment)
+
+    @property
+    def odometry(self):
+        """The tracker's depth odometry (tracking.frontend=icp), else None."""
+        return self.tracker.odometry if self.tracker is not None else None
+
+    @property
+    def n_total(self) -> int:
+        """Pixels of one full (downsampled) image."""
+        return self.mapper.camera.width * self.mapper.camera.height
+
+
+def refresh_volumes(parts: LoopParts, params, knobs) -> Volumes:
+    """The planning volumes of the map ``params`` (mapping knobs: the traced mapping fields)."""
+    field = parts.mapper.field
+    return make_volumes(
+        lambda p: field.sdf_and_color_batch(params, p)[0],
+        lambda p: field.uncertainty_batch(params, p),
+        np.asarray(parts.host.bound, np.float64),
+        parts.config.planning.voxel,
+        sdf_scale=knobs["truncation"],
+    )
+
+
+def frame_at(parts: LoopParts, key, pose, handle, frame_index) -> Frame:
+    """The mapper's frame at ``pose`` (4, 4): ``mapper.n_pixels`` stratified pixels observed through the
+    simulator (handle: the channel's traced handle, or None; frame_index: a recording's frame)."""
+    k_pix, k_noise = jax.random.split(key)
+    pixels = stratified_pixels(k_pix, parts.n_total, parts.mapper.n_pixels)
+    return observe_frame(parts.host, pose, pixels, k_noise, channel=parts.channel, handle=handle, frame_index=frame_index)
+
+
+def track_step(parts: LoopParts, state: LoopState, k_pix, handle, frame_index):
+    """The agent's pose for this step's frames: the prior, tracked (ICP from the last frame's depth
+    grid with frontend=icp, then against the frozen map); first step: known. -> (pose (4, 4),
+    tracking loss (), the OdometryReference for the next step, the share of the cast pixels (the
+    ICP pairs' with backend=none) the tracker used (), whether it kept the prior ())."""
+    tracker, odometry, host = parts.tracker, parts.odometry, parts.host
+    if tracker is None:
+        return state.pose, jnp.zeros((), jnp.float32), state.odometry, jnp.zeros((), jnp.float32), jnp.zeros((), bool)
+    link = {"channel": parts.channel, "handle": handle, "frame_index": frame_index}
+    k_tpix, k_tobs, k_track = jax.random.split(jax.random.fold_in(k_pix, 1), 3)
+    if tracker.casts_pool:
+        stencil = tracker.pixels(k_tpix)
+        cast = observe_frame(host, state.gt_pose, stencil, k_tobs, timer="track_sim", **link)
+        frame = tracker.frame_from(stencil, cast.rgb, cast.depth)
+    else:
+        frame = tracker.blank_frame()
+    odometry_input = None
+    if odometry is not None:
+        grid = observe_frame(host, state.gt_pose, jnp.asarray(odometry.pixel_index), jax.random.fold_in(k_tobs, 3), timer="odometry_sim", **link).depth
+        odometry_input = (grid.reshape(odometry.shape), state.odometry)
+    tracked, metrics = tracker.track_fn(state.mapper.params, frame, state.pose, k_track, odometry_input)
+    first = state.step == 1  # the start pose is known
+    pose = jnp.where(first, state.pose, tracked)
+    reference = state.odometry if odometry is None else odometry.next_reference(state.odometry, odometry_input[0], pose, first | metrics["odometry_ok"])
+    usable = metrics["usable"] if tracker.casts_pool else metrics.get("matched", metrics["usable"])  # backend=none: the ICP pairs' share
+    return pose, jnp.where(first, 0.0, metrics["loss"]), reference, jnp.where(first, 1.0, usable).astype(jnp.float32), ~first & ~metrics["tracked"]
+
+
+def map_step(parts: LoopParts, state: LoopState, k_pix, k_map, pose, handle, frame_index):
+    """The step's keyframe and map update at the agent's ``pose`` (4, 4): only keyframe and map-update
+    steps cast a frame (observed at the true pose, mapped at the agent's). -> (MapperState, Volumes,
+    map loss (), finite (), the pose the planner plans from (4, 4): bundle adjustment's refinement of
+    ``pose`` when it ran, else ``pose``; whether a map update ran ())."""
+    mapper, cfg, t = parts.mapper, parts.config.mapping, state.step
+    used = (t % cfg.keyframe_every == 0) | (t % cfg.map_every == 0)
+    n_pix = mapper.n_pixels
+    blank = Frame(c2w=pose, pixel_index=jnp.zeros((n_pix,), jnp.int32), rgb=jnp.zeros((n_pix, 3), jnp.float32), depth=jnp.zeros((n_pix,), jnp.float32))
+    if parts.sim_side:
+        frame = jax.lax.cond(used, lambda: frame_at(parts, k_pix, state.gt_pose, handle, frame_index).replace(c2w=pose), lambda: blank)
+    else:
+        frame = jax.lax.cond(used, lambda: frame_at(parts, k_pix, state.pose, handle, frame_index), lambda: blank)
+    mapper_state = jax.lax.cond(t % cfg.keyframe_every == 0, lambda s: mapper.add_keyframe(s, frame), lambda s: s, state.mapper)
+    do_map = t % cfg.map_every == 0
+
+    def mapped(s):
+        s, metrics = mapper.update(s, k_map, frame, cfg.map_iters, state.knobs["mapping"])
+        refined = metrics["frame_c2w"] if cfg.bundle_adjust else pose  # bundle adjustment refined this frame's pose
+        return s, refresh_volumes(parts, s.params, state.knobs["mapping"]), metrics["loss"], metrics["finite"], refined
+
+    def unmapped(s):
+        return s, state.volumes, jnp.zeros((), jnp.float32), jnp.ones((), bool), pose
+
+    return (*jax.lax.cond(do_map, mapped, unmapped, mapper_state), do_map)
+
+
+def loop_step(parts: LoopParts, state: LoopState, handle=None):
+    """One step of the loop (observe, track, keyframe and map, act). handle: the traced ``channel``
+    handle (``run_chunk``); None: host calls through io_callback. -> (LoopState, StepRecord)."""
+    config, host, planner = parts.config, parts.host, parts.planner
+    key, k_pix, k_map, k_plan = jax.random.split(state.key, 4)
+    t = state.step
+    frame_index = t - 1 if parts.recorded else None  # the moves so far: a recording's frame
+    pose, track_loss, reference, track_usable, track_kept = track_step(parts, state, k_pix, handle, frame_index)
+    mapper_state, volumes, loss, finite, pose, do_map = map_step(parts, state, k_pix, k_map, pose, handle, frame_index)
+    sensed_pixels = getattr(planner, "sensed_pixels", None)  # pixels the planner wants measured every step
+    if sensed_pixels is None:
+        planner_state, next_pose, action = planner.step(state.planner, k_plan, volumes, pose)
+    else:  # cast at the true pose, read at the agent's (like the frames)
+        at = state.gt_pose if parts.sim_side else state.pose
+        view = observe_frame(host, at, jnp.asarray(sensed_pixels), jax.random.fold_in(k_plan, 2), timer="view_sim", channel=parts.channel, handle=handle, frame_index=frame_index)
+        planner_state, next_pose, action = planner.step(state.planner, k_plan, volumes, pose, sensed=view.depth)
+    free, gt_next, next_pose = world_move(config, host, (parts.channel, handle), parts.recorded, parts.sim_side, state, pose, next_pose, jax.random.fold_in(k_plan, 1))
+    planner_state = jax.lax.cond(free, lambda p: p, planner.refused, planner_state)
+    new_state = LoopState(
+        mapper=mapper_state,
+        volumes=volumes,
+        planner=planner_state,
+        pose=next_pose,
+        gt_pose=gt_next,
+        prev_pose=pose,
+        key=key,
+        step=t + 1,
+        gt_refusals=state.gt_refusals + (~free).astype(jnp.int32),
+        odometry=reference,
+        knobs=state.knobs,
+    )
+    record = StepRecord(
+        pose=next_pose,
+        gt_pose=gt_next,
+        tracked_pose=pose,
+        track_loss=track_loss,
+        track_usable=track_usable,
+        track_kept=track_kept,
+        action=jnp.asarray(action, jnp.int32),
+        refused=~free,
+        uncertainty_sum=jnp.sum(target_uncertainty(volumes, config.planning.surface_band)),
+        mapped=do_map,
+        map_loss=loss,
+        finite=finite,
+    )
+    return new_state, record
+
+
 def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -> ActiveLoop:
     """Build the active loop of ``config`` on a simulator.
 
-    sensor: a ``narutojax.sim.Sensor`` (wrapped in ``HostSimulator``) or any ``observation.Simulator``;
+    sensor: a ``narutojax.sim.Sensor`` (wrapped in ``HostSimulator``) or any ``sim.simulator.Simulator``;
     the bound comes from it, its camera must equal ``config.camera``.
     planner_factory: (planning_cfg, bound) -> planner with pure ``init(pose) -> state``,
     ``step(state, key, volumes, pose) -> (state, next_pose (4, 4), action ())`` and
@@ -159,38 +303,19 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
     capacity = cfg.keyframe_capacity or config.loop.steps // cfg.keyframe_every + 1
     mapper = make_mapper(cfg, config.camera, bound, capacity=capacity)
     planner = planner_factory(config.planning, bound) if planner_factory else make_planner(config.planning, bound, camera=config.camera)
-    sensed_pixels = getattr(planner, "sensed_pixels", None)  # pixels the planner wants measured every step
-    refused = getattr(planner, "refused", None)
-    if not callable(refused):  # the planner protocol requires it: the loop cannot know another planner's state
+    if not callable(getattr(planner, "refused", None)):  # the planner protocol requires it: the loop cannot know another planner's state
         raise TypeError(f"the planner from {getattr(planner_factory, '__name__', planner_factory)!r} has no refused(state) -> state (narutojax.planning.protocol.Planner): the loop calls it when the simulator refuses a move")
-    n_total = mapper.camera.width * mapper.camera.height
-    tracking_on = config.tracking.enabled
-    tracker = make_tracker(config.tracking, config.camera, mapper.field, config.camera.far, config.noise) if tracking_on else None
-    sim_side = tracking_on or config.noise.moves or cfg.bundle_adjust  # the true pose can differ from the agent's
-    odometry = tracker.odometry if tracker is not None else None
+    tracker = make_tracker(config.tracking, config.camera, mapper.field, config.camera.far, config.noise) if config.tracking.enabled else None
+    sim_side = config.tracking.enabled or config.noise.moves or cfg.bundle_adjust  # the true pose can differ from the agent's
+    parts = LoopParts(config=config, host=host, mapper=mapper, planner=planner, tracker=tracker, channel=HostChannel(), recorded=recorded, sim_side=sim_side)
+    refresh_jit = jax.jit(functools.partial(refresh_volumes, parts))
 
     def blank_reference() -> OdometryReference:
+        odometry = parts.odometry
         return odometry.blank_reference() if odometry is not None else OdometryReference(depth=jnp.zeros((1, 1), jnp.float32), pose=jnp.eye(4, dtype=jnp.float32))
 
-    def refresh_volumes(params, knobs) -> Volumes:
-        return make_volumes(
-            lambda p: mapper.field.sdf_and_color_batch(params, p)[0],
-            lambda p: mapper.field.uncertainty_batch(params, p),
-            bound,
-            config.planning.voxel,
-            sdf_scale=knobs["truncation"],
-        )
-
-    refresh_jit = jax.jit(refresh_volumes)
-
-    channel = HostChannel()  # the compiled chunk reaches the simulator through it (host_call: cacheable)
-
-    def frame_at(key, pose, handle, frame_index):
-        k_pix, k_noise = jax.random.split(key)
-        return observe_frame(host, pose, stratified_pixels(k_pix, n_total, mapper.n_pixels), k_noise, channel=channel, handle=handle, frame_index=frame_index)
-
     def first_pixels(key):
-        return stratified_pixels(jax.random.split(key, 4)[1], n_total, mapper.n_pixels)
+        return stratified_pixels(jax.random.split(key, 4)[1], parts.n_total, mapper.n_pixels)
 
     def init_from_frame(key, start_pose, frame, knobs):
         k_map, _, k_first, k_loop = jax.random.split(key, 4)
@@ -228,92 +353,7 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
         frame = Frame(c2w=start_pose, pixel_index=jnp.zeros((n,), jnp.int32), rgb=jnp.zeros((n, 3)), depth=jnp.zeros((n,)))
         return jax.eval_shape(init_from_frame, key, start_pose, frame, loop_knobs(config))[0]
 
-    def track_step(state: LoopState, k_pix, handle, frame_index):
-        """The agent's pose for this step's frames: the prior, tracked (ICP from the last frame's depth
-        grid with frontend=icp, then against the frozen map); first step: known. -> (pose (4, 4),
-        tracking loss (), the OdometryReference for the next step, the share of the cast pixels (the
-        ICP pairs' with backend=none) the tracker used (), whether it kept the prior ())."""
-        if not tracking_on:
-            return state.pose, jnp.zeros((), jnp.float32), state.odometry, jnp.zeros((), jnp.float32), jnp.zeros((), bool)
-        k_tpix, k_tobs, k_track = jax.random.split(jax.random.fold_in(k_pix, 1), 3)
-        if tracker.casts_pool:
-            stencil = tracker.pixels(k_tpix)
-            cast = observe_frame(host, state.gt_pose, stencil, k_tobs, timer="track_sim", channel=channel, handle=handle, frame_index=frame_index)
-            frame = tracker.frame_from(stencil, cast.rgb, cast.depth)
-        else:
-            frame = tracker.blank_frame()
-        odometry_input = None
-        if odometry is not None:
-            grid = observe_frame(host, state.gt_pose, jnp.asarray(odometry.pixel_index), jax.random.fold_in(k_tobs, 3), timer="odometry_sim", channel=channel, handle=handle, frame_index=frame_index).depth
-            odometry_input = (grid.reshape(odometry.shape), state.odometry)
-        tracked, metrics = tracker.track_fn(state.mapper.params, frame, state.pose, k_track, odometry_input)
-        first = state.step == 1  # the start pose is known
-        pose = jnp.where(first, state.pose, tracked)
-        reference = state.odometry if odometry is None else odometry.next_reference(state.odometry, odometry_input[0], pose, first | metrics["odometry_ok"])
-        usable = metrics["usable"] if tracker.casts_pool else metrics.get("matched", metrics["usable"])  # backend=none: the ICP pairs' share
-        return pose, jnp.where(first, 0.0, metrics["loss"]), reference, jnp.where(first, 1.0, usable).astype(jnp.float32), ~first & ~metrics["tracked"]
-
-    def step(state: LoopState, handle=None):
-        """One step. handle: the traced ``channel`` handle (run_chunk); None: host calls through io_callback."""
-        key, k_pix, k_map, k_plan = jax.random.split(state.key, 4)
-        t = state.step
-        frame_index = t - 1 if recorded else None  # the moves so far: a recording's frame
-        pose, track_loss, reference, track_usable, track_kept = track_step(state, k_pix, handle, frame_index)
-        # only keyframe and map-update steps use a frame: the others cast nothing (same keys either way)
-        used = (t % cfg.keyframe_every == 0) | (t % cfg.map_every == 0)
-        n_pix = mapper.n_pixels
-        blank = Frame(c2w=pose, pixel_index=jnp.zeros((n_pix,), jnp.int32), rgb=jnp.zeros((n_pix, 3), jnp.float32), depth=jnp.zeros((n_pix,), jnp.float32))
-        if sim_side:  # observed at the true pose, mapped at the agent's
-            frame = jax.lax.cond(used, lambda: frame_at(k_pix, state.gt_pose, handle, frame_index).replace(c2w=pose), lambda: blank)
-        else:
-            frame = jax.lax.cond(used, lambda: frame_at(k_pix, state.pose, handle, frame_index), lambda: blank)
-        mapper_state = jax.lax.cond(t % cfg.keyframe_every == 0, lambda s: mapper.add_keyframe(s, frame), lambda s: s, state.mapper)
-        do_map = t % cfg.map_every == 0
-
-        def mapped(s):
-            s, metrics = mapper.update(s, k_map, frame, cfg.map_iters, state.knobs["mapping"])
-            refined = metrics["frame_c2w"] if cfg.bundle_adjust else pose  # bundle adjustment refined this frame's pose
-            return s, refresh_volumes(s.params, state.knobs["mapping"]), metrics["loss"], metrics["finite"], refined
-
-        def unmapped(s):
-            return s, state.volumes, jnp.zeros((), jnp.float32), jnp.ones((), bool), pose
-
-        mapper_state, volumes, loss, finite, pose = jax.lax.cond(do_map, mapped, unmapped, mapper_state)
-        if sensed_pixels is None:
-            planner_state, next_pose, action = planner.step(state.planner, k_plan, volumes, pose)
-        else:  # cast at the true pose, read at the agent's (like the frames)
-            view = observe_frame(host, state.gt_pose if sim_side else state.pose, jnp.asarray(sensed_pixels), jax.random.fold_in(k_plan, 2), timer="view_sim", channel=channel, handle=handle, frame_index=frame_index)
-            planner_state, next_pose, action = planner.step(state.planner, k_plan, volumes, pose, sensed=view.depth)
-        free, gt_next, next_pose = world_move(config, host, (channel, handle), recorded, sim_side, state, pose, next_pose, jax.random.fold_in(k_plan, 1))
-        planner_state = jax.lax.cond(free, lambda p: p, refused, planner_state)
-        new_state = LoopState(
-            mapper=mapper_state,
-            volumes=volumes,
-            planner=planner_state,
-            pose=next_pose,
-            gt_pose=gt_next,
-            prev_pose=pose,
-            key=key,
-            step=t + 1,
-            gt_refusals=state.gt_refusals + (~free).astype(jnp.int32),
-            odometry=reference,
-            knobs=state.knobs,
-        )
-        record = StepRecord(
-            pose=next_pose,
-            gt_pose=gt_next,
-            tracked_pose=pose,
-            track_loss=track_loss,
-            track_usable=track_usable,
-            track_kept=track_kept,
-            action=jnp.asarray(action, jnp.int32),
-            refused=~free,
-            uncertainty_sum=jnp.sum(target_uncertainty(volumes, config.planning.surface_band)),
-            mapped=do_map,
-            map_loss=loss,
-            finite=finite,
-        )
-        return new_state, record
+    step = functools.partial(loop_step, parts)
 
     def run_chunk(state: LoopState, handle, n_steps: int):
         return jax.lax.scan(lambda s, _: step(s, handle), state, None, length=n_steps)
@@ -328,8 +368,8 @@ def make_loop(config: Config, sensor, planner_factory: Callable | None = None) -
         init=init,
         state_template=state_template,
         step=step,
-        run_chunk=BoundToChannel(jax.jit(run_chunk, static_argnums=2), channel),
+        run_chunk=BoundToChannel(jax.jit(run_chunk, static_argnums=2), parts.channel),
     )
 
 
-__all__ = ["METRIC_KEYS", "ActiveLoop", "LoopState", "StepRecord", "loop_knobs", "make_loop", "world_move"]
+__all__ = ["METRIC_KEYS", "ActiveLoop", "LoopParts", "LoopState", "StepRecord", "loop_knobs", "loop_step", "make_loop", "map_step", "track_step", "world_move"]

@@ -31,8 +31,8 @@ from narutojax.planning.replay import replay_factory
 from narutojax.provenance import warn_kernel_fallback
 from narutojax.run_parts import RunParts
 from narutojax.scenes import orient
-from narutojax.sim import Sensor
 from narutojax.sim.frames import SensorFrames  # noqa: F401  (re-exported: the frame source of a simulated scene)
+from narutojax.sim.simulator import scene_simulator
 
 TRAJECTORIES = ("orbit", "lawnmower")
 
@@ -64,13 +64,13 @@ def run_passive(config: Config, trajectory: str, steps: int, out_dir, active_ray
     warn_kernel_fallback(config.mapping.encoding_backend)
     config = _mapping_config(config, steps, active_rays)
     scene = scenes.load(config.scene.spec, config.scene)
-    sensor = Sensor(scene, config.camera, depth_noise=config_module.depth_noise(config))
+    simulator = scene_simulator(config, scene)
     try:
-        poses = passive_poses(sensor, trajectory, steps)
-        parts = RunParts(simulator=sensor, planner_factory=replay_factory(poses), first_pose=poses[0], scene=scene, derived=orient.scene_record(scene), metrics={"mode": "passive", "trajectory": trajectory})
+        poses = passive_poses(simulator.ground_truth, trajectory, steps)
+        parts = RunParts(simulator=simulator, planner_factory=replay_factory(poses), first_pose=poses[0], scene=scene, derived=orient.scene_record(scene), metrics={"mode": "passive", "trajectory": trajectory})
         return runner.run(config, out_dir, progress=False, parts=parts).metrics
     finally:
-        sensor.close()
+        simulator.close()
 
 
 def run_sequence(config: Config, sequence_dir, out_dir, steps: int | None = None, active_rays: bool | None = None) -> dict:

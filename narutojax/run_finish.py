@@ -21,14 +21,14 @@ from narutojax.run_parts import final_loss, tracking_summary
 from narutojax.run_timing import module_timing
 
 
-def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped=None, compile_seconds=0.0, gt_poses=None, progress_rule=None, parts=None, timer_marks=None):
+def finish(loop, config, state, scene, ground_truth, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped=None, compile_seconds=0.0, gt_poses=None, progress_rule=None, parts=None, timer_marks=None):
     """Final mesh, metrics, timing and figures of a finished run of ``config`` (stopped: where
     ``loop.stop_when_done`` ended it early, recorded as ``stopped_early``; loop_seconds: the chunks'
     run time, compile_seconds: their ahead-of-time compile, 0 for a reused loop). poses: the agent's
     (T + 1, 4, 4), the culling's cameras; gt_poses: the true ones (None: the same), on
     which path length, collisions and exploration are measured; progress_rule: the run's
     ``stop_rule.SurfaceProgress`` (its marks are the mesh's observed space; required); scene: the GT
-    scene (None: a recording, no evaluation); sensor: its MuJoCo sensor (None without one); parts: the
+    scene (None: a recording, no evaluation); ground_truth: its simulator's GT oracle (the MuJoCo sensor; None without one); parts: the
     run's ``run_parts.RunParts`` (its metrics, stamps and gt_known; None: an active run's); timer_marks:
     {timer: entries} the simulator's timers held when the run began (``run_timing.module_timing``).
     -> (metrics, timing)."""
@@ -43,7 +43,7 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
     observed_metrics.update(done_at_step=progress_rule.stalled_at, observed_surface_curve=progress_rule.curve())
     observed_seconds = time.perf_counter() - t0 - mesh_seconds
     t0 = time.perf_counter()
-    metrics = _scene_metrics(config, scene, sensor, mesh, sdf_m, poses, gt_poses, records)
+    metrics = _scene_metrics(config, scene, ground_truth, mesh, sdf_m, poses, gt_poses, records)
     metrics.update(observed_metrics)
     eval_seconds = time.perf_counter() - t0
     metrics.update(_run_metrics(loop, config, state, records, poses, gt_poses, parts))
@@ -64,11 +64,11 @@ def finish(loop, config, state, scene, sensor, poses, records, snapshots, out, w
     if snapshots.get("seconds"):
         timing["snapshot_s"] = float(np.median(snapshots["seconds"]))  # median wall time of one completion snapshot
     if out is not None:
-        _write_folder(out, loop, config, state, scene, sensor, mesh, poses, gt_poses, records, snapshots, metrics, timing, parts)
+        _write_folder(out, loop, config, state, scene, ground_truth, mesh, poses, gt_poses, records, snapshots, metrics, timing, parts)
     return metrics, timing
 
 
-def _scene_metrics(config, scene, sensor, mesh, sdf_m, poses, gt_poses, records) -> dict:
+def _scene_metrics(config, scene, ground_truth, mesh, sdf_m, poses, gt_poses, records) -> dict:
     """Acc / Comp / Comp ratio / MAD of the mesh against the GT scene (culled by the run's cameras) and
     the GT checks of the path: collisions, poses outside, exploration (nothing without a scene)."""
     from narutojax.eval.evaluate import evaluate
@@ -78,12 +78,14 @@ def _scene_metrics(config, scene, sensor, mesh, sdf_m, poses, gt_poses, records)
         return {"mesh_metrics": "absent: a recorded sequence has no GT mesh, so Acc / Comp / Comp ratio / MAD are not computed", "mesh_faces": int(len(mesh.faces))}
     metrics = evaluate(mesh, scene, poses, config.camera, cull=True, sdf_fn=sdf_m, n_points=config.loop.eval_points, seed=config.loop.seed)
     metrics["scene"] = scene.name
-    if sensor is not None:
+    if ground_truth is not None:
         metrics.update(
-            gt_collisions=gt_collisions(sensor, gt_poses, config.planning.agent_radius),
-            outside_poses=outside_poses(sensor, gt_poses),
-            exploration=exploration_stats(sensor, records["action"], gt_poses),
+            gt_collisions=gt_collisions(ground_truth, gt_poses, config.planning.agent_radius),
+            outside_poses=outside_poses(ground_truth, gt_poses),
+            exploration=exploration_stats(ground_truth, records["action"], gt_poses),
         )
+    else:
+        metrics["gt_checks"] = "absent: the simulator has no ground_truth oracle, so gt_collisions / outside_poses / exploration are not computed"
     return metrics
 
 
@@ -114,9 +116,9 @@ def _run_metrics(loop, config, state, records, poses, gt_poses, parts) -> dict:
     return metrics
 
 
-def _write_folder(out, loop, config, state, scene, sensor, mesh, poses, gt_poses, records, snapshots, metrics, timing, parts) -> None:
+def _write_folder(out, loop, config, state, scene, ground_truth, mesh, poses, gt_poses, records, snapshots, metrics, timing, parts) -> None:
     """The run folder's files: mesh.ply, records.npz, uncertainty.npz, the TUM trajectories (with the
-    recording's stamps), trajectory.png (with a sensor), curves.png, slices.png, metrics.json and timing.json."""
+    recording's stamps), trajectory.png (with a GT oracle), curves.png, slices.png, metrics.json and timing.json."""
     from narutojax.eval.report import to_json_ready
     from narutojax.mapping import uncertainty_file
     from narutojax.viz.plots import save_curves, save_slices
@@ -133,8 +135,8 @@ def _write_folder(out, loop, config, state, scene, sensor, mesh, poses, gt_poses
     if parts is None or parts.gt_known:
         trajectories.write_tum(out / "trajectory_gt.txt", gt_poses[framed], stamps)
     name = scene.name if scene is not None else Path(config.scene.spec).name
-    if sensor is not None:
-        image, extent = floor_plan(sensor, resolution=0.03)
+    if ground_truth is not None:
+        image, extent = floor_plan(ground_truth, resolution=0.03)
         title = f"{name}: {steps} steps, {metrics['trajectory_length_m']:.1f} m, ATE {metrics.get('ate_rmse_cm', float('nan')):.1f} cm"
         save_floor_plan(out / "trajectory.png", image, extent, title=title, trajectory=gt_poses[:, :3, 3], estimate=poses[:, :3, 3])
     completion = snapshots if snapshots["steps"] else None

@@ -6,7 +6,7 @@ Every mode is one ``runner.run`` through the active loop's one step (``loop.make
 - an active run: the config's scene (a MuJoCo ``Sensor``) and the NARUTO planner (``parts`` None);
 - a passive scan (``passive.run_passive``): the scene and a replay of the scan's poses
   (``planning.replay``), starting at its first pose;
-- a recorded sequence (``passive.run_sequence``): a ``observation.RecordedSimulator`` playing the
+- a recorded sequence (``passive.run_sequence``): a ``sim.simulator.RecordedSimulator`` playing the
   frames, the replay of its GT poses (or of its first pose, every later one tracked), no GT mesh.
 """
 
@@ -20,7 +20,7 @@ import numpy as np
 
 @dataclass(frozen=True)
 class RunParts:
-    """simulator: a ``Sensor`` or an ``observation.Simulator``; planner_factory: (planning_cfg, bound)
+    """simulator: a ``sim.simulator.Simulator`` (``scene_simulator`` on a MuJoCo scene) or a ``Sensor``; planner_factory: (planning_cfg, bound)
     -> planner (None: the NARUTO planner); first_pose: (4, 4) the start (None: sampled from the seed
     as an active run's); scene: the GT scene the run is evaluated on (None: no GT mesh, no
     evaluation); derived: config.json's derived record; metrics: metrics.json keys the mode adds;
@@ -39,14 +39,14 @@ class RunParts:
 
 def frame_source(host):
     """The host-side frame source of a loop's simulator (``pixels(t, c2w, pixel_index, noise_seed,
-    miss_depth)``, t the loop step): a recorded simulator's ``frames``, else ``passive.SensorFrames``
-    on its MuJoCo sensor."""
+    miss_depth)``, t the loop step): the simulator's ``frames`` (a recording's by step; a MuJoCo
+    scene's ``sim.frames.SensorFrames``), else its own ``observe`` (``sim.frames.ObservedFrames``)."""
     frames = getattr(host, "frames", None)
     if frames is not None:
         return frames
-    from narutojax.sim.frames import SensorFrames
+    from narutojax.sim.frames import ObservedFrames
 
-    return SensorFrames(host.sensor)
+    return ObservedFrames(host)
 
 
 def with_refined_keyframes(poses: np.ndarray, keyframe_poses: np.ndarray, keyframe_every: int) -> np.ndarray:

@@ -131,15 +131,14 @@ def _cached_loop(config: C.Config, planner_factory):
     ``LoopState.knobs``), so a rerun, a resume, another trial or a sweep over a loss weight does not
     recompile. The loop's own ``config`` is the first such config's: the run passes its knobs and
     reads its host-side values from its own config."""
-    from narutojax.sim import Sensor
+    from narutojax.sim.simulator import scene_simulator
 
     key = (C.untraced(dataclasses.replace(config, loop=dataclasses.replace(config.loop, **_HOST_ONLY_LOOP_FIELDS))), planner_factory)
     if key not in _LOOPS:
         if len(_LOOPS) >= 2:
             old = _LOOPS.pop(next(iter(_LOOPS)))
-            old.host.sensor.close()
-        scene = scenes.load(config.scene.spec, config.scene)
-        _LOOPS[key] = make_loop(config, Sensor(scene, config.camera, depth_noise=C.depth_noise(config)), planner_factory)
+            getattr(old.host, "close", lambda: None)()
+        _LOOPS[key] = make_loop(config, scene_simulator(config, scenes.load(config.scene.spec, config.scene)), planner_factory)
     return _LOOPS[key]  # sensor noise comes from the loop's keys, so nothing on the host depends on the seed
 
 
@@ -208,19 +207,19 @@ def _save_goals(out: Path | None, goals: list) -> None:
 
 def _assemble(config: C.Config, out: Path | None, planner_factory, parts: RunParts | None):
     """A run's loop (the cached one of an active run; ``parts``: built on its simulator and planner),
-    its MuJoCo sensor (None without one), GT scene (None: a recording) and start pose; writes
-    config.json. -> (loop, sensor, scene, first_pose (4, 4))."""
+    its simulator's GT oracle (``ground_truth``, None without one), GT scene (None: a recording) and
+    start pose; writes config.json. -> (loop, ground_truth, scene, first_pose (4, 4))."""
     if parts is not None and planner_factory is not None:
         raise ValueError("run: give the planner factory in parts (RunParts.planner_factory), not beside it")
     loop = _cached_loop(config, planner_factory) if parts is None else make_loop(config, parts.simulator, parts.planner_factory)
-    sensor = getattr(loop.host, "sensor", None)
-    scene = sensor.scene if parts is None else parts.scene
+    ground_truth = getattr(loop.host, "ground_truth", None)
+    scene = ground_truth.scene if parts is None else parts.scene
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         C.save(config, out / "config.json", derived=orient.scene_record(scene) if parts is None or parts.derived is None else parts.derived)
     given = None if parts is None else parts.first_pose
-    first_pose = start_pose(sensor, config.loop.seed, config.loop, config.planning.agent_radius) if given is None else np.asarray(given, np.float32)
-    return loop, sensor, scene, first_pose
+    first_pose = start_pose(ground_truth, config.loop.seed, config.loop, config.planning.agent_radius) if given is None else np.asarray(given, np.float32)
+    return loop, ground_truth, scene, first_pose
 
 
 def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = True, stop_after: int | None = None, planner_factory=None, viewer=None, parts: RunParts | None = None) -> RunResult:
@@ -245,7 +244,7 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
     if steps < 1:
         raise ValueError(f"loop.steps must be >= 1, got {steps}")
     warn_kernel_fallback(config.mapping.encoding_backend)
-    loop, sensor, scene, first_pose = _assemble(config, out, planner_factory, parts)
+    loop, ground_truth, scene, first_pose = _assemble(config, out, planner_factory, parts)
     timer_marks = {name: len(times) for name, times in getattr(loop.host, "seconds", {}).items()}  # a reused loop's timers hold earlier runs
     chunk = chunk_length(steps, config.loop.chunk)
     ckpt = _Checkpoints(out) if out is not None else None
@@ -313,7 +312,7 @@ def run(config: C.Config, out_dir=None, resume: bool = False, progress: bool = T
         poses = with_refined_keyframes(poses, np.asarray(state.mapper.keyframes.poses[:stored]), config.mapping.keyframe_every)
     if interrupted:
         return RunResult(out, {"steps_done": done, "interrupted": True}, {}, poses, records, gt_poses)
-    metrics, timing = finish(loop, config, state, scene, sensor, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped, compile_seconds, gt_poses, progress_rule, parts, timer_marks)
+    metrics, timing = finish(loop, config, state, scene, ground_truth, poses, records, snapshots, out, wall_start, init_seconds, loop_seconds, stopped, compile_seconds, gt_poses, progress_rule, parts, timer_marks)
     _save_goals(out, goals)
     if viewer is not None:
         viewer_seconds += _timed(viewer, "end", out)

@@ -322,7 +322,7 @@ def sequence_bound(sequence: Sequence, poses: np.ndarray, margin: float, max_fra
 
 
 class SequenceSimulator:
-    """A recorded sequence as the loop's simulator (``observation.RecordedSimulator``): step t of the
+    """A recorded sequence as the loop's simulator (``sim.simulator.RecordedSimulator``): step t of the
     loop observes frame t - 1 (the start frame 0), whatever the pose (the recording is the world); no
     move is refused. bound: (3, 2) the mapping bound; camera: the run's ``CameraConfig`` (the
     sequence's, with its depth scale). ``frames``: the same frames as a host frame source by loop

@@ -1,18 +1,15 @@
 """The shape of the code: no function in narutojax/ longer than 100 lines (issue 38).
 
-Two factories are still longer; each is listed with its length today as a ceiling (it may only
-shrink) until it is split into parts that can be tested alone. A new function over the limit, or a
-listed one that grows, fails here."""
+A function on the ceiling list may be longer, at most its listed length, until it is split into parts
+that can be tested alone (the list is empty: every factory is split). A new function over the limit,
+or a listed one that grows, fails here."""
 
 import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 LIMIT = 100
-NOT_YET_SPLIT = {  # (file, function): its length today, the most it may have
-    ("narutojax/loop.py", "make_loop"): 193,
-    ("narutojax/tracking/tracker.py", "make_tracker"): 126,
-}
+NOT_YET_SPLIT: dict = {}  # (file, function): its length today, the most it may have (none left)
 
 
 def _visit(node, rel: str, prefix: str, lengths: dict) -> None:
@@ -73,3 +70,42 @@ def planner_field_reads():
 
 def test_only_the_planning_package_reads_planner_state_fields():
     assert planner_field_reads() == []
+
+
+HOST_LOOP_MODULES = ("narutojax/loop.py", "narutojax/runner.py", "narutojax/run_parts.py", "narutojax/run_finish.py", "narutojax/run_timing.py", "narutojax/passive.py", "narutojax/sequences.py")
+
+
+def sensor_reaches(package: Path = ROOT / "narutojax"):
+    """[(file, line, what)] where code outside narutojax/sim/ reaches the MuJoCo sensor behind a
+    simulator (reads an attribute ``sensor``), or where the host loop's modules (``HOST_LOOP_MODULES``)
+    import the ``Sensor`` itself instead of going through the simulator (``sim.simulator``)."""
+    found = []
+    for path in sorted(package.rglob("*.py")):
+        rel = path.relative_to(package.parent).as_posix()
+        if rel.startswith("narutojax/sim/"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Attribute) and node.attr == "sensor":
+                found.append((rel, node.lineno, ast.unparse(node)))
+            if rel in HOST_LOOP_MODULES and isinstance(node, ast.ImportFrom) and any(alias.name == "Sensor" for alias in node.names):
+                found.append((rel, node.lineno, f"from {node.module} import Sensor"))
+            if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "getattr" and len(node.args) > 1 and getattr(node.args[1], "value", None) == "sensor":
+                found.append((rel, node.lineno, ast.unparse(node)))
+    return found
+
+
+def test_nothing_outside_sim_reaches_the_sensor_behind_a_simulator():
+    assert sensor_reaches() == []
+
+
+def test_the_sensor_check_finds_each_kind_of_reach(tmp_path):
+    package = tmp_path / "narutojax"
+    (package / "sim").mkdir(parents=True)
+    (package / "sim" / "simulator.py").write_text("def ok(sim):\n    return sim.sensor\n")  # sim/ may
+    (package / "probe.py").write_text("def f(loop):\n    return loop.host.sensor.render_pixels\n")
+    (package / "runner.py").write_text("from narutojax.sim import Sensor\n\n\ndef g(h):\n    return getattr(h, 'sensor', None)\n")
+    assert sorted(sensor_reaches(package)) == [
+        ("narutojax/probe.py", 2, "loop.host.sensor"),
+        ("narutojax/runner.py", 1, "from narutojax.sim import Sensor"),
+        ("narutojax/runner.py", 5, "getattr(h, 'sensor', None)"),
+    ]

@@ -27,7 +27,7 @@ DOCUMENTED_MODULES = [
     "narutojax.docs_gen",
     "narutojax.geometry",
     "narutojax.loop",
-    "narutojax.observation",
+    "narutojax.sim.simulator",
     "narutojax.passive",
     "narutojax.platform",
     "narutojax.provenance",

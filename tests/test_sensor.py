@@ -158,8 +158,8 @@ def test_misses_and_invalid_returns_are_told_apart(tmp_path):
 
 
 def test_egress_guard_on_an_open_side(tmp_path):
-    from narutojax.observation import HostSimulator
     from narutojax.sim.free_space import egress_ok, escape_share
+    from narutojax.sim.simulator import HostSimulator
 
     room = trimesh.creation.box((4.0, 3.0, 2.5)).subdivide().subdivide()
     room.invert()

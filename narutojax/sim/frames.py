@@ -18,3 +18,20 @@ class SensorFrames:
     def pixels(self, t: int, c2w, pixel_index, noise_seed=None, miss_depth: float = 0.0):
         """``Sensor.render_pixels`` at c2w (4, 4) (t is not needed)."""
         return self.sensor.render_pixels(c2w, pixel_index, noise_seed=noise_seed, miss_depth=miss_depth)
+
+
+class ObservedFrames:
+    """The frame source of a simulator that offers none (``Simulator`` without ``frames``): its own
+    ``observe`` at the given pose, the noise key from ``noise_seed`` (the simulator keeps its own miss
+    depth: ``miss_depth`` is not passed on)."""
+
+    def __init__(self, simulator):
+        self.simulator = simulator
+        self.bound = simulator.bound
+
+    def pixels(self, t: int, c2w, pixel_index, noise_seed=None, miss_depth: float = 0.0):
+        """``simulator.observe`` at c2w (4, 4). -> rgb (P, 3), depth (P,)."""
+        import numpy as np
+
+        key = np.array([0, 0 if noise_seed is None else int(noise_seed)], np.uint32)
+        return self.simulator.observe(np.asarray(c2w), np.asarray(pixel_index), key)

@@ -182,9 +182,8 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
     if cfg.optimizer == "gauss_newton":  # its Jacobian is forward-mode, which no custom VJP has
         field = dataclasses.replace(field, hash_spec=dataclasses.replace(field.hash_spec, backend="xla_autodiff"))
     far = float(far)
-    pool, n = cfg.pool_pixels, cfg.n_pixels
+    pool = cfg.pool_pixels
     width, height = camera.width, camera.height
-    rot_tx, trans_tx = optax.adam(cfg.lr_rot), optax.adam(cfg.lr_trans)
 
     def pixels(key) -> jax.Array:
         k_u, k_v = jax.random.split(key)
@@ -208,30 +207,7 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
         """The frame of a tracker that renders nothing (backend=none): no usable pixel, so no cast."""
         return frame_from(jnp.zeros((len(STENCIL) * pool,), jnp.int32), jnp.zeros((len(STENCIL) * pool, 3), jnp.float32), jnp.zeros((len(STENCIL) * pool,), jnp.float32))
 
-    def render_at(pose, params, key, dirs_cam, rgb, depth):
-        origins, directions = geometry.rays_to_world(pose, dirs_cam)
-        return render_rays(field, params, key, RayBatch(origins, directions, rgb, depth), far, geometry_in_sigma2=False)
-
-    def render_loss_fn(xi, params, key, init_pose, pivot, dirs_cam, rgb, depth):
-        rendered = render_at(geometry.tangent_update(init_pose, xi, pivot), params, key, dirs_cam, rgb, depth)
-        return tracking_loss(cfg, field.cfg.truncation, rendered, rgb, depth)
-
-    def render_residual_fn(xi, params, key, init_pose, pivot, dirs_cam, rgb, depth):
-        rendered = render_at(geometry.tangent_update(init_pose, xi, pivot), params, key, dirs_cam, rgb, depth)
-        return tracking_residuals(cfg, field.cfg.truncation, rendered, rgb, depth)
-
-    def surface_residual_fn(xi, params, key, init_pose, pivot, dirs_cam, rgb, depth):
-        del key, rgb
-        pose = geometry.tangent_update(init_pose, xi, pivot)
-        return surface_residuals(field, params, pose, dirs_cam * depth[:, None], losses.valid_depth(depth), cfg.huber)
-
-    def surface_loss_fn(*args):
-        r = surface_residual_fn(*args)
-        return r @ r
-
-    # every objective: (xi, params, key, init_pose, pivot, dirs_cam (N, 3), rgb (N, 3), depth (N,)) -> loss () / residuals (R,)
-    loss_fn, residual_fn = (surface_loss_fn, surface_residual_fn) if cfg.objective == "surface" else (render_loss_fn, render_residual_fn)
-
+    render_at, loss_fn, residual_fn = pose_objectives(cfg, field, far)
     odometry = make_odometry(cfg, camera, noise) if cfg.frontend == "icp" else None
 
     def track_fn(params, frame: Frame, init_pose, key, odometry_input=None):
@@ -256,35 +232,7 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
             cam_points = dirs_all * frame.depth[:, None]
             centroid = jnp.sum(jnp.where(usable[:, None], cam_points, 0.0), axis=0) / jnp.maximum(n_usable, 1)
             pivot = init_pose[:3, :3] @ centroid + init_pose[:3, 3]
-        value_and_grad = jax.value_and_grad(loss_fn)
-        every_pixel = n == pool or cfg.objective == "surface"  # surface: one SDF query a pixel, so all pool pixels every iteration
-
-        def body(i, carry):
-            xi, rot_opt, trans_opt, best_xi, best_loss, first_loss = carry
-            k_sel, k_render = jax.random.split(jax.random.fold_in(key, i))
-            idx = jnp.arange(pool) if every_pixel else jax.random.choice(k_sel, pool, (n,), replace=False, p=p)
-            args = (params, k_render, init_pose, pivot, dirs_all[idx], frame.rgb[idx], depth_all[idx])
-            if cfg.optimizer == "gauss_newton":
-                loss, step = gauss_newton_step(cfg, residual_fn, xi, *args)
-                finite = jnp.isfinite(loss) & jnp.all(jnp.isfinite(step))
-                new_xi, new_rot, new_trans = xi + jnp.where(finite, step, 0.0), rot_opt, trans_opt
-            else:
-                loss, grad = value_and_grad(xi, *args)
-                finite = jnp.isfinite(loss) & jnp.all(jnp.isfinite(grad))
-                grad = jnp.where(finite, grad, 0.0)
-                up_rot, new_rot = rot_tx.update(grad[:3], rot_opt)
-                up_trans, new_trans = trans_tx.update(grad[3:], trans_opt)
-                new_xi = jnp.concatenate([xi[:3] + up_rot, xi[3:] + up_trans])
-            better = finite & (loss < best_loss)
-            best_xi = jnp.where(better, xi, best_xi)
-            best_loss = jnp.where(better, loss, best_loss)
-            first_loss = jnp.where(i == 0, loss, first_loss)
-            keep = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(finite, a, b), new, old)
-            return keep(new_xi, xi), keep(new_rot, rot_opt), keep(new_trans, trans_opt), best_xi, best_loss, first_loss
-
-        zero = jnp.zeros((6,), jnp.float32)
-        carry = (zero, rot_tx.init(zero[:3]), trans_tx.init(zero[3:]), zero, jnp.float32(jnp.inf), jnp.float32(jnp.nan))
-        xi, _, _, best_xi, best_loss, first_loss = jax.lax.fori_loop(0, cfg.iters if cfg.backend == "map" else 0, body, carry)
+        xi, best_xi, best_loss, first_loss = refine_pose(cfg, loss_fn, residual_fn, key, (params, init_pose, pivot, dirs_all, frame.rgb, depth_all), p)
         chosen = best_xi if cfg.keep_best else xi
         tracked = n_usable >= cfg.min_pixels
         if cfg.backend == "none":  # the front end's pose alone
@@ -300,6 +248,80 @@ def make_tracker(cfg: TrackingConfig, camera_cfg: CameraConfig, field: Field, fa
         cfg=cfg, field=field, far=far, n_cast=len(STENCIL) * pool, pixels=pixels, frame_from=frame_from, track_fn=track_fn, track=jax.jit(track_fn), odometry=odometry,
         blank_frame=blank_frame,
     )
+
+
+def pose_objectives(cfg: TrackingConfig, field: Field, far: float):
+    """The pose objective of ``cfg.objective`` on ``field``. -> (render_at (pose (4, 4), params, key,
+    dirs_cam (N, 3), rgb (N, 3), depth (N,)) -> rendered rays; loss_fn; residual_fn), the last two
+    (xi (6,), params, key, init_pose (4, 4), pivot (3,) or None, dirs_cam (N, 3), rgb (N, 3), depth (N,))
+    -> loss () / residuals (R,)."""
+
+    def render_at(pose, params, key, dirs_cam, rgb, depth):
+        origins, directions = geometry.rays_to_world(pose, dirs_cam)
+        return render_rays(field, params, key, RayBatch(origins, directions, rgb, depth), far, geometry_in_sigma2=False)
+
+    def render_loss_fn(xi, params, key, init_pose, pivot, dirs_cam, rgb, depth):
+        rendered = render_at(geometry.tangent_update(init_pose, xi, pivot), params, key, dirs_cam, rgb, depth)
+        return tracking_loss(cfg, field.cfg.truncation, rendered, rgb, depth)
+
+    def render_residual_fn(xi, params, key, init_pose, pivot, dirs_cam, rgb, depth):
+        rendered = render_at(geometry.tangent_update(init_pose, xi, pivot), params, key, dirs_cam, rgb, depth)
+        return tracking_residuals(cfg, field.cfg.truncation, rendered, rgb, depth)
+
+    def surface_residual_fn(xi, params, key, init_pose, pivot, dirs_cam, rgb, depth):
+        del key, rgb
+        pose = geometry.tangent_update(init_pose, xi, pivot)
+        return surface_residuals(field, params, pose, dirs_cam * depth[:, None], losses.valid_depth(depth), cfg.huber)
+
+    def surface_loss_fn(*args):
+        r = surface_residual_fn(*args)
+        return r @ r
+
+    if cfg.objective == "surface":
+        return render_at, surface_loss_fn, surface_residual_fn
+    return render_at, render_loss_fn, render_residual_fn
+
+
+def refine_pose(cfg: TrackingConfig, loss_fn, residual_fn, key, inputs, p) -> tuple:
+    """The map tracker's iterations (``cfg.iters`` with backend=map, else none) on the pose update xi
+    from 0: Adam on ``loss_fn`` or Gauss-Newton on ``residual_fn`` (``pose_objectives``), each
+    iteration on ``n_pixels`` of the pool drawn with probabilities p (P,) (all P with the surface
+    objective); a non-finite iteration is skipped. inputs: (params, init_pose (4, 4), pivot (3,) or
+    None, dirs_cam (P, 3), rgb (P, 3), depth (P,) with 0 where unusable). -> (last xi (6,), lowest-loss
+    xi (6,), its loss (), the first iteration's loss ())."""
+    params, init_pose, pivot, dirs_all, rgb_all, depth_all = inputs
+    pool, n = dirs_all.shape[0], cfg.n_pixels
+    rot_tx, trans_tx = optax.adam(cfg.lr_rot), optax.adam(cfg.lr_trans)
+    value_and_grad = jax.value_and_grad(loss_fn)
+    every_pixel = n == pool or cfg.objective == "surface"  # surface: one SDF query a pixel, so all pool pixels every iteration
+
+    def body(i, carry):
+        xi, rot_opt, trans_opt, best_xi, best_loss, first_loss = carry
+        k_sel, k_render = jax.random.split(jax.random.fold_in(key, i))
+        idx = jnp.arange(pool) if every_pixel else jax.random.choice(k_sel, pool, (n,), replace=False, p=p)
+        args = (params, k_render, init_pose, pivot, dirs_all[idx], rgb_all[idx], depth_all[idx])
+        if cfg.optimizer == "gauss_newton":
+            loss, step = gauss_newton_step(cfg, residual_fn, xi, *args)
+            finite = jnp.isfinite(loss) & jnp.all(jnp.isfinite(step))
+            new_xi, new_rot, new_trans = xi + jnp.where(finite, step, 0.0), rot_opt, trans_opt
+        else:
+            loss, grad = value_and_grad(xi, *args)
+            finite = jnp.isfinite(loss) & jnp.all(jnp.isfinite(grad))
+            grad = jnp.where(finite, grad, 0.0)
+            up_rot, new_rot = rot_tx.update(grad[:3], rot_opt)
+            up_trans, new_trans = trans_tx.update(grad[3:], trans_opt)
+            new_xi = jnp.concatenate([xi[:3] + up_rot, xi[3:] + up_trans])
+        better = finite & (loss < best_loss)
+        best_xi = jnp.where(better, xi, best_xi)
+        best_loss = jnp.where(better, loss, best_loss)
+        first_loss = jnp.where(i == 0, loss, first_loss)
+        keep = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(finite, a, b), new, old)
+        return keep(new_xi, xi), keep(new_rot, rot_opt), keep(new_trans, trans_opt), best_xi, best_loss, first_loss
+
+    zero = jnp.zeros((6,), jnp.float32)
+    carry = (zero, rot_tx.init(zero[:3]), trans_tx.init(zero[3:]), zero, jnp.float32(jnp.inf), jnp.float32(jnp.nan))
+    xi, _, _, best_xi, best_loss, first_loss = jax.lax.fori_loop(0, cfg.iters if cfg.backend == "map" else 0, body, carry)
+    return xi, best_xi, best_loss, first_loss
 
 
 def tracking_loss(cfg: TrackingConfig, truncation, rendered, rgb, depth) -> jax.Array:
