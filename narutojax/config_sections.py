@@ -200,7 +200,7 @@ class MappingConfig:
     n_active: int = ranged(500, "[1, inf)")  # most uncertain rays kept
     mesh_voxel: float = ranged(0.02, "(0, inf)")  # marching-cubes lattice spacing in metres (final mesh)
     mesh_sdf_clip: float = ranged(3.0, "(0, inf)")  # cells with |s| >= this (truncation units) are left empty
-    mesh_observed_only: bool = True  # the final mesh keeps only faces in space the run's rays observed (narutojax.eval.observed: crossed by a ray, or within truncation of a return); false: the whole extraction (before the second real-scans round)
+    mesh_observed_only: bool = True  # the final mesh keeps only faces within truncation of a return of a frame the camera took at any step (narutojax.eval.observed; stop_rule.SurfaceProgress.every_frame_space), as the evaluation culls by every pose; false: the whole extraction (before the second real-scans round)
 
 
 @section("planning")

@@ -27,7 +27,7 @@ def finish(loop, config, state, scene, ground_truth, poses, records, snapshots, 
     run time, compile_seconds: their ahead-of-time compile, 0 for a reused loop). poses: the agent's
     (T + 1, 4, 4), the culling's cameras; gt_poses: the true ones (None: the same), on
     which path length, collisions and exploration are measured; progress_rule: the run's
-    ``stop_rule.SurfaceProgress`` (its marks are the mesh's observed space; required); scene: the GT
+    ``stop_rule.SurfaceProgress`` (its marks with every other step's frame are the mesh's observed space; required); scene: the GT
     scene (None: a recording, no evaluation); ground_truth: its simulator's GT oracle (the MuJoCo sensor; None without one); parts: the
     run's ``run_parts.RunParts`` (its metrics, stamps and gt_known; None: an active run's); timer_marks:
     {timer: entries} the simulator's timers held when the run began (``run_timing.module_timing``).
@@ -39,7 +39,7 @@ def finish(loop, config, state, scene, ground_truth, poses, records, snapshots, 
     t0 = time.perf_counter()
     mesh = extract_mesh(query, loop.mapper.bound, voxel=config.mapping.mesh_voxel, sdf_clip=config.mapping.mesh_sdf_clip)
     mesh_seconds = time.perf_counter() - t0
-    mesh, observed_metrics = observed_mesh(mesh, progress_rule.marks.space(), config.mapping.mesh_observed_only, scene)
+    mesh, observed_metrics = observed_mesh(mesh, progress_rule.every_frame_space(records), config.mapping.mesh_observed_only, scene)
     observed_metrics.update(done_at_step=progress_rule.stalled_at, observed_surface_curve=progress_rule.curve())
     observed_seconds = time.perf_counter() - t0 - mesh_seconds
     t0 = time.perf_counter()

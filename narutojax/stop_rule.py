@@ -13,14 +13,18 @@ rule needs no target to fall below a threshold, so it holds on open, holey and l
 some sigma^2 never falls (space beyond an opening, surface the sensor cannot resolve). The planner's
 ``targets_left`` below ``loop.done_sigma2`` also ends a run (the first rule, kept).
 
-The marks are also the final mesh's observed space (``mapping.mesh_observed_only``).
+The final mesh's observed space (``mapping.mesh_observed_only``) is these marks with the other
+steps' frames added (``SurfaceProgress.every_frame_space``): what the camera saw, as the evaluation's
+culling counts it; the rule itself watches the map's frames only.
 """
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
-from narutojax.eval.observed import SurfaceMarks
+from narutojax.eval.observed import ObservedSpace, SurfaceMarks
 
 
 def surface_stalled(steps, counts, window: int, min_growth: float = 0.0, min_cells: float = 0.0) -> bool:
@@ -64,7 +68,7 @@ class SurfaceProgress:
         self.marks = SurfaceMarks(bound, config.mapping.truncation)
         self.marks.mark(source, self.camera, np.asarray(first_pose)[None], miss_depth=miss_depth)
         self.steps, self.counts = [0], [self.marks.count]
-        self.last_true = np.asarray(first_pose, np.float64)
+        self.last_true = self.first_true = np.asarray(first_pose, np.float64)
         self.stalled_at: int | None = None  # the first step after which the rule held
 
     def add(self, records: dict, first_step: int) -> bool:
@@ -93,6 +97,21 @@ class SurfaceProgress:
     def new_cells(self) -> int:
         """Cells the count gained over the last ``window`` steps (0 when empty)."""
         return int(cells_gained(self.steps, self.counts, self.window)) if self.steps else 0
+
+    def every_frame_space(self, records: dict) -> ObservedSpace:
+        """The observed surface space of every frame the camera took, the output mesh's (``mapping.
+        mesh_observed_only``): the marks of the map's frames (the rule's) with the other steps' frames
+        added (each cast at the true pose before the step's move, laid out from the agent's pose), as
+        the evaluation culls the GT by every pose of the run. records: the run's host records from step
+        1 (``tracked_pose``, ``gt_pose`` (N, 4, 4)). -> ObservedSpace."""
+        marks = copy.copy(self.marks)
+        marks.mask = self.marks.mask.copy()
+        n = len(records["gt_pose"])
+        steps = 1 + np.arange(n)
+        true_before = np.concatenate([self.first_true[None], np.asarray(records["gt_pose"][:-1], np.float64)])
+        for index in np.flatnonzero(~frame_used(steps, self.keyframe_every, self.map_every)):
+            marks.mark(self.source, self.camera, records["tracked_pose"][index][None], true_before[index][None], int(steps[index]), self.miss_depth)
+        return marks.space()
 
     def curve(self) -> dict:
         """{"steps", "cells"}: the count after each chunk (metrics.json ``observed_surface_curve``)."""

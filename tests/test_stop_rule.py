@@ -73,6 +73,27 @@ def test_progress_marks_each_used_frame_at_the_true_pose_before_its_move(room):
     assert progress.add({"gt_pose": true[:2], "tracked_pose": true[:2]}, 6) and progress.stalled_at == (5 if done else 7) and progress.growth() < 0.5
 
 
+
+def test_the_mesh_space_adds_every_other_steps_frame_and_leaves_the_rules_marks(room):
+    sensor, bound = room
+    config = assemble(None, "debug")
+    config = dataclasses.replace(config, camera=CameraConfig(downsample=10), mapping=dataclasses.replace(config.mapping, keyframe_every=2, map_every=2))
+    views = [geometry.look_at([1.0, 1.5, 1.2], [3.0, y, 1.0]) for y in (1.5, -1.0, 2.5, 0.5)]
+    true = np.stack(views).astype(np.float64)  # gt_pose after steps 1..4
+    records = {"gt_pose": true, "tracked_pose": np.concatenate([true[:1], true[:-1]])}
+    progress = SurfaceProgress(SensorFrames(sensor), config, bound, true[0], MISS_DEPTH)
+    progress.add(records, 1)
+    rule_mask = progress.marks.mask.copy()
+    space = progress.every_frame_space(records)
+    assert np.array_equal(progress.marks.mask, rule_mask)  # the rule's marks are unchanged
+    every = obs.SurfaceMarks(bound, config.mapping.truncation)
+    before = np.concatenate([true[:1], true[:-1]])  # step s casts at the true pose after step s - 1
+    every.mark(SensorFrames(sensor), config.camera, true[:1], miss_depth=MISS_DEPTH)  # the start frame
+    for step in range(1, 5):
+        every.mark(SensorFrames(sensor), config.camera, before[step - 1][None], first_frame=step, miss_depth=MISS_DEPTH)
+    assert np.array_equal(space.mask, every.space().mask)
+    assert space.mask.sum() > progress.marks.space().mask.sum()  # step 3 looked away from steps 2 and 4 and adds space
+
 def test_a_mesh_file_stops_when_done_by_default_and_built_in_scenes_keep_their_budget():
     assert assemble("/data/scan.ply").loop.stop_when_done
     assert assemble("/data/scan.ply", "replica").loop.stop_when_done
