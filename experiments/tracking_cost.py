@@ -29,7 +29,7 @@ from narutojax import config as C
 from narutojax import runner, scenes
 from narutojax.planning.replay import replay_factory
 from narutojax.run_parts import RunParts
-from narutojax.sim import Sensor
+from narutojax.sim.simulator import scene_simulator
 
 RUNS = ("tracked", "replayed", "true_poses")
 KEYS = ("completion_ratio", "accuracy_cm", "ate_rmse_cm", "gt_collisions", "trajectory_length_m")
@@ -46,13 +46,13 @@ def replay_true_path(config: C.Config, gt_poses: np.ndarray, out: Path) -> dict:
     and noise off. -> its metrics."""
     cfg = untracked(config)
     scene = scenes.load(cfg.scene.spec, cfg.scene)
-    sensor = Sensor(scene, cfg.camera, depth_noise=C.depth_noise(cfg))
+    simulator = scene_simulator(cfg, scene)
     try:
         path = np.asarray(gt_poses, np.float32)[: cfg.loop.steps]
-        parts = RunParts(simulator=sensor, planner_factory=replay_factory(path), first_pose=path[0], scene=scene, metrics={"mode": "replayed_true_path"})
+        parts = RunParts(simulator=simulator, planner_factory=replay_factory(path), first_pose=path[0], scene=scene, metrics={"mode": "replayed_true_path"})
         return runner.run(cfg, out, progress=False, parts=parts).metrics
     finally:
-        sensor.close()
+        simulator.close()
 
 
 def run_job(args, spec: str, seed: int) -> dict:
