@@ -20,7 +20,7 @@ from narutojax import sweep
 pytestmark = [pytest.mark.integration, pytest.mark.cluster]
 
 STEPS, KILL_AT = 10, 5  # chunks of 5 steps, a checkpoint after each; map updates at steps 5 and 10
-TIMING = ("wall_time_s", "peak_memory_gb")  # wall clock and process memory: not comparable across runs
+TIMING = ("wall_time_s", "mapping_wall_s", "peak_memory_gb")  # wall clocks and process memory: not comparable across runs
 
 
 def _jobs(root: Path) -> list[dict]:
