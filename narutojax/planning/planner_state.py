@@ -154,11 +154,18 @@ class Planner:
         key = jax.random.PRNGKey(2)
         allowed = self.allowed_goals(state)
         replanning = state.replace(plan_required=jnp.bool_(True), stay_countdown=jnp.int32(0))
-        step = jax.jit(self.step)
+        step = self.step
         if self.sensed_pixels is not None:  # every sensed ray a miss: the counts' longest rays
             sensed = jnp.full((len(self.sensed_pixels),), MISS_DEPTH, jnp.float32)
-            step = jax.jit(lambda s, k, v, p: self.step(s, k, v, p, sensed=sensed))
-        distances, search, path_to = jax.jit(self.distances), jax.jit(self.search), jax.jit(self.path_to)
+            step = lambda s, k, v, p: self.step(s, k, v, p, sensed=sensed)
+        reachable_like, dist_like = jax.eval_shape(self.distances, key, volumes, position)
+        goal_like = jax.eval_shape(self.search, volumes, state, reachable_like, dist_like, position, allowed).goal
+        step, distances, search, path_to = compiled_together([
+            (step, (replanning, key, volumes, pose)),
+            (self.distances, (key, volumes, position)),
+            (self.search, (volumes, state, reachable_like, dist_like, position, allowed)),
+            (self.path_to, (key, volumes, dist_like, position, goal_like)),
+        ])
         out = {"planning_step_ms": median_ms(lambda: jax.block_until_ready(step(replanning, key, volumes, pose)[1]), repeats=3)}
         reachable, dist = distances(key, volumes, position)
         found = search(volumes, state, reachable, dist, position, allowed)
@@ -167,6 +174,16 @@ class Planner:
         if bool(found.found):
             out["rrt_ms"] = median_ms(lambda: jax.block_until_ready(path_to(key, volumes, dist, position, found.goal).path), repeats=3)
         return out
+
+
+def compiled_together(jobs: list) -> list:
+    """[(function, example arguments (arrays or ShapeDtypeStructs))] jitted and compiled ahead, two at a
+    time: XLA compiles a program on one core, so a 2-core host compiles the timing hook's four
+    programs in about half the wall time. -> [compiled executables], in order."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        return list(pool.map(lambda job: jax.jit(job[0]).lower(*job[1]).compile(), jobs))
 
 
 def goal_sample(state: PlannerState) -> dict:
