@@ -15,7 +15,7 @@ def register(sub, add_common) -> None:
     passive = sub.add_parser("map", help="passive mapping along a trajectory (the tracking-disabled baseline), or of a recorded RGB-D sequence")
     passive.add_argument("spec", nargs="?", default=None, help="scene spec (not with --sequence)")
     passive.add_argument("--sequence", default=None, metavar="DIR", help="map a recorded RGB-D sequence instead of a scene: a TUM RGB-D folder or NICE-SLAM Replica frames (narutojax.sequences)")
-    passive.add_argument("--trajectory", default=None, help="orbit (default), lawnmower, or a TUM / 4x4 pose file (not with --sequence)")
+    passive.add_argument("--trajectory", default=None, help="orbit (default), closed_orbit (whole laps and turns: ends where and as it began), lawnmower, or a TUM / 4x4 pose file (not with --sequence)")
     passive.add_argument("--steps", type=int, default=None, help="frames to map (default: 400; a sequence's: all)")
     passive.add_argument("--out", required=True, help="output folder")
     passive.add_argument("--preset", default="demo", choices=["replica", "mp3d", "demo", "debug"], help="config preset")

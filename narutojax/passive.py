@@ -34,13 +34,15 @@ from narutojax.scenes import orient
 from narutojax.sim.frames import SensorFrames  # noqa: F401  (re-exported: the frame source of a simulated scene)
 from narutojax.sim.simulator import scene_simulator
 
-TRAJECTORIES = ("orbit", "lawnmower")
+TRAJECTORIES = ("orbit", "closed_orbit", "lawnmower")
 
 
 def passive_poses(sensor, trajectory: str, steps: int) -> np.ndarray:
     """Poses (steps, 4, 4) of a built-in scan name or from a pose file (first ``steps``)."""
     if trajectory == "orbit":
         return trajectories.orbit(sensor, steps)
+    if trajectory == "closed_orbit":
+        return trajectories.closed_orbit(sensor, steps)
     if trajectory == "lawnmower":
         return trajectories.lawn_mower(sensor, steps)
     poses = trajectories.read_poses(trajectory)

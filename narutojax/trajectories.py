@@ -109,7 +109,7 @@ def _ellipse_length(radii: np.ndarray) -> float:
     return float(np.pi * (3 * (a + b) - np.sqrt((3 * a + b) * (a + 3 * b))))  # Ramanujan
 
 
-def orbit(sensor, n_frames: int, laps: float = 2.0, turns: float | None = None, clearance: float = 0.25) -> np.ndarray:
+def orbit(sensor, n_frames: int, laps: float = 2.0, turns: float | None = None, clearance: float = 0.25, closed: bool = False) -> np.ndarray:
     """A passive scan the agent could fly: round an ellipse at 35 % of the bound's extents around
     its centre, the view turning about the vertical ``turns`` extra times over the scan and its
     pitch sweeping floor to ceiling (-55 to +31 deg), within the motion limits (``limit_motion``).
@@ -118,18 +118,24 @@ def orbit(sensor, n_frames: int, laps: float = 2.0, turns: float | None = None, 
     a view fixed to the orbit (outward, ``turns=0``) covers two thirds of the room preset.
     ``laps`` shrinks when the frames cannot cover it at 8 cm a step; ``turns`` (None) is the most
     that a 9 deg yaw step allows (pitch takes the rest of the 10 deg), a half-integer so the second lap looks where the first
-    did not. sensor: the scene's Sensor (for free-space checks) -> poses (n_frames, 4, 4) float32.
+    did not. closed: whole laps and whole turns, the last frame the first one again (the same place,
+    facing the same way: a planted loop for loop closure; ``closed_orbit``). sensor: the scene's
+    Sensor (for free-space checks) -> poses (n_frames, 4, 4) float32.
     """
     bound = np.asarray(sensor.scene.bound, np.float64)
     centre = bound.mean(axis=1)
     radius = 0.35 * (bound[:2, 1] - bound[:2, 0])
     laps = min(laps, 0.08 * n_frames / _ellipse_length(radius))
+    if closed:
+        laps = float(np.floor(laps))
+        if laps < 1:
+            raise ValueError(f"a closed orbit needs at least one whole lap at 8 cm a step: {n_frames} frames cover {0.08 * n_frames:.1f} m of a {_ellipse_length(radius):.1f} m ellipse")
     if turns is None:
-        turns = max(0.0, np.floor(n_frames * 9.0 / 360.0 - laps - 0.5) + 0.5)
+        turns = max(0.0, np.floor(n_frames * 9.0 / 360.0 - laps - (1.0 if closed else 0.5)) + (0.0 if closed else 0.5))
     floor = float(sensor.scene.vertices[:, 2].min())
     poses = []
     for i in range(n_frames):
-        progress = i / max(n_frames, 1)
+        progress = i / max(n_frames - 1, 1) if closed else i / max(n_frames, 1)
         theta = 2 * np.pi * laps * progress
         xy = centre[:2] + radius * np.array([np.cos(theta), np.sin(theta)])
         z = _free_height(sensor, xy, floor + 1.4 + 0.3 * np.sin(3 * theta), clearance)
@@ -137,6 +143,12 @@ def orbit(sensor, n_frames: int, laps: float = 2.0, turns: float | None = None, 
         pitch = -0.2 - 0.75 * np.sin(5 * 2 * np.pi * progress)  # 5 sweeps from 55 deg down (floor) to 31 deg up (ceiling)
         poses.append(_view_pose(xy, z, yaw, pitch))
     return limit_motion(np.stack(poses))
+
+
+def closed_orbit(sensor, n_frames: int) -> np.ndarray:
+    """``orbit`` with whole laps and turns that ends where and as it began (``orbit(closed=True)``).
+    -> poses (n_frames, 4, 4) float32."""
+    return orbit(sensor, n_frames, closed=True)
 
 
 def lawn_mower(sensor, n_frames: int, spacing: float = 1.0, clearance: float = 0.25) -> np.ndarray:

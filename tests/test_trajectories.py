@@ -141,3 +141,16 @@ def test_turning_orbit_sees_the_whole_room(room_sensor):
     fixed = _surface_coverage(room_sensor, trajectories.orbit(room_sensor, 400, turns=0.0)[::8])
     assert turning >= 92.0
     assert fixed < 80.0
+
+
+def test_a_closed_orbit_ends_where_and_as_it_began_within_the_motion_limits(room_sensor):
+    poses = trajectories.closed_orbit(room_sensor, 600)
+    assert poses.shape == (600, 4, 4)
+    np.testing.assert_allclose(poses[-1, :3, 3], poses[0, :3, 3], atol=1e-4)
+    assert np.degrees(float(geometry.rotation_angle(poses[-1, :3, :3], poses[0, :3, :3]))) < 0.05
+    steps = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1)
+    turns = [np.degrees(float(geometry.rotation_angle(a[:3, :3], b[:3, :3]))) for a, b in zip(poses[:-1], poses[1:])]
+    assert steps.max() <= 0.1 and max(turns) <= 10.0
+    assert np.ptp(poses[:, 0, 3]) > 1.0  # it goes round the room, not in place
+    with pytest.raises(ValueError, match="whole lap"):
+        trajectories.closed_orbit(room_sensor, 20)
