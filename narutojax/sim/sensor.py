@@ -7,6 +7,7 @@ Depth is z-depth along the optical axis for camera renders (directions with z = 
 
 from __future__ import annotations
 
+import functools
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -53,10 +54,16 @@ class Sensor:
         for data in self._datas:
             mujoco.mj_forward(self.model, data)
         self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
-        self.locator = FaceLocator(scene.vertices, scene.faces)
         self.intrinsics = self.camera.intrinsics
         self.width, self.height = self.camera.image_width, self.camera.image_height
         self._camera_dirs = np.asarray(geometry.pixel_directions(geometry.image_pixels(self.width, self.height), self.intrinsics))
+
+    @functools.cached_property
+    def locator(self) -> FaceLocator:
+        """The faces' lookup grid (colours of hits, exact distances, segment checks), built on first use:
+        a caster of depth only (``cast(with_color=False)``: the evaluation's culling) never needs it
+        (1.9 s for a demo reconstruction's mesh)."""
+        return FaceLocator(self.scene.vertices, self.scene.faces)
 
     # ------------------------------------------------------------------ ray casting
 
