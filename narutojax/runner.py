@@ -218,6 +218,8 @@ def _assemble(config: C.Config, out: Path | None, planner_factory, parts: RunPar
         out.mkdir(parents=True, exist_ok=True)
         C.save(config, out / "config.json", derived=orient.scene_record(scene) if parts is None or parts.derived is None else parts.derived)
     given = None if parts is None else parts.first_pose
+    if given is None and ground_truth is None:
+        raise ValueError(f"run: the simulator {type(loop.host).__name__} has no ground_truth oracle to sample a start from: give RunParts(first_pose=...)")
     first_pose = start_pose(ground_truth, config.loop.seed, config.loop, config.planning.agent_radius) if given is None else np.asarray(given, np.float32)
     return loop, ground_truth, scene, first_pose
 

@@ -71,3 +71,9 @@ def test_a_protocol_only_simulator_runs_as_the_mujoco_one_without_gt_audits(tmp_
     full, bare = (json.loads((tmp_path / name / "metrics.json").read_text()) for name in ("mujoco", "bare"))
     assert full["completion_ratio"] == bare["completion_ratio"]  # the observed-only mesh marked the same frames
     assert full["gt_collisions"] == 0 and "gt_collisions" not in bare and bare["gt_checks"].startswith("absent")
+
+
+def test_a_protocol_only_simulator_without_a_start_is_refused_by_name(debug_simulator):
+    config, sim = debug_simulator
+    with pytest.raises(ValueError, match="ProtocolOnly has no ground_truth oracle.*first_pose"):
+        narutojax.run(C.assemble(None, "debug", [], steps=2), None, progress=False, parts=RunParts(simulator=ProtocolOnly(sim), scene=sim.ground_truth.scene))
