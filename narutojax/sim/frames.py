@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 
 class SensorFrames:
     """The frame source of a simulated scene: frames rendered by a ``Sensor`` at the given pose.
@@ -31,7 +33,5 @@ class ObservedFrames:
 
     def pixels(self, t: int, c2w, pixel_index, noise_seed=None, miss_depth: float = 0.0):
         """``simulator.observe`` at c2w (4, 4). -> rgb (P, 3), depth (P,)."""
-        import numpy as np
-
         key = np.array([0, 0 if noise_seed is None else int(noise_seed)], np.uint32)
         return self.simulator.observe(np.asarray(c2w), np.asarray(pixel_index), key)

@@ -16,8 +16,9 @@ Optional parts the host uses when a simulator has them: ``frames`` (a host-side 
 for audits and start sampling: ``gt_collisions``, ``outside_poses``, the floor plan), ``close()``.
 
 ``HostSimulator`` implements it all on a MuJoCo ``Sensor`` (``scene_simulator`` builds one for a
-run's config); nothing outside ``narutojax.sim`` reaches the sensor behind it. The jitted loop crosses to the host only
-through ``observe_frame`` and ``gt_move_free`` (``narutojax.host_call``: one XLA FFI call on the
+run's config); nothing outside ``narutojax.sim`` reaches the sensor behind it.
+
+The jitted loop crosses to the host only through ``observe_frame`` and ``gt_move_free`` (``narutojax.host_call``: one XLA FFI call on the
 loop's ``HostChannel``, which the persistent compilation cache can keep, or ``io_callback`` without
 a channel; unordered either way: they keep their place in the program and are never dropped or
 repeated; under ``vmap`` they run sequentially). Their wall-clock time is recorded on the host
