@@ -67,9 +67,11 @@ def run_job(args, spec: str, seed: int) -> dict:
     if "tracked" not in readings or "replayed" not in readings:
         result = runner.run(tracked_cfg, folder / "tracked", progress=False)
         readings["tracked"] = {k: result.metrics.get(k) for k in KEYS}
-        readings["replayed"] = {k: replay_true_path(tracked_cfg, result.gt_poses, folder / "replayed").get(k) for k in KEYS}
+        replayed = replay_true_path(tracked_cfg, result.gt_poses, folder / "replayed")  # once: a comprehension over KEYS would run it per key
+        readings["replayed"] = {k: replayed.get(k) for k in KEYS}
     if "true_poses" not in readings:
-        readings["true_poses"] = {k: runner.run(untracked(base), folder / "true_poses", progress=False).metrics.get(k) for k in KEYS}
+        true_poses = runner.run(untracked(base), folder / "true_poses", progress=False).metrics
+        readings["true_poses"] = {k: true_poses.get(k) for k in KEYS}
     for name in RUNS:
         (folder / f"{name}.json").write_text(json.dumps(readings[name], indent=1) + "\n")
     return readings
