@@ -75,12 +75,7 @@ class SurfaceProgress:
         """Mark a chunk's frames. records: its host records (``tracked_pose`` and ``gt_pose`` (n, 4, 4));
         first_step: the step number of its first record (steps count from 1). -> whether the run is done
         by the surface rule (also kept as ``stalled_at``, the first step it held)."""
-        n = len(records["gt_pose"])
-        steps = first_step + np.arange(n)
-        true_before = np.concatenate([self.last_true[None], np.asarray(records["gt_pose"][:-1], np.float64)])  # a step's frames: the true pose before its move
-        used = frame_used(steps, self.keyframe_every, self.map_every)
-        for index in np.flatnonzero(used):
-            self.marks.mark(self.source, self.camera, records["tracked_pose"][index][None], true_before[index][None], int(steps[index]), self.miss_depth)
+        steps = self._mark_steps(self.marks, records, first_step, self.last_true, used=True)
         self.last_true = np.asarray(records["gt_pose"][-1], np.float64)
         self.steps.append(int(steps[-1]))
         self.counts.append(self.marks.count)
@@ -106,12 +101,19 @@ class SurfaceProgress:
         1 (``tracked_pose``, ``gt_pose`` (N, 4, 4)). -> ObservedSpace."""
         marks = copy.copy(self.marks)
         marks.mask = self.marks.mask.copy()
-        n = len(records["gt_pose"])
-        steps = 1 + np.arange(n)
-        true_before = np.concatenate([self.first_true[None], np.asarray(records["gt_pose"][:-1], np.float64)])
-        for index in np.flatnonzero(~frame_used(steps, self.keyframe_every, self.map_every)):
-            marks.mark(self.source, self.camera, records["tracked_pose"][index][None], true_before[index][None], int(steps[index]), self.miss_depth)
+        self._mark_steps(marks, records, 1, self.first_true, used=False)
         return marks.space()
+
+    def _mark_steps(self, marks: SurfaceMarks, records: dict, first_step: int, true_before_first, used: bool) -> np.ndarray:
+        """Mark on ``marks`` the frames of the records' steps (first_step, first_step + 1, ...) that the
+        map takes in (used) or the others (not used): each cast at the true pose before its step's move
+        (true_before_first (4, 4) for the first), laid out from the agent's pose. -> the steps (n,)."""
+        steps = first_step + np.arange(len(records["gt_pose"]))
+        true_before = np.concatenate([np.asarray(true_before_first, np.float64)[None], np.asarray(records["gt_pose"][:-1], np.float64)])
+        taken = frame_used(steps, self.keyframe_every, self.map_every)
+        for index in np.flatnonzero(taken if used else ~taken):
+            marks.mark(self.source, self.camera, records["tracked_pose"][index][None], true_before[index][None], int(steps[index]), self.miss_depth)
+        return steps
 
     def curve(self) -> dict:
         """{"steps", "cells"}: the count after each chunk (metrics.json ``observed_surface_curve``)."""
