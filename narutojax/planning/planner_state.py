@@ -158,14 +158,12 @@ class Planner:
         if self.sensed_pixels is not None:  # every sensed ray a miss: the counts' longest rays
             sensed = jnp.full((len(self.sensed_pixels),), MISS_DEPTH, jnp.float32)
             step = lambda s, k, v, p: self.step(s, k, v, p, sensed=sensed)
-        reachable_like, dist_like = jax.eval_shape(self.distances, key, volumes, position)
-        goal_like = jax.eval_shape(self.search, volumes, state, reachable_like, dist_like, position, allowed).goal
-        step, distances, search, path_to = compiled_together([
-            (step, (replanning, key, volumes, pose)),
-            (self.distances, (key, volumes, position)),
-            (self.search, (volumes, state, reachable_like, dist_like, position, allowed)),
-            (self.path_to, (key, volumes, dist_like, position, goal_like)),
-        ])
+        # traced one after another (each part's output shapes are the next one's inputs), compiled together
+        lowered = [jax.jit(step).lower(replanning, key, volumes, pose), jax.jit(self.distances).lower(key, volumes, position)]
+        reachable_like, dist_like = lowered[1].out_info
+        lowered.append(jax.jit(self.search).lower(volumes, state, reachable_like, dist_like, position, allowed))
+        lowered.append(jax.jit(self.path_to).lower(key, volumes, dist_like, position, lowered[2].out_info.goal))
+        step, distances, search, path_to = compiled_together(lowered)
         out = {"planning_step_ms": median_ms(lambda: jax.block_until_ready(step(replanning, key, volumes, pose)[1]), repeats=3)}
         reachable, dist = distances(key, volumes, position)
         found = search(volumes, state, reachable, dist, position, allowed)
@@ -176,14 +174,14 @@ class Planner:
         return out
 
 
-def compiled_together(jobs: list) -> list:
-    """[(function, example arguments (arrays or ShapeDtypeStructs))] jitted and compiled ahead, two at a
-    time: XLA compiles a program on one core, so a 2-core host compiles the timing hook's four
-    programs in about half the wall time. -> [compiled executables], in order."""
+def compiled_together(lowered: list) -> list:
+    """[``jax.stages.Lowered``] compiled two at a time: XLA compiles a program on one core (and lets
+    go of the GIL), so a 2-core host compiles the timing hook's four programs in about half the wall
+    time. -> [compiled executables], in order."""
     from concurrent.futures import ThreadPoolExecutor
 
     with ThreadPoolExecutor(max_workers=2) as pool:
-        return list(pool.map(lambda job: jax.jit(job[0]).lower(*job[1]).compile(), jobs))
+        return list(pool.map(lambda program: program.compile(), lowered))
 
 
 def goal_sample(state: PlannerState) -> dict:
